@@ -1,0 +1,36 @@
+"""Precise exceptions of rover_slip_loc: each names what was wrong and what is allowed."""
+from __future__ import annotations
+
+
+class RoverSlipLocError(Exception):
+    """Base class of every error raised on purpose by this package."""
+
+
+class ConfigError(RoverSlipLocError, ValueError):
+    """A configuration file or value is missing, malformed or out of range."""
+
+
+class UnknownNameError(ConfigError, KeyError):
+    """A soil, scenario or other named item does not exist."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class MeasurementError(RoverSlipLocError, ValueError):
+    """A measurement cannot be used (NaN, wrong shape, out-of-order stamp, ...)."""
+
+
+class BagError(RoverSlipLocError):
+    """A rosbag2 directory cannot be written or read as expected."""
+
+
+class BagIncompleteError(BagError):
+    """A rosbag2 directory was not closed by its writer (killed?): see ``bag.recover``."""
+
+
+class UnknownTopicError(BagError, KeyError):
+    """A topic is not in the bag (or not declared to the writer)."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""

@@ -1,0 +1,38 @@
+"""ament_python package `rover_slip_loc` (Python packages `rover_slip_loc` and `rover_sim`).
+
+Dependencies are declared in package.xml (for rosdep / colcon) and pinned for PyPI installs
+in requirements.txt; `install_requires` stays empty so that a ROS install is not asked to
+resolve the PyPI names of ROS packages.
+"""
+from __future__ import annotations
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "rover_slip_loc"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=["rover_slip_loc", "rover_slip_loc.*", "rover_sim", "rover_sim.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config/scenarios", glob("config/scenarios/*.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="rover_slip_loc developers",
+    maintainer_email="rover-slip-loc@example.org",
+    description="Wheel-odometry/IMU rover localization with model-based slip correction",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "wheel_forces = rover_slip_loc.cli.wheel_forces:main",
+        ],
+    },
+)
