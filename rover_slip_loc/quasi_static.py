@@ -16,22 +16,37 @@ from rover_slip_loc.config import Rover
 from rover_slip_loc.rover_model import RoverModel, WheelState
 
 # m/s^2 (and rad/s^2 x YAW_SCALE): Newton stops when no acceleration is larger. With force
-# gradients of ~400 1/s per unit velocity this is a velocity error of ~3e-11 m/s (3e-9 of the speed).
-ACCELERATION_TOL = 1e-8
+# gradients of ~400 1/s per unit velocity this is a velocity error of ~3e-10 m/s (3e-8 of the speed: 15 µm over a 13 h traverse).
+ACCELERATION_TOL = 1e-7
 FD_STEP = 1e-8  # m/s (and rad/s scaled by YAW_SCALE): finite-difference step for the Jacobian
 YAW_SCALE = 1.0  # m: r is solved as r * YAW_SCALE so all unknowns are speeds
+LATERAL_WEIGHT = 1e4  # weight of the no-sideslip rows in kinematic_velocity: constraints in effect
 
 
 def kinematic_velocity(rover: Rover, omega: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """Body velocity (u, v, r) of a rover whose wheels neither slip nor sideslip, in the least-
-    squares sense: every wheel-centre velocity along its heading equals ``R Omega`` and across
-    it is zero (12 equations, 3 unknowns). Shape (3,)."""
+    """Body velocity (u, v, r) of a rover whose wheels neither slip nor sideslip, shape (3,).
+
+    Every wheel-centre velocity across its heading is zero (6 equations, held as constraints:
+    the steering angles set the turn centre) and along it equals ``R Omega`` in the
+    least-squares sense (6 equations: the encoder rates are the noisy part).
+    """
     x, y = rover.wheel_x, rover.wheel_yy
     c, s = np.cos(delta), np.sin(delta)
     # v_long = c (u - r y) + s (v + r x);  v_lat = -s (u - r y) + c (v + r x)
-    a = np.vstack([np.column_stack([c, s, -c * y + s * x]), np.column_stack([-s, c, s * y + c * x])])
+    along = np.column_stack([c, s, -c * y + s * x])
+    across = np.column_stack([-s, c, s * y + c * x])
+    a = np.vstack([along, LATERAL_WEIGHT * across])
     rhs = np.concatenate([rover.wheel_radius * np.broadcast_to(np.asarray(omega, dtype=float), (6,)), np.zeros(6)])
     return np.linalg.lstsq(a, rhs, rcond=None)[0]
+
+
+def rigid_wheel_rates(rover: Rover, omega: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """The wheel rates (6,) [rad/s] nearest to ``omega`` that a rigid body rolling without slip or
+    sideslip at steering ``delta`` could have: the rim speeds of :func:`kinematic_velocity`'s
+    motion. Noisy encoder rates projected this way no longer make the model's wheels fight."""
+    u, v, r = kinematic_velocity(rover, omega, delta)
+    v_long = np.cos(delta) * (u - r * rover.wheel_yy) + np.sin(delta) * (v + r * rover.wheel_x)
+    return v_long / rover.wheel_radius
 
 
 @dataclass(frozen=True)
@@ -88,9 +103,15 @@ class QuasiStaticSolver:
         if guess is not None:
             x = np.array([guess[0], guess[1], guess[2] * YAW_SCALE], dtype=float)
         elif self._last is not None:
-            # Forces depend on slip and sideslip only, so balanced velocities scale with the
-            # wheel rates: rescale the last solution to the new rates.
-            x = self._last * (np.sum(omega) / self._last_omega_sum if self._last_omega_sum > 0.0 else 1.0)
+            # Forces depend on slip and sideslip only (ratios of speeds), so the balance is
+            # homogeneous: velocities scale with the wheel rates and the Jacobian inversely.
+            scale = float(np.sum(omega)) / self._last_omega_sum if self._last_omega_sum > 0.0 else 1.0
+            if scale > 0.0:
+                x = self._last * scale
+                if self._jacobian is not None:
+                    self._jacobian = self._jacobian / scale
+            else:
+                x = self._last.copy()
         else:
             kin = kinematic_velocity(self.model.rover, omega, delta)
             x = np.array([kin[0], kin[1], kin[2] * YAW_SCALE])

@@ -95,8 +95,10 @@ class ContactModel:
         nodes, weights = np.polynomial.legendre.leggauss(self.options.nodes)
         self._x = nodes  # on [-1, 1]
         self._w = weights
-        self._hint: np.ndarray | None = None  # warm start of entry_angle (last solution)
-        self._hint_width = np.zeros(0)
+        # Warm start of entry_angle: the last solution and slope dW/dtheta0 (no effect on results
+        # beyond the solver tolerance).
+        self._hint: np.ndarray | None = None
+        self._hint_slope = np.zeros(0)
 
     # --- pieces of the model -------------------------------------------------------------
 
@@ -156,36 +158,56 @@ class ContactModel:
         flat = 2.0 * self.width * self.radius * np.sin(theta1) * np.where(theta1 > 0.0, self.tyre_pressure, 0.0)
         return arc + flat
 
-    def entry_angle(self, load: np.ndarray, slip: np.ndarray, *, rtol: float = 1e-12, max_iter: int = 100) -> np.ndarray:
-        """theta0 solving Eq. 2 for the given load, by the Illinois (bracketed secant) method.
+    def entry_angle(self, load: np.ndarray, slip: np.ndarray, *, rtol: float = 1e-11, max_iter: int = 100) -> np.ndarray:
+        """theta0 solving Eq. 2, ``vertical_load(theta0, slip) = load``.
 
-        A load the soil cannot carry even at ``theta0 = pi/2`` gives ``pi/2`` (a buried wheel);
-        a load ``<= 0`` gives 0 (the wheel is off the ground). The previous call's solution, when
-        it had the same shape, seeds a narrow bracket (a warm start only: where that bracket does
-        not hold the root, the full bracket [0, pi/2] is used).
+        Warm start: from the previous call's solution (same shape), a few secant steps seeded
+        with the last slope dW/dtheta0. Where they do not converge, and on a cold start, the
+        bracketed Illinois method on [0, pi/2]. A load the soil cannot carry even at
+        ``theta0 = pi/2`` gives ``pi/2`` (a buried wheel); a load ``<= 0`` gives 0.
         """
         load = np.asarray(load, dtype=float)
         slip = np.asarray(slip, dtype=float)
+        tol = rtol * np.maximum(np.abs(load), 1e-300)
+        theta0 = np.where(load <= 0.0, 0.0, MAX_ENTRY_ANGLE)
+        todo = load > 0.0
+        if self._hint is not None and self._hint.shape == load.shape and todo.any():
+            a = self._hint.copy()
+            fa = self.vertical_load(a, slip) - load
+            b = np.clip(a - fa / self._hint_slope, 1e-9, MAX_ENTRY_ANGLE)
+            for _ in range(4):
+                fb = self.vertical_load(b, slip) - load
+                done = np.abs(fb) <= tol
+                if done[todo].all():
+                    break
+                denom = fb - fa
+                c = np.where(denom != 0.0, b - fb * (b - a) / np.where(denom != 0.0, denom, 1.0), b)
+                a, fa, b = b, fb, np.clip(c, 1e-9, MAX_ENTRY_ANGLE)
+            ok = todo & done & np.isfinite(b)
+            theta0 = np.where(ok, b, theta0)
+            slope = (fb - fa) / np.where(b != a, b - a, np.inf)
+            self._hint_slope = np.where(ok & (slope > 0.0) & np.isfinite(slope), slope, self._hint_slope)
+            todo = todo & ~ok
+        if todo.any():
+            idx = np.flatnonzero(todo)
+            theta0[idx], slope = self._illinois(load[idx], slip[idx], tol[idx], max_iter)
+            if self._hint is not None and self._hint.shape == load.shape:
+                self._hint_slope[idx] = slope
+            else:
+                self._hint_slope = np.full(load.shape, 1.0)
+                self._hint_slope[idx] = slope
+        self._hint = theta0.copy()
+        return theta0
+
+    def _illinois(self, load: np.ndarray, slip: np.ndarray, tol: np.ndarray, max_iter: int) -> tuple[np.ndarray, np.ndarray]:
+        """Bracketed (Illinois) solve of Eq. 2 on [0, pi/2]; returns theta0 and the last secant
+        slope dW/dtheta0 of each wheel (positive loads only)."""
         lo = np.zeros_like(load)
         hi = np.full_like(load, MAX_ENTRY_ANGLE)
         f_lo = -load  # W(0) = 0
-        f_hi = self.vertical_load(hi, slip) - load if self._hint is None or self._hint.shape != load.shape else None
-        if f_hi is None:
-            # Warm start: [hint - w, hint + w] with w from the last bracket's slope.
-            width = np.clip(self._hint_width, 1e-9, 0.1)
-            a, b = np.maximum(self._hint - width, 0.0), np.minimum(self._hint + width, MAX_ENTRY_ANGLE)
-            fa, fb = self.vertical_load(a, slip) - load, self.vertical_load(b, slip) - load
-            good = (fa <= 0.0) & (fb >= 0.0)
-            lo, f_lo = np.where(good, a, lo), np.where(good, fa, f_lo)
-            hi = np.where(good, b, hi)
-            f_hi = np.where(good, fb, np.nan)
-            if not good.all():
-                f_hi = np.where(good, f_hi, self.vertical_load(hi, slip) - load)
-        theta0 = np.where(load <= 0.0, 0.0, MAX_ENTRY_ANGLE)
-        active = (load > 0.0) & (f_hi > 0.0) & (f_lo < 0.0)
-        theta0 = np.where((load > 0.0) & (f_lo == 0.0), lo, np.where((load > 0.0) & (f_hi == 0.0), hi, theta0))
-        tol = rtol * np.maximum(np.abs(load), 1e-300)
-        first_width = np.abs(hi - lo)
+        f_hi = self.vertical_load(hi, slip) - load
+        theta0 = np.full_like(load, MAX_ENTRY_ANGLE)  # where even pi/2 cannot carry the load
+        active = f_hi > 0.0
         for _ in range(max_iter):
             if not active.any():
                 break
@@ -202,11 +224,8 @@ class ContactModel:
             theta0[idx] = c
             done = (np.abs(fc) <= tol[idx]) | (np.abs(b - a) <= 1e-15)
             active[idx[done]] = False
-        # Next warm start: a bracket a little wider than the change seen this time.
-        self._hint_width = np.maximum(4.0 * np.abs(theta0 - (self._hint if self._hint is not None and self._hint.shape == theta0.shape else theta0)), 1e-7)
-        self._hint_width = np.where(first_width < MAX_ENTRY_ANGLE, self._hint_width, 1e-3)
-        self._hint = theta0.copy()
-        return theta0
+        slope = (f_hi - f_lo) / np.where(hi != lo, hi - lo, np.inf)
+        return theta0, np.where(slope > 0.0, slope, load / np.maximum(theta0, 1e-9))
 
     # --- Eqs. 3, 6, 9 ----------------------------------------------------------------------
 
