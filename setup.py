@@ -33,6 +33,10 @@ setup(
     entry_points={
         "console_scripts": [
             "wheel_forces = rover_slip_loc.cli.wheel_forces:main",
+            "bag_recorder = rover_slip_loc.nodes.bag_recorder:main",
+            "bag_player = rover_slip_loc.nodes.bag_player:main",
+            "reproduce = rover_sim.reproduce:main",
+            "localization_study = rover_sim.localization_study:main",
         ],
     },
 )

@@ -1,0 +1,52 @@
+"""Benchmark of the localization study (issue: localization study, point 8).
+
+Reports the median wall time of one SlipCorrectedOdometry step (60 s of propagation) over a
+whole noisy traverse, next to a DeadReckoning step timed in the same process (the ratio is
+the cost of the slip correction), and the wall time of a 20-seed study.
+
+    .venv/bin/python benchmarks/bench_localization.py [--seeds 20]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+from rover_slip_loc.config import load_rover, load_soil
+from rover_slip_loc.estimators import DeadReckoning, SlipCorrectedOdometry
+from rover_sim.sensors import SensorNoise, sample_measurements
+from rover_sim.traverse import run_traverse
+
+
+def step_times(estimator, measurements) -> list[float]:
+    times = []
+    for m in measurements:
+        start = time.perf_counter()
+        estimator.step(m)
+        times.append(time.perf_counter() - start)
+    return times[1:]  # the first step only initialises
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--seeds", type=int, default=20)
+    args = parser.parse_args()
+    rover = load_rover()
+    truth = run_traverse(rover)
+    ms = sample_measurements(truth.trajectory, SensorNoise(), 1, rover.wheel_radius, rover.gravity)
+    pose = (truth.trajectory.x[0], truth.trajectory.y[0], truth.trajectory.psi[0])
+    corrected = statistics.median(step_times(SlipCorrectedOdometry(rover, load_soil("drift").scaled(0.1), pose), ms))
+    dead = statistics.median(step_times(DeadReckoning(rover, pose), ms))
+    print(f"SlipCorrectedOdometry step (60 s): median {corrected * 1e3:.3f} ms  (goal <= 2 ms)")
+    print(f"DeadReckoning step (60 s):         median {dead * 1e3:.3f} ms  (ratio {corrected / dead:.1f}x)")
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "rover_sim.localization_study", "--seeds", str(args.seeds), "--out", out], check=True, stdout=subprocess.DEVNULL)
+        print(f"localization_study --seeds {args.seeds}: {time.perf_counter() - start:.1f} s wall (goal <= 120 s)")
+
+
+if __name__ == "__main__":
+    main()

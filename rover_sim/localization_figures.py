@@ -1,0 +1,129 @@
+"""Figures of the localization study, in the spirit of the paper's Figs. 10–16."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rover_slip_loc.config import MH, load_rover  # noqa: E402
+from rover_sim.sensors import SensorNoise, sample_measurements  # noqa: E402
+from rover_sim.traverse import TraverseRun  # noqa: E402
+
+LABELS = {"dead_reckoning": "dead reckoning (WO + IMU)", "slip_corrected": "model-based slip correction"}
+COLOURS = {"dead_reckoning": "tab:red", "slip_corrected": "tab:blue"}
+
+
+def _save(fig, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _hazard_map(ax, truth: TraverseRun) -> None:
+    for (cx, cy), r in zip(truth.hazards.centres, truth.hazards.radii):
+        ax.add_patch(plt.Circle((cx, cy), r, color="0.55", alpha=0.7, lw=0))
+    ax.plot([], [], "o", color="0.55", label=f"hazards (seed {truth.hazards.seed})")
+    ax.set_aspect("equal")
+    ax.set_xlabel("X east [m]")
+    ax.set_ylabel("Y north [m]")
+
+
+def write_figures(out: Path, truth: TraverseRun, runs, mismodel, noise: SensorNoise) -> list[Path]:
+    """Write the PNGs into ``out`` and return their paths."""
+    rover = load_rover()
+    tr = truth.trajectory
+    hours = tr.t / 3600.0
+    first = runs[0]
+    paths: list[Path] = []
+
+    fig, ax = plt.subplots(figsize=(6, 8))
+    _hazard_map(ax, truth)
+    (sx, sy, _), (tx, ty) = truth.config.start, truth.config.target
+    ax.plot([sx, tx], [sy, ty], "k:", label="shortest path")
+    ax.plot(truth.route[:, 0], truth.route[:, 1], "g--", lw=1, label="planned route")
+    ax.plot(tr.x, tr.y, "k", lw=1.5, label="rover (truth)")
+    ax.plot([tx], [ty], "r*", ms=12, label="target")
+    ax.set_title(f"Reference traverse: {tr.distance:.0f} m in {tr.t[-1] / 3600:.1f} h, drift soil")
+    ax.legend(loc="lower right", fontsize=8)
+    paths.append(out / "fig10_traverse.png")
+    _save(fig, paths[-1])
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(hours, tr.speed / MH, label="speed V (truth)")
+    ax.plot(hours, tr.commanded_speed / MH, label="commanded speed Vbar = Omega R")
+    ax.axhline(rover.v_max / MH, color="k", ls="--", lw=1, label="v_max")
+    ax.set_xlabel("time [h]")
+    ax.set_ylabel("speed [m/h]")
+    ax.set_title("Traverse: speed against time")
+    ax.legend(fontsize=8)
+    paths.append(out / "fig11_speed.png")
+    _save(fig, paths[-1])
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(hours, np.degrees(tr.steer[:, 1]))
+    ax.set_xlabel("time [h]")
+    ax.set_ylabel("steering angle [deg]")
+    ax.set_title("Traverse: steering angle of wheel 1R (front right)")
+    paths.append(out / "fig12_steering_1R.png")
+    _save(fig, paths[-1])
+
+    fig, ax = plt.subplots(figsize=(6, 8))
+    _hazard_map(ax, truth)
+    ax.plot(tr.x, tr.y, "k", lw=2, label="truth")
+    for method, track in first.tracks.items():
+        ax.plot(track[:, 1], track[:, 2], color=COLOURS[method], lw=1.2, label=LABELS[method])
+    ax.set_title(f"Truth and estimated trajectories (noise seed {first.seed})")
+    ax.legend(loc="lower right", fontsize=8)
+    paths.append(out / "fig13_trajectories.png")
+    _save(fig, paths[-1])
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for run in runs:
+        for method, track in run.tracks.items():
+            err = np.hypot(track[:, 1] - tr.x, track[:, 2] - tr.y)
+            head = np.degrees(np.arctan2(np.sin(track[:, 3] - tr.psi), np.cos(track[:, 3] - tr.psi)))
+            label = LABELS[method] if run is first else None
+            ax1.plot(hours, err, color=COLOURS[method], lw=0.8, alpha=0.6, label=label)
+            ax2.plot(hours, head, color=COLOURS[method], lw=0.8, alpha=0.6, label=label)
+    ax1.set_ylabel("position error [m]")
+    ax1.set_title(f"Estimation error over time, {len(runs)} noise seeds")
+    ax1.legend(fontsize=8)
+    ax2.set_ylabel("heading error [deg]")
+    ax2.set_xlabel("time [h]")
+    paths.append(out / "fig14_errors.png")
+    _save(fig, paths[-1])
+
+    measurements = sample_measurements(tr, noise, first.seed, rover.wheel_radius, rover.gravity)
+    force = np.array([m.specific_force for m in measurements])
+    tilt = np.degrees(np.arctan2(np.hypot(force[:, 0], force[:, 1]), force[:, 2]))
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(hours, tilt, lw=0.8, label="slope the estimator assumed (accelerometer)")
+    ax.axhline(math.degrees(tr.slope), color="k", ls="--", label="true slope")
+    ax.set_xlabel("time [h]")
+    ax.set_ylabel("slope magnitude [deg]")
+    ax.set_title(f"Slope seen by the estimator: drift ±{noise.tilt_drift_deg}° + noise {noise.tilt_noise_deg}° (seed {first.seed})")
+    ax.legend(fontsize=8)
+    paths.append(out / "fig15_assumed_slope.png")
+    _save(fig, paths[-1])
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    ax1.plot(hours, tr.speed / MH, "k", lw=2, label="truth")
+    for method, track in first.tracks.items():
+        ax1.plot(hours, track[:, 4] / MH, color=COLOURS[method], lw=0.8, label=LABELS[method])
+    ax1.set_ylabel("speed [m/h]")
+    ax1.set_title(f"Speed and yaw-rate estimates against the truth (seed {first.seed})")
+    ax1.legend(fontsize=8)
+    mean_r = np.concatenate([[tr.r[0]], np.diff(tr.psi) / np.diff(tr.t)])
+    ax2.plot(hours, np.degrees(first.yaw_rates["slip_corrected"]) * 3600, color="tab:blue", lw=0.8, label="IMU yaw rate")
+    ax2.plot(hours, np.degrees(mean_r) * 3600, "k", lw=1.5, label="truth (mean over each 60 s)")
+    ax2.set_ylabel("yaw rate [deg/h]")
+    ax2.set_xlabel("time [h]")
+    ax2.legend(fontsize=8)
+    paths.append(out / "fig16_speed_yaw_rate.png")
+    _save(fig, paths[-1])
+    return paths

@@ -1,0 +1,44 @@
+"""A short localization study end to end: the JSON shape of the issue and the figures."""
+from __future__ import annotations
+
+import json
+import math
+
+from rover_sim.localization_study import main
+
+FIGURES = ["fig10_traverse.png", "fig11_speed.png", "fig12_steering_1R.png", "fig13_trajectories.png",
+           "fig14_errors.png", "fig15_assumed_slope.png", "fig16_speed_yaw_rate.png"]
+
+
+def test_short_study(tmp_path, capsys):
+    assert main(["--seeds", "2", "--workers", "2", "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results) == {"traverse", "runs", "summary"}
+    assert set(results["traverse"]) == {"length_m", "duration_h", "target_reached", "final_distance_to_target_m"}
+    assert results["traverse"]["target_reached"] is True
+    assert 380 < results["traverse"]["length_m"] < 460
+    assert [r["seed"] for r in results["runs"]] == [1000, 1001]
+    for run in results["runs"]:
+        assert set(run) == {"seed", "dead_reckoning", "slip_corrected"}
+        for method in ("dead_reckoning", "slip_corrected"):
+            assert set(run[method]) == {"final_error_m", "rmse_m", "final_heading_error_deg"}
+            assert all(math.isfinite(v) for v in run[method].values())
+    summary = results["summary"]
+    assert set(summary) == {"dead_reckoning", "slip_corrected", "improvement_ratio_median"}
+    for method in ("dead_reckoning", "slip_corrected"):
+        assert set(summary[method]) == {"final_error_m", "final_error_pct_of_distance"}
+        assert set(summary[method]["final_error_m"]) == {"median", "p95"}
+    assert summary["improvement_ratio_median"] > 1.0
+    for name in FIGURES:
+        assert (tmp_path / name).stat().st_size > 10_000
+    assert "improvement ratio" in capsys.readouterr().out
+
+
+def test_bad_arguments_exit_2(capsys):
+    import pytest
+
+    for argv, word in ((["--seeds", "0"], "--seeds"), (["--assumed-soil", "mud"], "known soils"), (["--soil-error", "5"], "allowed range")):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+        assert word in capsys.readouterr().err
