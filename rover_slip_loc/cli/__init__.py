@@ -1,0 +1,1 @@
+"""Command-line tools of rover_slip_loc."""
