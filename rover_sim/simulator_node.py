@@ -13,8 +13,8 @@ each stamped with the sim time ``t_k``:
 
 ``real_time_factor`` > 0 paces the epochs (60 / factor wall seconds apart); 0 (default) goes
 as fast as the subscribers take them without loss: publishers are reliable keep-all, and
-publishing starts only once each of the three data topics has ``wait_for_subscribers``
-matched subscriptions (a short pause per epoch keeps subscribers in other processes up).
+publishing starts only once joint_states and imu/data have ``wait_for_subscribers``
+matched subscriptions (and ground_truth/odom one, when that is > 0) (a short pause per epoch keeps subscribers in other processes up).
 At the end the node waits (at most 5 s) for the reliable acknowledgements, then sets
 ``finished``: ``main`` exits with ``exit_at_end`` and idles otherwise.
 
@@ -26,12 +26,10 @@ import math
 import sys
 
 import numpy as np
-import rclpy
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -39,6 +37,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from rover_slip_loc.config import load_rover
 from rover_slip_loc.errors import RoverSlipLocError
+from rover_slip_loc.nodes._run import run_node
 from rover_slip_loc.ros_conversions import (
     imu_from_measurement,
     joint_state_from_measurement,
@@ -82,8 +81,11 @@ class SimulatorNode(Node):
             description="sim seconds per wall second; 0 = as fast as the subscribers take them",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e6, step=0.0)]))
         d("wait_for_subscribers", 0, ParameterDescriptor(
-            description="publish only once each data topic has this many matched subscriptions",
+            description="publish only once joint_states and imu/data have this many matched subscriptions (and ground_truth/odom one)",
             integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
+        d("max_epochs", 0, ParameterDescriptor(
+            description="publish at most this many epochs (0 = the whole traverse), for short runs",
+            integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)]))
         d("exit_at_end", True, ParameterDescriptor(description="exit when the traverse is published (else idle)"))
         d("odom_frame", "odom", ParameterDescriptor(description="frame_id of ground_truth/odom"))
         d("base_frame", "base_link", ParameterDescriptor(description="child_frame_id of ground_truth/odom and frame_id of the sensors"))
@@ -102,8 +104,11 @@ class SimulatorNode(Node):
         self.trajectory = self.run.trajectory
         noise = SensorNoise()
         self.measurements = sample_measurements(self.trajectory, noise, self.seed, rover.wheel_radius, rover.gravity)
+        max_epochs = int(p("max_epochs").value)
+        if max_epochs:
+            self.measurements = self.measurements[:max_epochs]
         self._imu_cov = imu_covariances(noise, rover.gravity)
-        t = self.trajectory.t
+        t = self.trajectory.t[: len(self.measurements)]
         rates = np.array([m.wheel_rates for m in self.measurements])
         dt = np.concatenate([[0.0], np.diff(t)])
         self.wheel_angles = np.cumsum(rates * dt[:, None], axis=0)
@@ -128,7 +133,9 @@ class SimulatorNode(Node):
         return len(self.measurements)
 
     def subscribers_ready(self) -> bool:
-        return all(pub.get_subscription_count() >= self.wait_for_subscribers for pub in (self.joint_pub, self.imu_pub, self.truth_pub))
+        n = self.wait_for_subscribers
+        sensors = all(pub.get_subscription_count() >= n for pub in (self.joint_pub, self.imu_pub))
+        return sensors and self.truth_pub.get_subscription_count() >= min(n, 1)  # the truth has one reader, a recorder
 
     def _wait_tick(self) -> None:
         if self.subscribers_ready():
@@ -186,23 +193,7 @@ class SimulatorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run ``simulator``: publish the traverse, then exit (``exit_at_end``) or idle."""
-    rclpy.init(args=args)
-    node: SimulatorNode | None = None
-    status = 0
-    try:
-        node = SimulatorNode()
-        while rclpy.ok() and not (node.finished and node.exit_at_end):
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except RoverSlipLocError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
-        status = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_node(NODE_NAME, SimulatorNode, args, until=lambda node: node.finished and node.exit_at_end, errors=(RoverSlipLocError,))
 
 
 if __name__ == "__main__":

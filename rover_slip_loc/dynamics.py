@@ -100,7 +100,6 @@ def propagate_quasi_static(
     gravity_of_heading: Callable[[float], np.ndarray],
     *,
     substeps: int = 1,
-    heading_end: float | None = None,
     start: QuasiStaticState | None = None,
 ) -> PoseStep:
     """Integrate the pose over ``duration`` [s] of constant wheel rates ``omega`` (6,) and
@@ -108,19 +107,18 @@ def propagate_quasi_static(
 
     Heun's rule per substep: the balance is solved at the substep's start and at its Euler-
     predicted end (gravity in the body frame changes with the heading), and the world velocity
-    and yaw rate are averaged. ``heading_end``, when known (a heading measurement at the end of
-    the interval), replaces the predicted end heading of a single-substep interval. ``start``:
-    the balance at the interval's start, when the caller has already solved it.
+    and yaw rate are averaged. ``start``: the balance at the interval's start, when the caller
+    has already solved it.
     """
     h = duration / substeps
     first = state = start if start is not None else solver.solve(omega, delta, gravity_of_heading(psi))
-    for k in range(substeps):
+    for _ in range(substeps):
         vx0, vy0 = world_velocity(state.u, state.v, psi)
-        psi_end = psi + h * state.r if (heading_end is None or substeps > 1) else heading_end
+        psi_end = psi + h * state.r
         end = solver.solve(omega, delta, gravity_of_heading(psi_end))
         vx1, vy1 = world_velocity(end.u, end.v, psi_end)
         x += 0.5 * h * (vx0 + vx1)
         y += 0.5 * h * (vy0 + vy1)
-        psi = psi + 0.5 * h * (state.r + end.r) if (heading_end is None or substeps > 1) else heading_end
+        psi = psi + 0.5 * h * (state.r + end.r)
         state = end
     return PoseStep(x, y, psi, first, state)

@@ -10,7 +10,9 @@ from __future__ import annotations
 import configparser
 import os
 import shutil
+import signal
 import subprocess
+import threading
 import sys
 from pathlib import Path
 
@@ -150,3 +152,30 @@ def test_installed_package_runs_from_the_install(prefix: Path) -> None:
     )
     assert result.returncode == 0, result.stderr
     assert "usage" in result.stdout.lower(), result.stdout
+
+
+def test_installed_slip_estimator_starts_with_its_params_file(prefix: Path) -> None:
+    """``ros2 run rover_slip_loc slip_estimator --ros-args --params-file config/slip_estimator.yaml``
+    on the install: the node starts with the file's parameters and stops cleanly on SIGINT."""
+    params = prefix / "share" / PACKAGE / "config" / "slip_estimator.yaml"
+    process = subprocess.Popen(
+        [str(prefix / "lib" / PACKAGE / "slip_estimator"), "--ros-args", "--params-file", str(params)],
+        cwd=prefix, env=install_env(prefix), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    output = []
+    watchdog = threading.Timer(RUN_TIMEOUT_S, process.kill)  # bounds the read loop below
+    watchdog.start()
+    try:
+        assert process.stdout is not None
+        for line in process.stdout:
+            output.append(line)
+            if "assumed soil drift" in line:
+                break
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=RUN_TIMEOUT_S)
+    finally:
+        watchdog.cancel()
+        if process.poll() is None:
+            process.kill()
+    assert any("assumed soil drift" in line for line in output), "".join(output)
+    assert process.returncode == 0, "".join(output)

@@ -25,16 +25,13 @@ node with parameters, to add to an executor; both have ``finished``.
 """
 from __future__ import annotations
 
-import signal
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from enum import Enum
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -44,17 +41,16 @@ from rcl_interfaces.msg import (
 )
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from rover_slip_loc.bag import TopicInfo, absolute_topic, read_raw_messages, topic_infos
 from rover_slip_loc.errors import BagError, UnknownTopicError
+from rover_slip_loc.nodes._run import run_node
 from rover_slip_loc.nodes.bag_recorder import message_class
 
 NODE_NAME = "bag_player"
@@ -408,31 +404,7 @@ def main(args: list[str] | None = None) -> int:
     if {"-h", "--help"} & set(remove_ros_args(argv)[1:]):
         print(HELP, end="")
         return 0
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    previous = {
-        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
-    }
-    node: BagPlayerNode | None = None
-    status = 0
-    try:
-        node = BagPlayerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and not node.finished and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except BagError as exc:
-        rclpy.logging.get_logger(NODE_NAME).error(str(exc))
-        status = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    return status
+    return run_node(NODE_NAME, BagPlayerNode, argv, until=lambda node: node.finished, errors=(BagError,), error_status=1, fatal=False, own_signals=True)
 
 
 if __name__ == "__main__":

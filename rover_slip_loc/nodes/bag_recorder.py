@@ -23,18 +23,15 @@ In-process use: :class:`BagRecorder` records through any node;
 from __future__ import annotations
 
 import importlib
-import signal
 import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -42,12 +39,12 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
-from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.utilities import remove_ros_args
 
 from rover_slip_loc.bag import BagWriter
 from rover_slip_loc.errors import BagError
+from rover_slip_loc.nodes._run import run_node
 
 NODE_NAME = "bag_recorder"
 DEFAULT_TOPICS = (
@@ -352,31 +349,7 @@ def main(args: list[str] | None = None) -> int:
     if {"-h", "--help"} & set(remove_ros_args(argv)[1:]):
         print(HELP, end="")
         return 0
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    previous = {
-        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
-    }
-    node: BagRecorderNode | None = None
-    status = 0
-    try:
-        node = BagRecorderNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except BagError as exc:
-        rclpy.logging.get_logger(NODE_NAME).error(str(exc))
-        status = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    return status
+    return run_node(NODE_NAME, BagRecorderNode, argv, errors=(BagError,), error_status=1, fatal=False, own_signals=True)
 
 
 if __name__ == "__main__":

@@ -11,10 +11,11 @@ measurement (no timer) it publishes:
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): input counts, rejections by reason,
   resets, mean slip and health (also after every rejection).
 
-Pairing: messages wait in a small buffer (``max_pending`` per topic) for their partner of the
-same stamp. A waiting message is dropped (counted ``unmatched_imu`` / ``unmatched_joint_states``)
-once the other topic delivers a later stamp (its partner can no longer come: each topic is in
-order) or when the buffer is full.
+The input handling is :class:`~rover_slip_loc.measurement_stream.MeasurementStream`, shared
+with the offline rerun of :mod:`rover_slip_loc.evaluate`. Pairing: messages wait in a small
+buffer (``max_pending`` per topic) for their partner of the same stamp. A waiting message is
+dropped (counted ``unmatched_imu`` / ``unmatched_joint_states``) once the other topic delivers a
+later stamp (its partner can no longer come: each topic is in order) or when the buffer is full.
 
 Bad input never stops the node: NaN/inf, unequal lengths, missing/unknown/duplicate joints,
 bad orientation, stamps repeated or out of order — skipped with a throttled warning and counted.
@@ -31,50 +32,28 @@ from __future__ import annotations
 
 import math
 import sys
-from collections import OrderedDict
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
 from rover_slip_loc.config import Soil, load_rover, load_soil
-from rover_slip_loc.errors import ConfigError, MeasurementError, RoverSlipLocError
-from rover_slip_loc.estimators import DeadReckoning, Estimate, Measurement, SlipCorrectedOdometry
-from rover_slip_loc.ros_conversions import (
-    REASONS,
-    InputError,
-    estimate_is_finite,
-    imu_inputs_from_imu,
-    measurement_from_messages,
-    odometry_from_estimate,
-    slip_message,
-    wheel_inputs_from_joint_state,
-)
+from rover_slip_loc.errors import ConfigError
+from rover_slip_loc.estimators import Estimate
+from rover_slip_loc.measurement_stream import IMU_TOPIC, JOINT_TOPIC, Event, MeasurementStream
+from rover_slip_loc.nodes._run import run_node
+from rover_slip_loc.ros_conversions import odometry_from_estimate, slip_message
 
 NODE_NAME = "slip_estimator"
-JOINT_TOPIC = "joint_states"
-IMU_TOPIC = "imu/data"
 SLIP_ODOM_TOPIC = "odometry/slip_corrected"
 DR_ODOM_TOPIC = "odometry/wheel_imu"
 SLIP_TOPIC = "wheel_slip"
 DIAGNOSTICS_TOPIC = "/diagnostics"
-
-NODE_REASONS = (
-    "repeated_stamp",
-    "out_of_order",
-    "unmatched_imu",
-    "unmatched_joint_states",
-    "estimator_failure",
-    "non_finite_estimate",
-)
-ALL_REASONS = REASONS + NODE_REASONS
 
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -123,18 +102,14 @@ class SlipEstimatorNode(Node):
             math.radians(float(p("initial_heading_deg").value)),
         )
         self.rover = load_rover()
-        self.slip_corrected = SlipCorrectedOdometry(self.rover, self.soil, self.initial_pose)
-        self.dead_reckoning = DeadReckoning(self.rover, self.initial_pose)
-
-        self.counts = {"joint_states_received": 0, "imu_received": 0, "measurements_used": 0, "resets": 0}
-        self.rejected = dict.fromkeys(ALL_REASONS, 0)
-        self._pending_js: OrderedDict[tuple[int, int], JointState] = OrderedDict()
-        self._pending_imu: OrderedDict[tuple[int, int], Imu] = OrderedDict()
-        self._last_used: float | None = None  # stamp of the last measurement fed [s]
-        self._last_seen = {JOINT_TOPIC: None, IMU_TOPIC: None}  # newest stamp per topic [s]
-        self._last_event = "no input yet"
-        self._last_ok = True
-        self._last_estimate: Estimate | None = None
+        self.stream = MeasurementStream(
+            self.rover, self.soil, self.initial_pose,
+            loop_reset_threshold_s=self.loop_reset_threshold_s, max_pending=self.max_pending, on_event=self._on_event,
+        )
+        self.slip_corrected = self.stream.slip_corrected
+        self.dead_reckoning = self.stream.dead_reckoning
+        self.counts = self.stream.counts  # updated in place by the stream
+        self.rejected = self.stream.rejected
 
         self.slip_odom_pub = self.create_publisher(Odometry, SLIP_ODOM_TOPIC, OUTPUT_QOS)
         self.dr_odom_pub = self.create_publisher(Odometry, DR_ODOM_TOPIC, OUTPUT_QOS)
@@ -186,112 +161,24 @@ class SlipEstimatorNode(Node):
         # (the counts in /diagnostics stay exact).
         self.get_logger().warning(f"[{kind}] {text}", throttle_duration_sec=self.warn_throttle_s)
 
-    def _reject(self, reason: str, text: str) -> None:
-        self.rejected[reason] = self.rejected.get(reason, 0) + 1
-        self._last_event = f"rejected ({reason}): {text}"
-        self._last_ok = False
-        self._warn(reason, f"skipped: {text}")
-        self._publish_diagnostics()
-
-    def _check_order(self, topic: str, stamp: float) -> bool:
-        """Order checks on arrival; True if the message may be buffered. A large backward jump
-        resets the estimators (and is then accepted)."""
-        newest = max((s for s in (self._last_used, self._last_seen[topic]) if s is not None), default=None)
-        if newest is None or stamp > newest:
-            return True
-        if newest - stamp > self.loop_reset_threshold_s:
-            self.reset(f"{topic} stamp jumped back from {newest:.3f} s to {stamp:.3f} s")
-            return True
-        if stamp == newest:
-            self._reject("repeated_stamp", f"{topic} stamped {stamp:.3f} s repeats a stamp already received")
+    def _on_event(self, event: Event) -> None:
+        if event.kind == "reset":
+            self.get_logger().warning(f"estimators reset to the initial pose: {event.text}")
+            if event.reason != "non_finite_estimate":
+                return  # the message goes on: its outcome is reported
         else:
-            self._reject("out_of_order", f"{topic} stamped {stamp:.3f} s is older than {newest:.3f} s")
-        return False
+            self._warn(event.reason, f"skipped: {event.text}")
+        self._publish_diagnostics()
 
     def reset(self, why: str) -> None:
         """Both estimators back to the initial pose; buffers cleared (counted as a reset)."""
-        self.slip_corrected.reset()
-        self.dead_reckoning.reset()
-        self._pending_js.clear()
-        self._pending_imu.clear()
-        self._last_used = None
-        self._last_seen = dict.fromkeys(self._last_seen)
-        self.counts["resets"] += 1
-        self._last_event = f"reset: {why}"
-        self.get_logger().warning(f"estimators reset to the initial pose: {why}")
+        self.stream.reset(why)
 
     def _on_joint_state(self, msg: JointState) -> None:
-        self.counts["joint_states_received"] += 1
-        self._receive(JOINT_TOPIC, msg)
+        self._publish(self.stream.add_joint_state(msg).estimates)
 
     def _on_imu(self, msg: Imu) -> None:
-        self.counts["imu_received"] += 1
-        self._receive(IMU_TOPIC, msg)
-
-    def _receive(self, topic: str, msg: JointState | Imu) -> None:
-        try:
-            self._receive_checked(topic, msg)
-        except Exception as exc:  # noqa: BLE001 - the node never dies on input
-            self._reject("estimator_failure", f"{type(exc).__name__}: {exc}")
-
-    def _receive_checked(self, topic: str, msg: JointState | Imu) -> None:
-        try:
-            if topic == JOINT_TOPIC:
-                stamp = wheel_inputs_from_joint_state(msg)[0]
-            else:
-                stamp = imu_inputs_from_imu(msg)[0]
-        except InputError as exc:
-            self._reject(exc.reason, str(exc))
-            return
-        if not self._check_order(topic, stamp):
-            return
-        self._last_seen[topic] = stamp
-        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        mine, other = (self._pending_js, self._pending_imu) if topic == JOINT_TOPIC else (self._pending_imu, self._pending_js)
-        other_reason = "unmatched_imu" if topic == JOINT_TOPIC else "unmatched_joint_states"
-        # The other topic's messages older than this one can no longer be matched.
-        for old in [k for k in other if k < key]:
-            del other[old]
-            self._reject(other_reason, f"{'imu/data' if topic == JOINT_TOPIC else 'joint_states'} stamped "
-                         f"{old[0] + 1e-9 * old[1]:.3f} s had no partner on {topic}")
-        partner = other.pop(key, None)
-        if partner is None:
-            mine[key] = msg
-            while len(mine) > self.max_pending:
-                old, _ = mine.popitem(last=False)
-                self._reject("unmatched_joint_states" if topic == JOINT_TOPIC else "unmatched_imu",
-                             f"{topic} stamped {old[0] + 1e-9 * old[1]:.3f} s: buffer full ({self.max_pending}) before its partner came")
-            return
-        js, imu = (msg, partner) if topic == JOINT_TOPIC else (partner, msg)
-        try:
-            m = measurement_from_messages(js, imu)
-        except InputError as exc:
-            self._reject(exc.reason, str(exc))
-            return
-        self._use(m)
-
-    def _use(self, m: Measurement) -> None:
-        try:
-            slip = self.slip_corrected.step(m)
-            dr = self.dead_reckoning.step(m)
-        except MeasurementError as exc:
-            self._reject("out_of_order" if "older" in str(exc) else "invalid_measurement", str(exc))
-            return
-        except (RoverSlipLocError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
-            self._reject("estimator_failure", f"{type(exc).__name__}: {exc}")
-            return
-        self._last_used = m.stamp
-        if not (estimate_is_finite(slip) and estimate_is_finite(dr)):
-            self.rejected["non_finite_estimate"] += 1
-            self.reset(f"non-finite estimate at {m.stamp:.3f} s (not published)")
-            self._last_ok = False
-            self._publish_diagnostics()
-            return
-        self.counts["measurements_used"] += 1
-        self._last_estimate = slip
-        self._last_event = f"measurement at {m.stamp:.3f} s used"
-        self._last_ok = True
-        self._publish(slip, dr)
+        self._publish(self.stream.add_imu(msg).estimates)
 
     # -- output -------------------------------------------------------------------------------
 
@@ -301,7 +188,15 @@ class SlipEstimatorNode(Node):
         sigma = speed * math.hypot(self.slip_corrected.uncertainty.speed_sigma_fraction, slip_sigma) + 1e-6
         return sigma**2, sigma**2, self.slip_corrected.imu.yaw_rate_sigma**2
 
-    def _publish(self, slip: Estimate, dr: Estimate) -> None:
+    def _publish(self, estimates: tuple[Estimate, Estimate] | None) -> None:
+        if estimates is None:
+            return
+        try:
+            self._publish_estimates(*estimates)
+        except Exception as exc:  # noqa: BLE001 - the node never dies on input
+            self.stream.reject("estimator_failure", f"{type(exc).__name__}: {exc}")
+
+    def _publish_estimates(self, slip: Estimate, dr: Estimate) -> None:
         sc = self.slip_corrected
         slip_sigma = sc.uncertainty.slip_floor + sc.uncertainty.slip_relative_sigma * float(np.mean(np.abs(slip.slip)))
         self.slip_odom_pub.publish(odometry_from_estimate(
@@ -315,19 +210,20 @@ class SlipEstimatorNode(Node):
         status = DiagnosticStatus()
         status.name = f"{self.get_name()}: localization"
         status.hardware_id = "rover"
+        stream = self.stream
         rejected_total = sum(self.rejected.values())
-        mean_slip = float(np.mean(self._last_estimate.slip)) if self._last_estimate is not None else 0.0
-        if self._last_ok:
+        mean_slip = float(np.mean(stream.last_estimate.slip)) if stream.last_estimate is not None else 0.0
+        if stream.ok:
             status.level = DiagnosticStatus.OK
-            status.message = self._last_event
+            status.message = stream.last_event
         else:
             status.level = DiagnosticStatus.WARN
-            status.message = self._last_event[:200]
+            status.message = stream.last_event[:200]
         values = dict(self.counts)
         values["rejected_total"] = rejected_total
         values.update({f"rejected_{reason}": n for reason, n in self.rejected.items()})
         values["mean_slip"] = f"{mean_slip:.6f}"
-        values["last_stamp_s"] = "none" if self._last_used is None else f"{self._last_used:.3f}"
+        values["last_stamp_s"] = "none" if stream.last_used is None else f"{stream.last_used:.3f}"
         values["assumed_soil"] = self.soil.name
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         array = DiagnosticArray()
@@ -337,23 +233,8 @@ class SlipEstimatorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run ``slip_estimator`` until SIGINT / shutdown."""
-    rclpy.init(args=args)
-    node: SlipEstimatorNode | None = None
-    status = 0
-    try:
-        node = SlipEstimatorNode()
-        rclpy.spin(node)
-    except ConfigError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
-        status = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    """Run ``slip_estimator`` until SIGINT / shutdown (exit code 2 on a config error)."""
+    return run_node(NODE_NAME, SlipEstimatorNode, args, errors=(ConfigError,))
 
 
 if __name__ == "__main__":
