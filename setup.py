@@ -35,10 +35,13 @@ setup(
             "wheel_forces = rover_slip_loc.cli.wheel_forces:main",
             "bag_recorder = rover_slip_loc.nodes.bag_recorder:main",
             "bag_player = rover_slip_loc.nodes.bag_player:main",
+            "reproduce = rover_sim.reproduce:main",
             "localization_study = rover_sim.localization_study:main",
             "model_demo = rover_slip_loc.cli.model_demo:main",
             "slip_estimator = rover_slip_loc.nodes.slip_estimator:main",
             "simulator = rover_sim.simulator_node:main",
+            "evaluate = rover_slip_loc.evaluate:main",
+            "demo = rover_sim.demo:main",
         ],
     },
 )

@@ -9,6 +9,9 @@ import numpy as np
 from rover_slip_loc.steering import Turn
 
 
+HOLD_TOLERANCE = 1e-9  # relative: how close to a bound the v_min / v_max holds engage
+
+
 @dataclass(frozen=True)
 class SpeedGains:
     """Eq. 12 gains: dOmega/dt = -Kp (V - Vd) - Kd1 du/dt - Kd2 dv/dt."""
@@ -38,7 +41,8 @@ class PDSpeedLaw:
         g = self.gains
         rate = -g.kp * (math.hypot(u, v) - self.target_speed) - g.kd1 * du - g.kd2 * dv
         commanded = omega * self.wheel_radius
-        if (commanded >= self.v_max and rate > 0.0) or (commanded <= self.v_min and rate < 0.0):
+        # A relative tolerance: Omega = v_max / R must engage the hold despite rounding.
+        if (commanded >= self.v_max * (1.0 - HOLD_TOLERANCE) and rate > 0.0) or (commanded <= self.v_min * (1.0 + HOLD_TOLERANCE) and rate < 0.0):
             return 0.0
         return rate
 

@@ -1,0 +1,23 @@
+# METHOD §6 scenario 1 (paper §3, Figs. 3–4): kinematic against dynamic loop on flat cloddy soil.
+# The dynamic model drives with its front wheels steered at a constant angle and a constant
+# (open-loop) wheel rate; `reproduce` compares it with the kinematic bicycle model driven at the
+# same commanded speed and reports dX, dY, dpsi (dynamic minus kinematic) at the end.
+kind: drive                 # drive: one simulated run (others: trafficability; unknown kinds are ignored)
+description: "flat cloddy soil, front wheels at 2 deg, open loop at v_c = 40 m/h: dynamic vs kinematic loop"  # one line shown by `reproduce --list`
+soil: cloddy                # a soil name of config/soils.yaml
+slope_deg: 0.0              # inclination i of the plane [deg], in [0, 45]; the plane rises towards world +Y
+steering:                   # all-wheel Ackermann steering about one turn centre (METHOD §4)
+  mode: front               # front: front axle only (turn centre on the rear-axle line) | front_rear: front and rear, opposite
+  steer_deg: 2.0            # bicycle steering angle delta [deg], in [-30, 30], positive turns left (R_turn = L / tan delta = 38.66 m)
+speed_control:              # how the wheel rate Omega is set (METHOD §5)
+  mode: open_loop           # open_loop: constant wheel rate | pd: the PD speed loop of Eqs. 12–13
+  commanded_speed_mh: 40.0  # commanded speed Vbar = Omega R [m/h], in (0, v_max]: Omega = Vbar / R, the nominal speed v_c
+duration_h: 5.5             # simulated time [h], in (0, 100]; about one loop of the 38.66 m kinematic circle
+control_period_s: 60.0      # inputs held constant (zero-order hold) over this period [s], in (0, 3600]
+initial_pose:               # pose of the centre of mass at t = 0
+  x_m: 0.0                  # initial X (east) of the centre of mass [m]
+  y_m: 0.0                  # initial Y (north, up the slope) [m]
+  heading_deg: 90.0         # initial heading psi0 [deg] from +X counter-clockwise, in [-360, 360]: 90 = north
+initial_speed_mh: 40.0      # initial forward speed u0 [m/h], in [0, v_max]; used by the stiff model (the
+                            # quasi-static simulator starts on the force balance, reached in milliseconds)
+kinematic_reference: true   # also run the kinematic bicycle model and report dynamic minus kinematic

@@ -1,0 +1,144 @@
+"""The `reproduce` executable: a shortened run of the whole study, single scenarios, errors."""
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rover_sim import reproduce
+from rover_sim.progress import ProgressBar
+
+METRIC_KEYS = {"max_slip", "min_slip", "heading_change_deg", "max_commanded_speed_mh", "mean_speed_mh"}
+FIGURES = (
+    "loop_paths.png", "loop_differences.png",
+    "slope_10_paths_3d.png", "slope_10_speeds.png", "slope_10_slip.png",
+    "slope_20_paths_3d.png", "slope_20_speeds.png", "slope_20_slip.png",
+    "trafficability.png",
+)
+
+
+def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    return subprocess.run([sys.executable, "-m", "rover_sim.reproduce", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def _assert_float(value, where: str) -> None:
+    assert isinstance(value, float) and math.isfinite(value), f"{where} = {value!r}"
+
+
+@pytest.fixture(scope="module")
+def quick_study(tmp_path_factory) -> Path:
+    """`reproduce --out DIR --hours 0.2`: every scenario, shortened, in the 2-worker pool."""
+    out = tmp_path_factory.mktemp("reproduce")
+    result = _run("--out", str(out / "study"), "--hours", "0.2", cwd=out)
+    assert result.returncode == 0, result.stderr
+    assert "\r" not in result.stderr  # no progress bar when stderr is not a terminal
+    return out / "study"
+
+
+def test_shortened_study_writes_results_with_exactly_the_keys(quick_study: Path):
+    results = json.loads((quick_study / "results.json").read_text())
+    assert set(results) == {"loop", "slopes", "trafficability_deg", "trafficability_slip_threshold"}
+    assert set(results["loop"]) == {"duration_h", "kinematic_radius_m", "dx_m", "dy_m", "dpsi_deg"}
+    for key, value in results["loop"].items():
+        _assert_float(value, f"loop.{key}")
+    assert results["loop"]["duration_h"] == pytest.approx(0.2)
+    assert results["loop"]["kinematic_radius_m"] == pytest.approx(38.66, abs=0.01)
+    assert set(results["slopes"]) == {"10", "20"}
+    for deg, by_soil in results["slopes"].items():
+        assert set(by_soil) == {"cloddy", "mixed", "drift"}
+        for soil, metrics in by_soil.items():
+            assert set(metrics) == METRIC_KEYS
+            for key, value in metrics.items():
+                _assert_float(value, f"slopes.{deg}.{soil}.{key}")
+            assert metrics["max_commanded_speed_mh"] <= 100.0 + 1e-9  # v_max
+    assert set(results["trafficability_deg"]) == {"cloddy", "mixed", "drift"}
+    for value in results["trafficability_deg"].values():
+        _assert_float(value, "trafficability_deg")
+    limits = results["trafficability_deg"]
+    assert limits["cloddy"] > limits["mixed"] > limits["drift"]
+    _assert_float(results["trafficability_slip_threshold"], "trafficability_slip_threshold")
+    assert results["trafficability_slip_threshold"] == 0.9
+
+
+def test_shortened_study_writes_the_figures_and_details(quick_study: Path):
+    for name in FIGURES:
+        path = quick_study / name
+        assert path.is_file() and path.stat().st_size > 10_000, name
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    details = json.loads((quick_study / "details.json").read_text())
+    assert "loop_cloddy" in details["runs"] and "trafficability" in details
+
+
+def test_single_scenario_with_overrides(tmp_path: Path):
+    code = reproduce.main(["--out", str(tmp_path), "--scenario", "slope_10_cloddy", "--slope-deg", "12",
+                           "--steer-deg", "3", "--hours", "0.1", "--soil", "mixed"])
+    assert code == 0
+    data = json.loads((tmp_path / "slope_10_cloddy.json").read_text())
+    assert data["slope_deg"] == pytest.approx(12.0) and data["steer_deg"] == pytest.approx(3.0)
+    assert data["soil"] == "mixed" and data["duration_h"] == pytest.approx(0.1)
+    for suffix in ("_paths_3d.png", "_speeds.png", "_slip.png"):
+        assert (tmp_path / f"slope_10_cloddy{suffix}").is_file()
+
+
+def test_overrides_without_scenario_run_the_custom_template(tmp_path: Path):
+    assert reproduce.main(["--out", str(tmp_path), "--soil", "drift", "--hours", "0.05"]) == 0
+    data = json.loads((tmp_path / "custom.json").read_text())
+    assert data["soil"] == "drift"
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["--scenario", "nope"], ["unknown scenario 'nope'", "loop_cloddy", "trafficability"]),
+        (["--scenario", "slope_10_cloddy", "--soil", "mud"], ["unknown soil 'mud'", "cloddy, drift, hard, mixed"]),
+        (["--scenario", "slope_10_cloddy", "--slope-deg", "90"], ["slope_deg = 90.0", "allowed range is [0.0, 45.0]"]),
+        (["--scenario", "loop_cloddy", "--steer-deg", "-40"], ["steer_deg = -40.0", "[-30.0, 30.0]"]),
+        (["--hours", "0"], ["duration_h = 0.0", "(0.0, 100.0]"]),
+        (["--scenario", "slope_10_cloddy", "--hours", "nan"], ["duration_h = nan", "finite number"]),
+        (["--scenario", "trafficability", "--hours", "1"], ["--hours does not apply", "trafficability"]),
+        (["--slope-deg", "ten"], ["--slope-deg", "invalid float value"]),
+    ],
+)
+def test_bad_names_and_values_exit_2_with_one_line(argv, expected, tmp_path: Path, capsys):
+    with pytest.raises(SystemExit) as info:
+        reproduce.main(["--out", str(tmp_path), *argv])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("reproduce: error: ")
+    for text in expected:
+        assert text in err
+    assert not list(tmp_path.glob("*.json"))
+
+
+def test_list_names_the_scenarios(capsys):
+    assert reproduce.main(["--list"]) == 0
+    out = capsys.readouterr().out
+    for name in reproduce.paper_names():
+        assert name in out
+
+
+def test_progress_bar_only_on_a_terminal():
+    quiet = io.StringIO()
+    with ProgressBar("run", quiet) as bar:
+        bar.update(0.5)
+        bar(1.0)
+    assert quiet.getvalue() == "" and not bar.enabled
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    loud = Terminal()
+    with ProgressBar("run", loud, min_interval=0.0) as bar:
+        bar.update(0.25)
+        bar.update(1.0)
+    text = loud.getvalue()
+    assert text.startswith("\rrun [") and "25.0%" in text and "100.0%" in text and text.endswith("\n")
