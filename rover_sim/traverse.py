@@ -19,7 +19,7 @@ from rover_slip_loc.config import MH, Rover, load_soil, load_yaml, number
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.resources import config_path
 from rover_slip_loc.rover_model import RoverModel
-from rover_slip_loc.steering import Turn, front_turn
+from rover_slip_loc.steering import front_turn
 from rover_sim.controllers import Command, PathGains, line_steer, wrap_angle
 from rover_sim.runner import Trajectory, simulate
 

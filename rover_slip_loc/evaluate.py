@@ -34,9 +34,9 @@ import yaml
 
 from rover_slip_loc.bag import read_messages, topic_infos
 from rover_slip_loc.config import Rover, Soil, load_rover, load_soil
-from rover_slip_loc.errors import BagError, ConfigError, RoverSlipLocError
+from rover_slip_loc.errors import ConfigError, RoverSlipLocError
 from rover_slip_loc.estimators import Estimate
-from rover_slip_loc.measurement_stream import MeasurementStream
+from rover_slip_loc.measurement_stream import ESTIMATOR_DEFAULTS, SOIL_VALUE_PARAMS, MeasurementStream, soil_from_parameters  # noqa: F401 (re-exported)
 from rover_slip_loc.resources import config_path
 from rover_slip_loc.ros_conversions import ALL_JOINTS, yaw_from_quaternion  # noqa: F401 - ALL_JOINTS re-exported
 
@@ -52,29 +52,7 @@ NODE_OUTPUT_TOPICS = (SLIP_ODOM_TOPIC, DR_ODOM_TOPIC)
 RERUN_PREFIX = "rerun/"
 ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
 
-NODE_DEFAULTS: dict[str, Any] = {
-    "soil": "drift",
-    "soil_error": 0.0,
-    "initial_x_m": 0.0,
-    "initial_y_m": 0.0,
-    "initial_heading_deg": 0.0,
-    "loop_reset_threshold_s": 600.0,
-    "max_pending": 10,
-}
-"""The ``slip_estimator`` node's declared parameter defaults that shape its estimates (used
-when there is no params file; a test checks them against the node's source)."""
-SOIL_VALUE_PARAMS = {
-    "soil_c_pa": ("c", 1.0),
-    "soil_phi_deg": ("phi", math.pi / 180.0),
-    "soil_n": ("n", 1.0),
-    "soil_kc": ("kc", 1.0),
-    "soil_kphi": ("kphi", 1.0),
-    "soil_kx_m": ("kx", 1.0),
-    "soil_ky_m": ("ky", 1.0),
-    "soil_rho_kgm3": ("rho", 1.0),
-}
-"""The node's soil-by-value parameters -> (Soil field, factor to SI)."""
-
+NODE_DEFAULTS = ESTIMATOR_DEFAULTS  # the node declares these defaults (one table for both)
 EXIT_OK = 0
 EXIT_USAGE = 2
 
@@ -116,21 +94,6 @@ def node_parameters(path: str | os.PathLike[str] | None = None) -> dict[str, Any
             params.update(section["ros__parameters"])
             return params
     raise ConfigError(f"{path}: no slip_estimator.ros__parameters mapping")
-
-
-def soil_from_parameters(params: Mapping[str, Any]) -> Soil:
-    """The assumed soil as the node builds it: by value (all ``soil_*`` keys) or by name,
-    then mis-modelled by ``soil_error`` (:meth:`Soil.scaled`) unless that is 0."""
-    given = {k: params[k] for k in SOIL_VALUE_PARAMS if params.get(k) is not None}
-    error = float(params.get("soil_error", 0.0))
-    if given:
-        missing = [k for k in SOIL_VALUE_PARAMS if k not in given]
-        if missing:
-            raise ConfigError(f"soil by value needs all of {', '.join(SOIL_VALUE_PARAMS)}; missing {', '.join(missing)}")
-        soil = Soil(name="by_value", **{SOIL_VALUE_PARAMS[k][0]: float(v) * SOIL_VALUE_PARAMS[k][1] for k, v in given.items()})
-    else:
-        soil = load_soil(str(params["soil"]))
-    return soil.scaled(error) if error != 0.0 else soil
 
 
 # -- stamps ----------------------------------------------------------------------------------

@@ -19,15 +19,16 @@ topic, pairs the two topics by exact stamp and steps :class:`SlipCorrectedOdomet
 """
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from rover_slip_loc.config import Rover, Soil
-from rover_slip_loc.errors import MeasurementError, RoverSlipLocError
+from rover_slip_loc.config import Rover, Soil, load_soil
+from rover_slip_loc.errors import ConfigError, MeasurementError, RoverSlipLocError
 from rover_slip_loc.estimators import DeadReckoning, Estimate, Measurement, SlipCorrectedOdometry, StaleMeasurementError
 from rover_slip_loc.ros_conversions import (
     REASONS,
@@ -234,3 +235,43 @@ class MeasurementStream:
         self.last_event = f"measurement at {m.stamp:.3f} s used"
         self.ok = True
         return slip, dr
+
+
+ESTIMATOR_DEFAULTS: dict[str, Any] = {
+    "soil": "drift",
+    "soil_error": 0.0,
+    "initial_x_m": 0.0,
+    "initial_y_m": 0.0,
+    "initial_heading_deg": 0.0,
+    "loop_reset_threshold_s": 600.0,
+    "max_pending": 10,
+}
+"""Defaults of the ``slip_estimator`` parameters that shape its estimates: the node declares
+them, and the offline rerun uses them where no params file says otherwise."""
+
+# Soil by value: parameter -> (Soil field, to SI, description, range)
+SOIL_VALUE_PARAMS = {
+    "soil_c_pa": ("c", 1.0, "cohesion c [Pa]", (0.0, 1e6)),
+    "soil_phi_deg": ("phi", math.pi / 180.0, "internal friction angle phi [deg]", (0.1, 89.9)),
+    "soil_n": ("n", 1.0, "sinkage exponent n [-]", (0.01, 5.0)),
+    "soil_kc": ("kc", 1.0, "cohesive modulus kc [N/m^(n+1)]", (-1e8, 1e8)),
+    "soil_kphi": ("kphi", 1.0, "frictional modulus kphi [N/m^(n+2)]", (-1e10, 1e10)),
+    "soil_kx_m": ("kx", 1.0, "longitudinal shear deformation modulus Kx [m]", (1e-5, 1.0)),
+    "soil_ky_m": ("ky", 1.0, "lateral shear deformation modulus Ky [m]", (1e-5, 1.0)),
+    "soil_rho_kgm3": ("rho", 1.0, "bulk density rho [kg/m^3]", (1.0, 1e4)),
+}
+
+
+def soil_from_parameters(params: Mapping[str, Any]) -> Soil:
+    """The assumed soil as the node builds it: by value (all ``soil_*`` keys) or by name,
+    then mis-modelled by ``soil_error`` (:meth:`Soil.scaled`) unless that is 0."""
+    given = {k: params[k] for k in SOIL_VALUE_PARAMS if params.get(k) is not None}
+    error = float(params.get("soil_error", 0.0))
+    if given:
+        missing = [k for k in SOIL_VALUE_PARAMS if k not in given]
+        if missing:
+            raise ConfigError(f"soil by value needs all of {', '.join(SOIL_VALUE_PARAMS)}; missing {', '.join(missing)}")
+        soil = Soil(name="by_value", **{SOIL_VALUE_PARAMS[k][0]: float(v) * SOIL_VALUE_PARAMS[k][1] for k, v in given.items()})
+    else:
+        soil = load_soil(str(params["soil"]))
+    return soil.scaled(error) if error != 0.0 else soil

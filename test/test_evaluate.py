@@ -1,7 +1,6 @@
 """rover_slip_loc.evaluate: metrics against ground truth, offline rerun, TUM export, CLI errors."""
 from __future__ import annotations
 
-import ast
 import dataclasses
 import json
 import math
@@ -274,19 +273,6 @@ def test_bad_arguments_exit_2(case, scenario, tmp_path, capsys) -> None:
     if case != "bad_option":
         assert err.startswith("evaluate: error:") and "\n" not in err, err
     assert not (tmp_path / "o").exists()
-
-
-def test_node_defaults_match_node_source() -> None:
-    """NODE_DEFAULTS are the node's declared defaults (read from its source, not imported)."""
-    source = Path(ev.__file__).with_name("nodes").joinpath("slip_estimator.py").read_text()
-    declared = {}
-    for node in ast.walk(ast.parse(source)):
-        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "d"
-                and len(node.args) >= 2 and all(isinstance(a, ast.Constant) for a in node.args[:2])):
-            declared[node.args[0].value] = node.args[1].value
-    for key, value in ev.NODE_DEFAULTS.items():
-        assert declared[key] == value, key
-    assert set(ev.SOIL_VALUE_PARAMS) <= set(source.split('"'))
 
 
 def test_node_parameters_from_params_file(tmp_path) -> None:

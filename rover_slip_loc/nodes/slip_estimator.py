@@ -42,10 +42,11 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from rover_slip_loc.config import Soil, load_rover, load_soil
+from rover_slip_loc.config import Soil, load_rover
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimators import Estimate
-from rover_slip_loc.measurement_stream import IMU_TOPIC, JOINT_TOPIC, Event, MeasurementStream
+from rover_slip_loc.measurement_stream import ESTIMATOR_DEFAULTS as DEFAULTS
+from rover_slip_loc.measurement_stream import IMU_TOPIC, JOINT_TOPIC, SOIL_VALUE_PARAMS, Event, MeasurementStream, soil_from_parameters
 from rover_slip_loc.nodes._run import run_node
 from rover_slip_loc.ros_conversions import odometry_from_estimate, slip_message
 
@@ -57,19 +58,6 @@ DIAGNOSTICS_TOPIC = "/diagnostics"
 
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
-
-# Soil by value: parameter -> (Soil field, to SI, description, range)
-SOIL_VALUE_PARAMS = {
-    "soil_c_pa": ("c", 1.0, "cohesion c [Pa]", (0.0, 1e6)),
-    "soil_phi_deg": ("phi", math.pi / 180.0, "internal friction angle phi [deg]", (0.1, 89.9)),
-    "soil_n": ("n", 1.0, "sinkage exponent n [-]", (0.01, 5.0)),
-    "soil_kc": ("kc", 1.0, "cohesive modulus kc [N/m^(n+1)]", (-1e8, 1e8)),
-    "soil_kphi": ("kphi", 1.0, "frictional modulus kphi [N/m^(n+2)]", (-1e10, 1e10)),
-    "soil_kx_m": ("kx", 1.0, "longitudinal shear deformation modulus Kx [m]", (1e-5, 1.0)),
-    "soil_ky_m": ("ky", 1.0, "lateral shear deformation modulus Ky [m]", (1e-5, 1.0)),
-    "soil_rho_kgm3": ("rho", 1.0, "bulk density rho [kg/m^3]", (1.0, 1e4)),
-}
-
 
 def _float_descriptor(description: str, low: float, high: float) -> ParameterDescriptor:
     return ParameterDescriptor(
@@ -127,32 +115,24 @@ class SlipEstimatorNode(Node):
 
     def _declare_parameters(self) -> None:
         d = self.declare_parameter
-        d("soil", "drift", ParameterDescriptor(description="assumed soil: a name of config/soils.yaml (ignored when the soil is given by value)"))
-        d("soil_error", 0.0, _float_descriptor("relative soil mis-modelling (Soil.scaled): c*(1+e), phi*(1-e), rho*(1-e); 0 = the soil as named", -0.9, 0.9))
+        d("soil", DEFAULTS["soil"], ParameterDescriptor(description="assumed soil: a name of config/soils.yaml (ignored when the soil is given by value)"))
+        d("soil_error", DEFAULTS["soil_error"], _float_descriptor("relative soil mis-modelling (Soil.scaled): c*(1+e), phi*(1-e), rho*(1-e); 0 = the soil as named", -0.9, 0.9))
         for name, (_, _, description, (low, high)) in SOIL_VALUE_PARAMS.items():
             d(name, Parameter.Type.DOUBLE, _float_descriptor(f"soil by value (all soil_* or none): {description}", low, high))
-        d("initial_x_m", 0.0, _float_descriptor("known initial east position [m]", -1e7, 1e7))
-        d("initial_y_m", 0.0, _float_descriptor("known initial north position [m]", -1e7, 1e7))
-        d("initial_heading_deg", 0.0, _float_descriptor("known initial heading from east, counter-clockwise [deg]", -360.0, 360.0))
+        d("initial_x_m", DEFAULTS["initial_x_m"], _float_descriptor("known initial east position [m]", -1e7, 1e7))
+        d("initial_y_m", DEFAULTS["initial_y_m"], _float_descriptor("known initial north position [m]", -1e7, 1e7))
+        d("initial_heading_deg", DEFAULTS["initial_heading_deg"], _float_descriptor("known initial heading from east, counter-clockwise [deg]", -360.0, 360.0))
         d("odom_frame", "odom", ParameterDescriptor(description="frame_id of the published odometry"))
         d("base_frame", "base_link", ParameterDescriptor(description="child_frame_id of the published odometry"))
         d("warn_throttle_s", 10.0, _float_descriptor("at most one warning per this many seconds (wall time) per kind", 0.0, 3600.0))
-        d("loop_reset_threshold_s", 600.0, _float_descriptor("a backward stamp jump larger than this [s] resets the estimators (a looping bag); smaller ones are rejected as out of order", 0.0, 1e9))
-        d("max_pending", 10, _int_descriptor("messages per topic waiting for their partner of the same stamp", 1, 1000))
+        d("loop_reset_threshold_s", DEFAULTS["loop_reset_threshold_s"], _float_descriptor("a backward stamp jump larger than this [s] resets the estimators (a looping bag); smaller ones are rejected as out of order", 0.0, 1e9))
+        d("max_pending", DEFAULTS["max_pending"], _int_descriptor("messages per topic waiting for their partner of the same stamp", 1, 1000))
 
     def _assumed_soil(self) -> Soil:
-        values = {name: self.get_parameter_or(name, None) for name in SOIL_VALUE_PARAMS}
-        given = {name: par.value for name, par in values.items() if par is not None and par.value is not None}
-        error = float(self.get_parameter("soil_error").value)
-        if given:
-            missing = [name for name in SOIL_VALUE_PARAMS if name not in given]
-            if missing:
-                raise ConfigError(f"soil by value needs all of {', '.join(SOIL_VALUE_PARAMS)}; missing {', '.join(missing)}")
-            fields = {SOIL_VALUE_PARAMS[n][0]: float(v) * SOIL_VALUE_PARAMS[n][1] for n, v in given.items()}
-            soil = Soil(name="by_value", **fields)
-        else:
-            soil = load_soil(str(self.get_parameter("soil").value))
-        return soil.scaled(error) if error != 0.0 else soil
+        declared = {name: self.get_parameter_or(name, None) for name in SOIL_VALUE_PARAMS}
+        params = {name: None if par is None else par.value for name, par in declared.items()}
+        params.update(soil=self.get_parameter("soil").value, soil_error=self.get_parameter("soil_error").value)
+        return soil_from_parameters(params)
 
     # -- input --------------------------------------------------------------------------------
 
