@@ -1,25 +1,27 @@
 """Benchmark: one 6-wheel force-and-moment evaluation, fast vs adaptive-quadrature reference.
 
-The fast path is ``ContactModel.solve`` (16 Gauss–Legendre nodes per contact segment, vectorised
-over the six wheels, Illinois/secant solve of Eq. 2); the reference is
-``terramechanics_reference.reference_solve`` (``scipy.integrate.quad`` for every integral,
-``brentq`` for theta0, one wheel at a time). Both see the same six wheels: the static load
-m g / n_w (±20 %), different slips and sideslips. Goal: >= 100x faster at <= 0.1 % difference.
+The fast path is ``ContactModel.solve`` (16 Gauss–Legendre nodes per contact segment, compiled
+with numba in ``terramechanics_kernel``, safeguarded Newton solve of Eq. 2, no state between
+calls); the reference is ``terramechanics_reference.reference_solve`` (``scipy.integrate.quad``
+for every integral, ``brentq`` for theta0, one wheel at a time). Both see the same six wheels:
+the static load m g / n_w (±20 %), different slips and sideslips. Goal: >= 100x faster at
+<= 0.1 % difference.
 
-Three ways of timing the fast path; each is timed in turns with the reference (``rounds`` =
+Four ways of timing the fast path; each is timed in turns with the reference (``rounds`` =
 reference repeats; per round one reference call and ``repeats / rounds`` fast calls, all with
 ``time.perf_counter``), and the medians over the rounds are reported, so that the other load on
 a shared machine affects both sides alike:
 
-* ``fresh model``: a new ContactModel per evaluation (construction included; no warm start);
-* ``cold solve``: one model, its warm start cleared before each call (``model._hint = None``),
-  i.e. the full bracketed solve of Eq. 2 every time;
-* ``warm solve``: one model, inputs changing by ~1e-4 between calls (as in a simulation), so
-  the warm start applies. Informative only: the reference has no warm start.
+* ``fresh model``: a new ContactModel per evaluation (construction included);
+* ``solve``: one model, the same six wheels every call (the full solve of Eq. 2 every time:
+  the model keeps no warm start);
+* ``changing inputs``: one model, inputs changing by ~1e-4 between calls (as in a simulation);
+* ``kernel only``: the compiled ``solve_wheels`` called directly, without the Python wrapper
+  (input handling, ContactSolution), to show the wrapper's share.
 
-A second table repeats the cold solve for batches of 6, 60 and 600 wheels (random loads, slips
-and sideslips around the same operating point), to show how the speed-up grows with
-vectorisation once numpy's per-call overhead is amortised.
+A second table repeats ``solve`` for batches of 6, 60 and 600 wheels (random loads, slips and
+sideslips around the same operating point). A third one times the first call in a fresh
+process: with an empty numba cache (compilation) and again with the cache filled.
 
 Run: ``.venv/bin/python benchmarks/bench_contact.py [--repeats 2000] [--reference-repeats 40]``.
 Not a test: timings depend on the machine and its load.
@@ -31,15 +33,19 @@ import math
 import os
 import platform
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 
+import numba
 import numpy as np
 import scipy
 
+from rover_slip_loc import terramechanics_kernel
 from rover_slip_loc.config import load_rover, load_soil
-from rover_slip_loc.terramechanics import ContactModel, ContactOptions, ContactSolution
+from rover_slip_loc.terramechanics import ENTRY_ANGLE_MAX_ITER, ENTRY_ANGLE_RTOL, ContactModel, ContactOptions, ContactSolution
 from rover_slip_loc.terramechanics_reference import reference_solve
 
 ROVER = load_rover()
@@ -81,19 +87,21 @@ def run(soil_name: str, options: ContactOptions, repeats: int, reference_repeats
     def fresh() -> ContactSolution:
         return new_model().solve(LOADS, SLIPS, SIDESLIPS)
 
-    cold_model = new_model()
+    model = new_model()
 
-    def cold() -> ContactSolution:
-        cold_model._hint = None  # disable the warm start: full bracketed solve of Eq. 2
-        return cold_model.solve(LOADS, SLIPS, SIDESLIPS)
+    def solve() -> ContactSolution:
+        return model.solve(LOADS, SLIPS, SIDESLIPS)
 
-    warm_model = new_model()
     step = [0]
 
-    def warm() -> ContactSolution:
+    def changing() -> ContactSolution:
         step[0] += 1
         wiggle = 1.0 + 1e-4 * math.sin(0.1 * step[0])
-        return warm_model.solve(LOADS * wiggle, SLIPS * wiggle, SIDESLIPS * wiggle)
+        return model.solve(LOADS * wiggle, SLIPS * wiggle, SIDESLIPS * wiggle)
+
+    def kernel() -> np.ndarray:
+        return terramechanics_kernel.solve_wheels(LOADS, SLIPS, SIDESLIPS, model._parameters, model._rule,
+                                                  model._coarse_rule, ENTRY_ANGLE_RTOL, ENTRY_ANGLE_MAX_ITER)
 
     reference_model = new_model()
 
@@ -102,20 +110,17 @@ def run(soil_name: str, options: ContactOptions, repeats: int, reference_repeats
 
     rounds = reference_repeats
     per_round = max(repeats // rounds, 1)
-    medians = interleaved_medians({"fresh": fresh, "cold": cold, "warm": warm, "reference": reference}, rounds,
-                                  {"fresh": per_round, "cold": per_round, "warm": per_round, "reference": 1})
-    (t_fresh, m_fresh), (t_cold, m_cold), (t_warm, m_warm), (t_reference, m_reference) = (
-        medians[name] for name in ("fresh", "cold", "warm", "reference"))
+    methods = {"fresh model": fresh, "solve": solve, "changing inputs": changing, "kernel only": kernel}
+    medians = interleaved_medians({**methods, "reference": reference}, rounds,
+                                  {**{name: per_round for name in methods}, "reference": 1})
+    t_reference, m_reference = medians["reference"]
 
     fast_solution, reference_solution = fresh(), reference()
     differences = {field: max_relative_difference(fast_solution, reference_solution, field) for field in ("theta0", "fx", "fy", "mz")}
     label = f"{soil_name}, {'rigid' if options.rigid else 'compliant'}, shear {options.shear_displacement}"
-    lines = [
-        f"| {label} | fresh model | {1e6 * t_fresh:8.1f} | {1e6 * m_fresh:8.1f} | {t_reference / t_fresh:5.1f}x | {m_reference / m_fresh:5.1f}x |",
-        f"| {label} | cold solve  | {1e6 * t_cold:8.1f} | {1e6 * m_cold:8.1f} | {t_reference / t_cold:5.1f}x | {m_reference / m_cold:5.1f}x |",
-        f"| {label} | warm solve  | {1e6 * t_warm:8.1f} | {1e6 * m_warm:8.1f} | {t_reference / t_warm:5.1f}x | {m_reference / m_warm:5.1f}x |",
-        f"| {label} | reference   | {1e6 * t_reference:8.1f} | {1e6 * m_reference:8.1f} | 1x | 1x |",
-    ]
+    lines = [f"| {label} | {name} | {1e6 * t:8.1f} | {1e6 * m:8.1f} | {t_reference / t:5.0f}x | {m_reference / m:5.0f}x |"
+             for name, (t, m) in ((name, medians[name]) for name in methods)]
+    lines.append(f"| {label} | reference | {1e6 * t_reference:8.1f} | {1e6 * m_reference:8.1f} | 1x | 1x |")
     difference_line = (
         f"| {label} | {differences['fx']:.1e} | {differences['fy']:.1e} | {differences['mz']:.1e} | {differences['theta0']:.1e} |"
     )
@@ -123,23 +128,58 @@ def run(soil_name: str, options: ContactOptions, repeats: int, reference_repeats
 
 
 def batch_row(size: int, repeats: int, reference_repeats: int) -> str:
-    """Cold-solve timing of ``size`` wheels on drift soil against the reference on the same wheels."""
+    """Solve timing of ``size`` wheels on drift soil against the reference on the same wheels."""
     rng = np.random.default_rng(size)
     loads = ROVER.static_wheel_load() * rng.uniform(0.8, 1.2, size)
     slips = rng.uniform(-0.2, 0.6, size)
     sideslips = np.radians(rng.uniform(-12.0, 12.0, size))
     model = ContactModel(load_soil("drift"), ROVER.wheel_radius, ROVER.wheel_width, ROVER.tyre_pressure, ROVER.gravity)
 
-    def cold() -> ContactSolution:
-        model._hint = None
+    def solve() -> ContactSolution:
         return model.solve(loads, slips, sideslips)
 
-    medians = interleaved_medians({"cold": cold, "reference": lambda: reference_solve(model, loads, slips, sideslips)},
-                                  reference_repeats, {"cold": max(repeats // reference_repeats, 1), "reference": 1})
-    t_cold, t_reference = medians["cold"][0], medians["reference"][0]
-    difference = max(max_relative_difference(cold(), reference_solve(model, loads, slips, sideslips), field) for field in ("fx", "fy", "mz"))
-    return (f"| {size} | {1e6 * t_cold:9.1f} | {1e6 * t_cold / size:7.2f} | {1e6 * t_reference / size:7.1f} | "
-            f"{t_reference / t_cold:5.0f}x | {difference:.1e} |")
+    medians = interleaved_medians({"solve": solve, "reference": lambda: reference_solve(model, loads, slips, sideslips)},
+                                  reference_repeats, {"solve": max(repeats // reference_repeats, 1), "reference": 1})
+    t_solve, t_reference = medians["solve"][0], medians["reference"][0]
+    difference = max(max_relative_difference(solve(), reference_solve(model, loads, slips, sideslips), field) for field in ("fx", "fy", "mz"))
+    return (f"| {size} | {1e6 * t_solve:9.1f} | {1e6 * t_solve / size:7.2f} | {1e6 * t_reference / size:7.1f} | "
+            f"{t_reference / t_solve:5.0f}x | {difference:.1e} |")
+
+
+FIRST_CALL = """
+import time
+start = time.perf_counter()
+import numpy as np
+from rover_slip_loc.config import load_rover, load_soil
+from rover_slip_loc.terramechanics import ContactModel
+imported = time.perf_counter()
+rover = load_rover()
+model = ContactModel(load_soil("drift"), rover.wheel_radius, rover.wheel_width, rover.tyre_pressure, rover.gravity)
+loads = np.full(6, rover.static_wheel_load())
+ready = time.perf_counter()
+model.solve(loads, 0.1, 0.01)
+first = time.perf_counter()
+later = []
+for _ in range(200):
+    begin = time.perf_counter()
+    model.solve(loads, 0.1, 0.01)
+    later.append(time.perf_counter() - begin)
+print(imported - start, first - ready, sorted(later)[100])
+"""
+
+
+def first_call_rows() -> list[str]:
+    """The first ``solve`` in a fresh process, with an empty numba cache (NUMBA_CACHE_DIR set to
+    a new directory: compilation) and then with that cache filled (loading it); ``import`` is that
+    of terramechanics (numba included), ``later solves`` the median of the next 200 calls."""
+    rows = []
+    with tempfile.TemporaryDirectory() as cache:
+        for label in ("empty cache (compiles)", "cache filled (loads it)"):
+            result = subprocess.run([sys.executable, "-c", FIRST_CALL], check=True, capture_output=True, text=True,
+                                    env={**os.environ, "NUMBA_CACHE_DIR": cache})
+            imported, first, later = (float(value) for value in result.stdout.split())
+            rows.append(f"| {label} | {imported:.2f} | {first:.2f} | {1e6 * later:.1f} |")
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -157,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         difference_rows.append(difference)
 
     print(f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
-          f"numpy {np.__version__}, scipy {scipy.__version__}")
+          f"numpy {np.__version__}, scipy {scipy.__version__}, numba {numba.__version__}")
     print(f"One evaluation = 6 wheels, loads {np.round(LOADS, 1).tolist()} N, slips {SLIPS.tolist()}, "
           f"sideslips {np.round(np.degrees(SIDESLIPS), 1).tolist()} deg; {args.repeats} fast and "
           f"{args.reference_repeats} reference calls per method, interleaved in {args.reference_repeats} rounds; medians.\n")
@@ -168,11 +208,15 @@ def main(argv: list[str] | None = None) -> int:
     print("| case | Fx | Fy | Mz | theta0 |")
     print("|---|---:|---:|---:|---:|")
     print("\n".join(difference_rows))
-    print("\nBatches (drift, compliant, paper shear; cold solve; medians; max relative difference over Fx, Fy, Mz):\n")
+    print("\nBatches (drift, compliant, paper shear; solve; medians; max relative difference over Fx, Fy, Mz):\n")
     print("| wheels | fast [us] | fast per wheel [us] | reference per wheel [us] | speed-up | max rel. diff. |")
     print("|---:|---:|---:|---:|---:|---:|")
     for size, fast_repeats, reference_repeats in ((6, args.repeats, args.reference_repeats), (60, max(args.repeats // 10, 10), 10), (600, max(args.repeats // 50, 5), 5)):
         print(batch_row(size, fast_repeats, reference_repeats))
+    print("\nFirst call in a fresh process (6 wheels, drift; one process per row):\n")
+    print("| numba cache | import [s] | first solve [s] | later solves, median [us] |")
+    print("|---|---:|---:|---:|")
+    print("\n".join(first_call_rows()))
     return 0
 
 

@@ -1,12 +1,12 @@
 """Slow, independent reference of the wheel–soil contact model (paper Eqs. 1–9, METHOD §1).
 
 :class:`rover_slip_loc.terramechanics.ContactModel` evaluates the contact integrals with fixed
-Gauss–Legendre nodes, vectorised over wheels, and solves the vertical balance (Eq. 2) for the
-entry angle ``theta0`` by a warm-started Illinois iteration. This module computes the same
+Gauss–Legendre nodes in a compiled kernel, and solves the vertical balance (Eq. 2) for the
+entry angle ``theta0`` by a bracketed Newton iteration. This module computes the same
 quantities the slow way, one wheel at a time with scalar ``math``:
 
 * every integral by adaptive quadrature (``scipy.integrate.quad``), with tight tolerances;
-* ``theta0`` by ``scipy.optimize.brentq`` on the bracket ``[0, pi/2]`` (no warm start).
+* ``theta0`` by ``scipy.optimize.brentq`` on the bracket ``[0, pi/2]``.
 
 Only the model's *constants* are read from the :class:`ContactModel` instance (soil, ``radius``,
 ``width``, ``tyre_pressure``, ``gravity``, ``k``, ``flat_depth``, ``tan_phi``, ``d1``, ``d2``,
@@ -227,7 +227,7 @@ def reference_solve(model: ContactModel, load, slip, sideslip) -> ContactSolutio
 
     ``load`` [N], ``slip`` [-] and ``sideslip`` [rad] broadcast to one shape (m,); every field of
     the returned :class:`ContactSolution` has shape (m,). Same equations, options and input
-    clipping as ``model.solve``; the model's warm start is neither read nor changed.
+    clipping as ``model.solve``.
     """
     load, slip, sideslip = sanitise_inputs(load, slip, sideslip)
     rows = []

@@ -243,8 +243,8 @@ def test_hard_soil_converges_to_the_reference_with_more_nodes(options):
     assert_agrees_with_reference(model, *grid([1.0, STATIC_LOAD, 400.0], SLIP_AXIS, SIDESLIP_AXIS))
 
 
-def test_warm_start_does_not_change_the_solution():
-    """entry_angle seeds its bracket with the previous call's answer: the answer must not depend on it."""
+def test_solution_does_not_depend_on_earlier_calls():
+    """solve keeps no state between calls: the stiff integrator needs a function of its inputs."""
     loads, slips, sideslips = grid([3.0, STATIC_LOAD, 380.0], [-0.8, 0.0, 0.05, 0.9], np.radians([0.0, 20.0]))
     warm = contact("drift")
     warm.solve(loads * 0.7, slips[::-1], sideslips)
