@@ -179,3 +179,20 @@ def test_installed_slip_estimator_starts_with_its_params_file(prefix: Path) -> N
             process.kill()
     assert any("assumed soil drift" in line for line in output), "".join(output)
     assert process.returncode == 0, "".join(output)
+
+
+def test_colcon_test_runs_the_pytest_suite(prefix: Path) -> None:
+    """``colcon test`` on the build runs this package's pytest suite (a subset here, by -k,
+    to keep the time down) and reports it in ``build/rover_slip_loc/pytest.xml``."""
+    base = prefix.parents[1]
+    env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix, PYTHONDONTWRITEBYTECODE="1")
+    result = subprocess.run(
+        [colcon_executable(), "--log-base", str(base / "log"), "test", "--paths", str(REPO),
+         "--build-base", str(base / "build"), "--install-base", str(base / "install"),
+         "--pytest-args", "-q", "-k", "test_config"],
+        cwd=base, env=env, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S,
+    )
+    assert result.returncode == 0, f"colcon test failed:\n{result.stdout}\n{result.stderr}"
+    report = (base / "build" / PACKAGE / "pytest.xml").read_text()
+    tests = int(report.split('tests="')[1].split('"')[0])
+    assert tests > 10 and 'failures="0"' in report and 'errors="0"' in report, report[:400]
