@@ -19,7 +19,7 @@ from rover_slip_loc.rover_model import RoverModel, gravity_in_body
 from rover_sim.controllers import Command
 
 # (t, x, y, psi) -> the command for the next period, or None to stop (e.g. target reached).
-Controller = Callable[[float, float, float, float], "Command | None"]
+Controller = Callable[[float, float, float, float], Command | None]
 
 
 @dataclass

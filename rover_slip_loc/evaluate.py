@@ -30,15 +30,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from rover_slip_loc.bag import read_messages, topic_infos
-from rover_slip_loc.config import Rover, Soil, load_rover, load_soil
+from rover_slip_loc.config import Rover, Soil, load_rover, load_soil, load_yaml
 from rover_slip_loc.errors import ConfigError, RoverSlipLocError
 from rover_slip_loc.estimators import Estimate
-from rover_slip_loc.measurement_stream import ESTIMATOR_DEFAULTS, SOIL_VALUE_PARAMS, MeasurementStream, soil_from_parameters  # noqa: F401 (re-exported)
+from rover_slip_loc.measurement_stream import ESTIMATOR_DEFAULTS, MeasurementStream, soil_from_parameters
 from rover_slip_loc.resources import config_path
-from rover_slip_loc.ros_conversions import ALL_JOINTS, yaw_from_quaternion  # noqa: F401 - ALL_JOINTS re-exported
+from rover_slip_loc.ros_conversions import yaw_from_quaternion
 
 # -- topics (bag names are absolute; the node's are relative to its namespace) ----------------
 
@@ -52,7 +51,7 @@ NODE_OUTPUT_TOPICS = (SLIP_ODOM_TOPIC, DR_ODOM_TOPIC)
 RERUN_PREFIX = "rerun/"
 ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
 
-NODE_DEFAULTS = ESTIMATOR_DEFAULTS  # the node declares these defaults (one table for both)
+
 EXIT_OK = 0
 EXIT_USAGE = 2
 
@@ -65,12 +64,12 @@ class EvaluationError(RoverSlipLocError):
 
 
 def node_parameters(path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
-    """The ``slip_estimator`` parameters: :data:`NODE_DEFAULTS` updated by the node's params
+    """The ``slip_estimator`` parameters: :data:`ESTIMATOR_DEFAULTS` updated by the node's params
     file (``path``, default ``config/slip_estimator.yaml`` if it exists).
 
     The file is a ROS 2 params file: ``slip_estimator`` (or ``/slip_estimator``, ``/**``) ->
     ``ros__parameters`` -> values."""
-    params = dict(NODE_DEFAULTS)
+    params = dict(ESTIMATOR_DEFAULTS)
     if path is None:
         try:
             candidate = config_path("slip_estimator.yaml")
@@ -80,14 +79,7 @@ def node_parameters(path: str | os.PathLike[str] | None = None) -> dict[str, Any
             return params
         path = candidate
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f"cannot read params file {path}: {exc.strerror}") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path} is not valid YAML: {exc}") from exc
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: a params file must hold a mapping")
+    data = load_yaml(path)
     for key in ("slip_estimator", "/slip_estimator", "/**"):
         section = data.get(key)
         if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
@@ -130,8 +122,8 @@ class OfflineSlipEstimator:
         soil: Soil,
         initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
         *,
-        loop_reset_threshold_s: float = NODE_DEFAULTS["loop_reset_threshold_s"],
-        max_pending: int = NODE_DEFAULTS["max_pending"],
+        loop_reset_threshold_s: float = ESTIMATOR_DEFAULTS["loop_reset_threshold_s"],
+        max_pending: int = ESTIMATOR_DEFAULTS["max_pending"],
     ) -> None:
         self.stream = MeasurementStream(
             rover, soil, initial_pose, loop_reset_threshold_s=loop_reset_threshold_s, max_pending=max_pending

@@ -15,6 +15,7 @@ from rover_slip_loc import evaluate as ev
 from rover_slip_loc.bag import BagWriter, jazzy_typestore
 from rover_slip_loc.config import load_rover, load_soil
 from rover_slip_loc.estimators import DeadReckoning, SlipCorrectedOdometry
+from rover_slip_loc.ros_conversions import ALL_JOINTS
 from rover_sim.sensors import SensorNoise, sample_measurements
 from rover_sim.traverse import TraverseConfig, run_traverse
 
@@ -62,7 +63,7 @@ def _joint_state(m, nan: bool = False):
     if nan:
         rates[2] = math.nan
     return JointState(
-        header=_header(m.stamp), name=list(ev.ALL_JOINTS),
+        header=_header(m.stamp), name=list(ALL_JOINTS),
         position=np.concatenate([np.zeros(6), m.steer]).astype(float),
         velocity=np.concatenate([rates, np.zeros(6)]).astype(float),
         effort=np.zeros(0),
