@@ -5,6 +5,7 @@ the value and the allowed range. Inside the code everything is SI (angles in rad
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -156,15 +157,15 @@ class Rover:
     def n_wheels(self) -> int:
         return 6
 
-    @property
+    @functools.cached_property
     def wheel_x(self) -> np.ndarray:
-        """x of wheels 1L, 1R, 2L, 2R, 3L, 3R [m], shape (6,)."""
-        return np.repeat(np.asarray(self.axle_x), 2)
+        """x of wheels 1L, 1R, 2L, 2R, 3L, 3R [m], shape (6,) (computed once, read-only)."""
+        return _read_only(np.repeat(np.asarray(self.axle_x), 2))
 
-    @property
+    @functools.cached_property
     def wheel_yy(self) -> np.ndarray:
-        """y of wheels 1L, 1R, 2L, 2R, 3L, 3R [m], shape (6,)."""
-        return np.tile(np.asarray(self.wheel_y), 3)
+        """y of wheels 1L, 1R, 2L, 2R, 3L, 3R [m], shape (6,) (computed once, read-only)."""
+        return _read_only(np.tile(np.asarray(self.wheel_y), 3))
 
     def static_wheel_load(self, slope: float = 0.0) -> float:
         """W = m g cos(i) / n_w [N] (METHOD §2: equal loads, no load transfer)."""
@@ -172,6 +173,11 @@ class Rover:
 
 
 WHEEL_NAMES = ("1L", "1R", "2L", "2R", "3L", "3R")
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
 
 
 def load_soils(path: str | Path | None = None) -> dict[str, Soil]:

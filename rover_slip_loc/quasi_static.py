@@ -15,11 +15,10 @@ import numpy as np
 from rover_slip_loc.config import Rover
 from rover_slip_loc.rover_model import RoverModel, WheelState
 
-# m/s^2 (and rad/s^2 x YAW_SCALE): Newton stops when no acceleration is larger. With force
+# m/s^2 (and rad/s^2 for dr/dt): Newton stops when no acceleration is larger. With force
 # gradients of ~400 1/s per unit velocity this is a velocity error of ~3e-10 m/s (3e-8 of the speed: 15 µm over a 13 h traverse).
 ACCELERATION_TOL = 1e-7
-FD_STEP = 1e-8  # m/s (and rad/s scaled by YAW_SCALE): finite-difference step for the Jacobian
-YAW_SCALE = 1.0  # m: r is solved as r * YAW_SCALE so all unknowns are speeds
+FD_STEP = 1e-8  # m/s (and rad/s for r): finite-difference step for the Jacobian
 LATERAL_WEIGHT = 1e4  # weight of the no-sideslip rows in kinematic_velocity: constraints in effect
 
 
@@ -30,8 +29,12 @@ def kinematic_velocity(rover: Rover, omega: np.ndarray, delta: np.ndarray) -> np
     the steering angles set the turn centre) and along it equals ``R Omega`` in the
     least-squares sense (6 equations: the encoder rates are the noisy part).
     """
+    return _kinematic_velocity(rover, omega, np.cos(delta), np.sin(delta))
+
+
+def _kinematic_velocity(rover: Rover, omega, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """:func:`kinematic_velocity` from the cosines ``c`` and sines ``s`` of the steering angles."""
     x, y = rover.wheel_x, rover.wheel_yy
-    c, s = np.cos(delta), np.sin(delta)
     # v_long = c (u - r y) + s (v + r x);  v_lat = -s (u - r y) + c (v + r x)
     along = np.column_stack([c, s, -c * y + s * x])
     across = np.column_stack([-s, c, s * y + c * x])
@@ -44,8 +47,9 @@ def rigid_wheel_rates(rover: Rover, omega: np.ndarray, delta: np.ndarray) -> np.
     """The wheel rates (6,) [rad/s] nearest to ``omega`` that a rigid body rolling without slip or
     sideslip at steering ``delta`` could have: the rim speeds of :func:`kinematic_velocity`'s
     motion. Noisy encoder rates projected this way no longer make the model's wheels fight."""
-    u, v, r = kinematic_velocity(rover, omega, delta)
-    v_long = np.cos(delta) * (u - r * rover.wheel_yy) + np.sin(delta) * (v + r * rover.wheel_x)
+    c, s = np.cos(delta), np.sin(delta)
+    u, v, r = _kinematic_velocity(rover, omega, c, s)
+    v_long = c * (u - r * rover.wheel_yy) + s * (v + r * rover.wheel_x)
     return v_long / rover.wheel_radius
 
 
@@ -78,8 +82,8 @@ class QuasiStaticSolver:
         self._last = None
 
     def _residual(self, x: np.ndarray, omega: np.ndarray, delta: np.ndarray, gravity_body: np.ndarray) -> tuple[np.ndarray, WheelState]:
-        acc, wheels = self.model.accelerations(x[0], x[1], x[2] / YAW_SCALE, omega, delta, gravity_body)
-        return np.array([acc[0], acc[1], acc[2] * YAW_SCALE]), wheels
+        """(du/dt, dv/dt, dr/dt) at ``x = (u, v, r)`` (Eqs. 10–11) and the wheel state."""
+        return self.model.accelerations(x[0], x[1], x[2], omega, delta, gravity_body)
 
     def _fd_jacobian(self, x, f, args) -> np.ndarray:
         jac = np.empty((3, 3))
@@ -89,10 +93,11 @@ class QuasiStaticSolver:
             jac[:, k] = (self._residual(x + step, *args)[0] - f) / FD_STEP
         return jac
 
-    def solve(self, omega, delta, gravity_body, guess: np.ndarray | None = None) -> QuasiStaticState:
+    def solve(self, omega, delta, gravity_body) -> QuasiStaticState:
         """Balanced (u, v, r) for wheel rates ``omega`` [rad/s] (scalar or (6,)), steering
         ``delta`` [rad] (6,) and body-frame gravity [m/s^2] (3,). Never NaN: if Newton fails to
-        converge, the best iterate is returned with ``converged=False``.
+        converge, the best iterate is returned with ``converged=False``. The first call starts
+        from :func:`kinematic_velocity`, later ones from the previous solution.
 
         Newton–chord: the Jacobian is kept between iterations and calls while each step at
         least divides the residual by ten, and refreshed (3 extra force evaluations) when it does not.
@@ -100,9 +105,7 @@ class QuasiStaticSolver:
         omega = np.broadcast_to(np.asarray(omega, dtype=float), (6,)).copy()
         delta = np.asarray(delta, dtype=float)
         args = (omega, delta, np.asarray(gravity_body, dtype=float))
-        if guess is not None:
-            x = np.array([guess[0], guess[1], guess[2] * YAW_SCALE], dtype=float)
-        elif self._last is not None:
+        if self._last is not None:
             # Forces depend on slip and sideslip only (ratios of speeds), so the balance is
             # homogeneous: velocities scale with the wheel rates and the Jacobian inversely.
             scale = float(np.sum(omega)) / self._last_omega_sum if self._last_omega_sum > 0.0 else 1.0
@@ -113,8 +116,7 @@ class QuasiStaticSolver:
             else:
                 x = self._last.copy()
         else:
-            kin = kinematic_velocity(self.model.rover, omega, delta)
-            x = np.array([kin[0], kin[1], kin[2] * YAW_SCALE])
+            x = kinematic_velocity(self.model.rover, omega, delta)
         f, wheels = self._residual(x, *args)
         norm = float(np.max(np.abs(f)))
         fresh = False
@@ -155,7 +157,7 @@ class QuasiStaticSolver:
                 self._jacobian = None  # stale Jacobian: refresh and retry from the same point
         self._last = x.copy()
         self._last_omega_sum = float(np.sum(omega))
-        return QuasiStaticState(x[0], x[1], x[2] / YAW_SCALE, omega, wheels, norm, norm <= ACCELERATION_TOL)
+        return QuasiStaticState(x[0], x[1], x[2], omega, wheels, norm, norm <= ACCELERATION_TOL)
 
 
 def solve_for_speed(
@@ -199,5 +201,4 @@ def solve_for_speed(
             break
         omega = new
         error, state = speed_error(omega)
-    w1, s1 = omega, state
-    return w1, s1
+    return omega, state

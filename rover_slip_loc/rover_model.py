@@ -71,10 +71,15 @@ class RoverModel:
         return np.full(6, self.rover.mass * max(-float(gravity_body[2]), 0.0) / 6.0)
 
     def wheel_state(self, u: float, v: float, r: float, omega: np.ndarray, delta: np.ndarray, loads: np.ndarray) -> WheelState:
-        """Kinematics (centre velocity ``(u - r y, v + r x)`` rotated by delta) and contact."""
+        """Wheel kinematics and contact, shapes (6,): the centre velocity ``(u - r y, v + r x)``
+        [m/s] rotated by the steering ``delta`` [rad] into the wheel frame, slip and sideslip
+        (Eq. 5) for wheel rates ``omega`` [rad/s] (scalar or (6,)), and the contact solution
+        (Eqs. 1–9) under ``loads`` [N]."""
+        return self._wheel_state(u, v, r, omega, np.cos(delta), np.sin(delta), loads)
+
+    def _wheel_state(self, u, v, r, omega, cos_d, sin_d, loads) -> WheelState:
         vx = u - r * self.wheel_y
         vy = v + r * self.wheel_x
-        cos_d, sin_d = np.cos(delta), np.sin(delta)
         v_long = cos_d * vx + sin_d * vy
         v_lat = -sin_d * vx + cos_d * vy
         slip = slip_ratio(self.rover.wheel_radius * np.asarray(omega, dtype=float), v_long)
@@ -84,19 +89,19 @@ class RoverModel:
     def accelerations(
         self, u: float, v: float, r: float, omega: np.ndarray, delta: np.ndarray, gravity_body: np.ndarray
     ) -> tuple[np.ndarray, WheelState]:
-        """(du/dt, dv/dt, dr/dt) of Eqs. 10–11 [m/s^2, m/s^2, rad/s^2] and the wheel state.
+        """(du/dt, dv/dt, dr/dt) of Eqs. 10–11 [m/s^2, m/s^2, rad/s^2], shape (3,), and the wheel state.
 
         ``omega``: wheel angular rates [rad/s], shape (6,) (or scalar); ``delta``: steering
         angles [rad], shape (6,); ``gravity_body``: see :func:`gravity_in_body`.
         """
-        wheels = self.wheel_state(u, v, r, np.broadcast_to(omega, (6,)), delta, self.wheel_loads(gravity_body))
-        fx, fy, mz = wheels.contact.fx, wheels.contact.fy, wheels.contact.mz
         cos_d, sin_d = np.cos(delta), np.sin(delta)
+        wheels = self._wheel_state(u, v, r, omega, cos_d, sin_d, self.wheel_loads(gravity_body))
+        fx, fy, mz = wheels.contact.fx, wheels.contact.fy, wheels.contact.mz
         m = self.rover.mass
-        du = v * r + gravity_body[0] + np.sum(fx * cos_d - fy * sin_d) / m
-        dv = -u * r + gravity_body[1] + np.sum(fx * sin_d + fy * cos_d) / m
+        du = v * r + gravity_body[0] + (fx * cos_d - fy * sin_d).sum() / m
+        dv = -u * r + gravity_body[1] + (fx * sin_d + fy * cos_d).sum() / m
         yaw_moment = fx * (-self.wheel_y * cos_d + self.wheel_x * sin_d) + fy * (self.wheel_y * sin_d + self.wheel_x * cos_d) + mz
-        dr = np.sum(yaw_moment) / self.rover.yaw_inertia
+        dr = yaw_moment.sum() / self.rover.yaw_inertia
         return np.array([du, dv, dr]), wheels
 
 
