@@ -171,23 +171,16 @@ def parse_qos_profiles(profiles: QosProfiles | None) -> list[Qos]:
 
 def qos_profiles_as_dicts(profiles: Iterable[Qos]) -> list[dict[str, Any]]:
     """rosbags :class:`Qos` tuples -> the list of dictionaries of metadata version 9."""
-    return [
-        {
-            "history": qos.history.name.lower(),
-            "depth": qos.depth,
-            "reliability": qos.reliability.name.lower(),
-            "durability": qos.durability.name.lower(),
-            "deadline": {"sec": qos.deadline.sec, "nsec": qos.deadline.nsec},
-            "lifespan": {"sec": qos.lifespan.sec, "nsec": qos.lifespan.nsec},
-            "liveliness": qos.liveliness.name.lower(),
-            "liveliness_lease_duration": {
-                "sec": qos.liveliness_lease_duration.sec,
-                "nsec": qos.liveliness_lease_duration.nsec,
-            },
-            "avoid_ros_namespace_conventions": qos.avoid_ros_namespace_conventions,
-        }
-        for qos in profiles
-    ]
+    return [{key: _qos_value(qos, key) for key in QOS_KEYS} for qos in profiles]
+
+
+def _qos_value(qos: Qos, key: str) -> Any:
+    value = getattr(qos, key)
+    if key in _QOS_ENUMS:
+        return value.name.lower()
+    if key in _QOS_DURATIONS:
+        return {"sec": value.sec, "nsec": value.nsec}
+    return value
 
 
 # --------------------------------------------------------------------------------------------
@@ -195,17 +188,12 @@ def qos_profiles_as_dicts(profiles: Iterable[Qos]) -> list[dict[str, Any]]:
 # --------------------------------------------------------------------------------------------
 
 
-def _looks_like_bag(path: Path) -> bool:
-    """Whether ``path`` is a directory that holds only what a rosbag2 directory holds."""
-    entries = list(path.iterdir())
-    return all(
-        entry.is_file() and (entry.name == METADATA_FILE or entry.suffix in {".mcap", ".db3"})
-        for entry in entries
-    )
-
-
 def _remove_existing_bag(path: Path) -> None:
-    if not path.is_dir() or not _looks_like_bag(path):
+    """Delete ``path`` if it holds only what a rosbag2 directory holds, else refuse."""
+    if not path.is_dir() or not all(
+        entry.is_file() and (entry.name == METADATA_FILE or entry.suffix in {".mcap", ".db3"})
+        for entry in path.iterdir()
+    ):
         raise BagError(
             f"{path} exists and is not a rosbag2 directory (only metadata.yaml and .mcap/.db3 "
             "files); refusing to delete it"
@@ -223,13 +211,13 @@ class BagWriter:
 
     def __init__(
         self,
-        path: str | os.PathLike[str] | None = None,
+        path: str | os.PathLike[str],
         *,
         overwrite: bool = False,
         chunk_interval_ns: int = DEFAULT_CHUNK_INTERVAL_NS,
         fsync: bool = False,
     ) -> None:
-        """Prepare a writer; ``path`` may also be given to :meth:`open`.
+        """Prepare a writer (nothing is created before :meth:`open`).
 
         Args:
             path: the bag directory to create.
@@ -240,7 +228,7 @@ class BagWriter:
         """
         if not isinstance(chunk_interval_ns, int) or chunk_interval_ns < 0:
             raise BagError(f"chunk_interval_ns must be an integer >= 0, not {chunk_interval_ns!r}")
-        self._path = Path(path) if path is not None else None
+        self._path = Path(path)
         self._overwrite = overwrite
         self._chunk_interval_ns = chunk_interval_ns
         self._fsync = fsync
@@ -253,8 +241,8 @@ class BagWriter:
     # -- state --------------------------------------------------------------------------------
 
     @property
-    def path(self) -> Path | None:
-        """The bag directory (``None`` until known)."""
+    def path(self) -> Path:
+        """The bag directory."""
         return self._path
 
     @property
@@ -276,20 +264,12 @@ class BagWriter:
 
     # -- life cycle ---------------------------------------------------------------------------
 
-    def open(
-        self, path: str | os.PathLike[str] | None = None, *, overwrite: bool | None = None
-    ) -> BagWriter:
+    def open(self) -> BagWriter:
         """Create the bag directory and its MCAP file; returns ``self``."""
         with self._lock:
-            if self._writer is not None:
-                raise BagError(f"bag {self._path} is already open")
-            if path is not None:
-                self._path = Path(path)
-            if self._path is None:
-                raise BagError("no bag path given")
-            if overwrite is not None:
-                self._overwrite = overwrite
             bag = self._path
+            if self._writer is not None:
+                raise BagError(f"bag {bag} is already open")
             if bag.exists() or bag.is_symlink():
                 if not self._overwrite:
                     raise BagError(f"{bag} exists already; choose another path or overwrite it")
@@ -300,8 +280,7 @@ class BagWriter:
                 writer.open()
             except (WriterError, OSError) as exc:
                 raise BagError(f"cannot create bag {bag}: {exc}") from exc
-            storage = writer.storage
-            if not all(hasattr(storage, attr) for attr in ("close_chunk", "chunk", "bio")):
+            if not all(hasattr(writer.storage, a) for a in ("close_chunk", "chunk", "bio")):
                 writer.abort()
                 raise BagError(
                     "this rosbags version's MCAP writer cannot write chunks out early; "
@@ -397,49 +376,23 @@ class BagWriter:
 
     def write_raw(self, topic: str, timestamp_ns: int, cdr_bytes: bytes | memoryview) -> None:
         """Write one serialised (CDR) message of a declared topic at ``timestamp_ns``."""
-        if not isinstance(timestamp_ns, int) or isinstance(timestamp_ns, bool) or not (
-            0 <= timestamp_ns < 2**63
-        ):
-            raise BagError(f"timestamp_ns must be an integer in [0, 2**63), not {timestamp_ns!r}")
-        name = absolute_topic(topic)
+        _check_timestamp(timestamp_ns)
         with self._lock:
-            writer = self._require_open()
-            connection = self._connections.get(name)
-            if connection is None:
-                raise UnknownTopicError(
-                    f"topic {name} was not added to bag {self._path}; "
-                    f"known: {', '.join(sorted(self._connections)) or 'none'}"
-                )
-            if self._chunk_start_ns is not None and (
-                abs(timestamp_ns - self._chunk_start_ns) >= self._chunk_interval_ns
-            ):
-                self._write_out_chunk()
-            writer.write(connection, timestamp_ns, bytes(cdr_bytes))
-            self._counts[name] += 1
-            if self._pending_messages():
-                if self._chunk_start_ns is None:
-                    self._chunk_start_ns = timestamp_ns
-            else:  # rosbags wrote the chunk out on its size limit
-                self._chunk_start_ns = None
-                self._flush_file()
-            if self._chunk_interval_ns == 0:
-                self._write_out_chunk()
+            self._write(self._connection(topic), timestamp_ns, bytes(cdr_bytes))
 
     def write(self, topic: str, timestamp_ns: int, msg: object) -> None:
         """Serialise a rosbags message object of the topic's type and write it."""
-        name = absolute_topic(topic)
         with self._lock:
-            self._require_open()
-            connection = self._connections.get(name)
-            if connection is None:
-                raise UnknownTopicError(f"topic {name} was not added to bag {self._path}")
+            connection = self._connection(topic)
             msgtype = getattr(msg, "__msgtype__", None)
             if msgtype != connection.msgtype:
                 raise BagError(
-                    f"topic {name} carries {connection.msgtype}, not {msgtype or type(msg)!r}"
+                    f"topic {connection.topic} carries {connection.msgtype}, "
+                    f"not {msgtype or type(msg)!r}"
                 )
             data = jazzy_typestore().serialize_cdr(msg, msgtype)
-            self.write_raw(name, timestamp_ns, data)
+            _check_timestamp(timestamp_ns)
+            self._write(connection, timestamp_ns, bytes(data))
 
     def flush(self) -> None:
         """Write the pending chunk out now (a no-op without pending messages or when closed)."""
@@ -447,29 +400,61 @@ class BagWriter:
             if self._writer is not None:
                 self._write_out_chunk()
 
-    # -- internals ----------------------------------------------------------------------------
+    # -- internals (called with the lock held) ------------------------------------------------
 
     def _require_open(self) -> Writer:
         if self._writer is None:
             raise BagError(f"bag {self._path} is not open")
         return self._writer
 
+    def _connection(self, topic: str) -> Any:
+        name = absolute_topic(topic)
+        self._require_open()
+        connection = self._connections.get(name)
+        if connection is None:
+            raise UnknownTopicError(
+                f"topic {name} was not added to bag {self._path}; "
+                f"known: {', '.join(sorted(self._connections)) or 'none'}"
+            )
+        return connection
+
+    def _write(self, connection: Any, timestamp_ns: int, data: bytes) -> None:
+        """Write one message and apply the chunk policy of the module docstring."""
+        if self._chunk_start_ns is not None and (
+            abs(timestamp_ns - self._chunk_start_ns) >= self._chunk_interval_ns
+        ):
+            self._write_out_chunk()
+        self._require_open().write(connection, timestamp_ns, data)
+        self._counts[connection.topic] += 1
+        if not self._pending_messages():  # rosbags wrote the chunk out on its size limit
+            self._chunk_start_ns = None
+            self._flush_file()
+        elif self._chunk_interval_ns == 0:
+            self._write_out_chunk()
+        elif self._chunk_start_ns is None:
+            self._chunk_start_ns = timestamp_ns
+
     def _pending_messages(self) -> bool:
-        assert self._writer is not None
-        return bool(self._writer.storage.chunk.msgs)  # type: ignore[union-attr]
+        return bool(self._require_open().storage.chunk.msgs)  # type: ignore[union-attr]
 
     def _write_out_chunk(self) -> None:
         if self._pending_messages():
-            self._writer.storage.close_chunk()  # type: ignore[union-attr]
+            self._require_open().storage.close_chunk()  # type: ignore[union-attr]
             self._flush_file()
         self._chunk_start_ns = None
 
     def _flush_file(self) -> None:
-        assert self._writer is not None
-        bio = self._writer.storage.bio  # type: ignore[union-attr]
+        bio = self._require_open().storage.bio  # type: ignore[union-attr]
         bio.flush()
         if self._fsync:
             os.fsync(bio.fileno())
+
+
+def _check_timestamp(timestamp_ns: Any) -> None:
+    if not isinstance(timestamp_ns, int) or isinstance(timestamp_ns, bool) or not (
+        0 <= timestamp_ns < 2**63
+    ):
+        raise BagError(f"timestamp_ns must be an integer in [0, 2**63), not {timestamp_ns!r}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -545,18 +530,34 @@ def message_counts(path: str | os.PathLike[str]) -> dict[str, int]:
     return {name: info.message_count for name, info in topic_infos(path).items()}
 
 
-def _select_connections(reader: Reader, bag: Path, topics: Iterable[str] | None) -> list[Any]:
+def _plan_reading(
+    path: str | os.PathLike[str], topics: Iterable[str] | None, *, known_types: bool = False
+) -> tuple[Path, dict[str, str], set[str]]:
+    """Open the bag once to check it: ``(bag, topic -> type of every topic, wanted topics)``.
+
+    Raises for a path that is not a readable bag, for ``topics`` the bag does not have and,
+    with ``known_types``, for types that are not in the Jazzy type store."""
+    bag = Path(path)
+    reader = _open_reader(bag)
+    try:
+        types = {connection.topic: connection.msgtype for connection in reader.connections}
+    finally:
+        reader.close()
+    if known_types:
+        store = jazzy_typestore()
+        unknown = sorted(f"{n} ({t})" for n, t in types.items() if t not in store.fielddefs)
+        if unknown:
+            raise BagError(f"bag {bag}: types not in the Jazzy type store: {', '.join(unknown)}")
     if topics is None:
-        return list(reader.connections)
+        return bag, types, set(types)
     wanted = {absolute_topic(name) for name in ([topics] if isinstance(topics, str) else topics)}
-    present = {connection.topic for connection in reader.connections}
-    missing = wanted - present
+    missing = wanted - set(types)
     if missing:
         raise UnknownTopicError(
             f"bag {bag} has no topic {', '.join(sorted(missing))}; "
-            f"it has: {', '.join(sorted(present)) or 'none'}"
+            f"it has: {', '.join(sorted(types)) or 'none'}"
         )
-    return [connection for connection in reader.connections if connection.topic in wanted]
+    return bag, types, wanted
 
 
 def read_raw_messages(
@@ -568,12 +569,7 @@ def read_raw_messages(
     bag does not have raises :class:`~rover_slip_loc.errors.UnknownTopicError` at once, as does
     a path that is not a readable bag. The bag file is open only while iterating.
     """
-    bag = Path(path)
-    reader = _open_reader(bag)
-    try:
-        wanted = {connection.topic for connection in _select_connections(reader, bag, topics)}
-    finally:
-        reader.close()
+    bag, _, wanted = _plan_reading(path, topics)
     return _iterate_raw(bag, wanted)
 
 
@@ -594,17 +590,14 @@ def _iterate_raw(bag: Path, wanted: set[str]) -> Iterator[tuple[str, int, bytes]
 def read_messages(
     path: str | os.PathLike[str], topics: Iterable[str] | None = None
 ) -> Iterator[tuple[str, int, object]]:
-    """Yield ``(topic, timestamp_ns, message)``, deserialised with the Jazzy type store."""
-    bag = Path(path)
+    """Yield ``(topic, timestamp_ns, message)``, deserialised with the Jazzy type store; as
+    :func:`read_raw_messages`, and any topic of a type the store lacks raises at once."""
+    bag, types, wanted = _plan_reading(path, topics, known_types=True)
     store = jazzy_typestore()
-    types = {name: info.msgtype for name, info in topic_infos(bag).items()}
-    unknown = sorted(
-        f"{name} ({msgtype})" for name, msgtype in types.items() if msgtype not in store.fielddefs
+    return (
+        (topic, stamp, store.deserialize_cdr(data, types[topic]))
+        for topic, stamp, data in _iterate_raw(bag, wanted)
     )
-    if unknown:
-        raise BagError(f"bag {bag}: types not in the Jazzy type store: {', '.join(unknown)}")
-    raw = read_raw_messages(bag, topics)
-    return ((topic, stamp, store.deserialize_cdr(data, types[topic])) for topic, stamp, data in raw)
 
 
 # --------------------------------------------------------------------------------------------

@@ -151,7 +151,6 @@ class BagRecorder:
     @property
     def output(self) -> Path:
         """The bag directory."""
-        assert self._writer.path is not None
         return self._writer.path
 
     @property
