@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rover_slip_loc.rover_model import wrap_angle
 from rover_slip_loc.steering import Turn
 
 
@@ -53,11 +54,6 @@ class PathGains:
 
     kd: float = 0.08  # [rad/m]
     kh: float = 0.02  # [rad/rad]
-
-
-def wrap_angle(angle: float) -> float:
-    """Angle wrapped to (-pi, pi]."""
-    return math.atan2(math.sin(angle), math.cos(angle))
 
 
 def line_steer(x: float, y: float, psi: float, start: tuple[float, float], heading: float, gains: PathGains, max_steer: float) -> float:

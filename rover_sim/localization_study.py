@@ -23,6 +23,7 @@ import numpy as np
 from rover_slip_loc.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimators import DeadReckoning, Estimate, SlipCorrectedOdometry
+from rover_slip_loc.rover_model import wrap_angle
 from rover_sim.sensors import SensorNoise, sample_measurements
 from rover_sim.traverse import TraverseRun, run_traverse
 
@@ -70,7 +71,7 @@ def errors(truth: TraverseRun, track: np.ndarray) -> dict[str, float]:
     """Final position error, RMSE over the run [m] and final heading error [deg]."""
     tr = truth.trajectory
     position_error = np.hypot(track[:, 1] - tr.x, track[:, 2] - tr.y)
-    heading_error = math.degrees(math.atan2(math.sin(track[-1, 3] - tr.psi[-1]), math.cos(track[-1, 3] - tr.psi[-1])))
+    heading_error = math.degrees(wrap_angle(track[-1, 3] - tr.psi[-1]))
     return {
         "final_error_m": float(position_error[-1]),
         "rmse_m": float(np.sqrt(np.mean(position_error**2))),

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
-from rover_slip_loc.config import MH, Rover, load_rover, load_soils, load_yaml, number
+from rover_slip_loc.config import MH, Rover, load_rover, load_soils, load_yaml, number, required
 from rover_slip_loc.errors import ConfigError, UnknownNameError
 from rover_slip_loc.resources import config_path
 from rover_slip_loc.steering import STEERING_MODES
@@ -60,9 +60,7 @@ def scenario_dir() -> Path:
 
 
 def _section(data: Mapping[str, Any], key: str, where: str) -> Mapping[str, Any]:
-    if key not in data:
-        raise ConfigError(f"{where}: missing key '{key}'")
-    value = data[key]
+    value = required(data, key, where)
     if not isinstance(value, Mapping):
         raise ConfigError(f"{where}.{key} = {value!r}: must be a mapping")
     return value
@@ -76,18 +74,14 @@ def _check_keys(section: Mapping[str, Any], allowed: Sequence[str], where: str) 
 
 
 def _choice(section: Mapping[str, Any], key: str, where: str, allowed: Sequence[str]) -> str:
-    if key not in section:
-        raise ConfigError(f"{where}: missing key '{key}'")
-    value = section[key]
+    value = required(section, key, where)
     if value not in allowed:
         raise ConfigError(f"{where}.{key} = {value!r}: allowed values are {', '.join(allowed)}")
     return str(value)
 
 
 def _soil_name(section: Mapping[str, Any], key: str, where: str, soils: Sequence[str]) -> str:
-    if key not in section:
-        raise ConfigError(f"{where}: missing key '{key}'")
-    value = section[key]
+    value = required(section, key, where)
     if value not in soils:
         raise UnknownNameError(f"{where}.{key} = {value!r}: unknown soil; known soils: {', '.join(sorted(soils))}")
     return str(value)
@@ -101,9 +95,7 @@ def _text(section: Mapping[str, Any], key: str, where: str) -> str:
 
 
 def _boolean(section: Mapping[str, Any], key: str, where: str) -> bool:
-    if key not in section:
-        raise ConfigError(f"{where}: missing key '{key}'")
-    value = section[key]
+    value = required(section, key, where)
     if not isinstance(value, bool):
         raise ConfigError(f"{where}.{key} = {value!r}: must be true or false")
     return value

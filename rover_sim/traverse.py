@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from rover_slip_loc.config import MH, Rover, load_soil, load_yaml, number
+from rover_slip_loc.config import MH, Rover, load_soil, load_yaml, number, number_list
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.resources import config_path
-from rover_slip_loc.rover_model import RoverModel
+from rover_slip_loc.rover_model import RoverModel, wrap_angle
 from rover_slip_loc.steering import front_turn
-from rover_sim.controllers import Command, PathGains, line_steer, wrap_angle
+from rover_sim.controllers import Command, PathGains, line_steer
 from rover_sim.runner import Trajectory, simulate
 
 
@@ -77,13 +77,6 @@ class TraverseConfig:
                 raise ConfigError(f"{w}: missing key '{key}' (a mapping)")
         s, t, h = d["start"], d["target"], d["hazards"]
         pos = {"low": 0.0, "low_open": True}
-
-        def pair(key: str, n: int) -> tuple[float, ...]:
-            values = h.get(key)
-            if not isinstance(values, list) or len(values) != n:
-                raise ConfigError(f"{w}.hazards.{key} = {values!r}: must be a list of {n} numbers")
-            return tuple(number({str(i): v for i, v in enumerate(values)}, str(i), f"{w}.hazards.{key}") for i in range(n))
-
         seed = h.get("seed")
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ConfigError(f"{w}.hazards.seed = {seed!r}: must be an integer >= 0")
@@ -104,8 +97,8 @@ class TraverseConfig:
             max_duration=number(d, "max_duration_h", w, **pos) * 3600.0,
             hazard_seed=seed,
             hazard_count=int(number(h, "count", f"{w}.hazards", low=0.0)),
-            hazard_radius=pair("radius_m", 2),  # type: ignore[arg-type]
-            hazard_area=pair("area_m", 4),  # type: ignore[arg-type]
+            hazard_radius=number_list(h, "radius_m", f"{w}.hazards", 2),  # type: ignore[arg-type]
+            hazard_area=number_list(h, "area_m", f"{w}.hazards", 4),  # type: ignore[arg-type]
             hazard_clearance=number(h, "clearance_m", f"{w}.hazards", low=0.0),
             rover_half_width=number(h, "rover_half_width_m", f"{w}.hazards", low=0.0),
         )

@@ -35,6 +35,13 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
+def required(section: Mapping[str, Any], key: str, where: str) -> Any:
+    """``section[key]``, or a ConfigError naming the missing key and where it was expected."""
+    if key not in section:
+        raise ConfigError(f"{where}: missing key '{key}'")
+    return section[key]
+
+
 def number(
     section: Mapping[str, Any],
     key: str,
@@ -46,9 +53,7 @@ def number(
     high_open: bool = False,
 ) -> float:
     """``section[key]`` as a finite float within the given range, or a ConfigError."""
-    if key not in section:
-        raise ConfigError(f"{where}: missing key '{key}'")
-    value = section[key]
+    value = required(section, key, where)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ConfigError(f"{where}.{key} = {value!r}: must be a finite number")
     below = value <= low if low_open else value < low
@@ -62,9 +67,7 @@ def number(
 
 def number_list(section: Mapping[str, Any], key: str, where: str, length: int) -> tuple[float, ...]:
     """``section[key]`` as a list of ``length`` finite floats."""
-    if key not in section:
-        raise ConfigError(f"{where}: missing key '{key}'")
-    values = section[key]
+    values = required(section, key, where)
     if not isinstance(values, list) or len(values) != length:
         raise ConfigError(f"{where}.{key} = {values!r}: must be a list of {length} numbers")
     items = {str(i): v for i, v in enumerate(values)}
@@ -201,7 +204,4 @@ def load_soil(name: str, path: str | Path | None = None) -> Soil:
 def load_rover(path: str | Path | None = None) -> Rover:
     """The rover of ``config/rover_exomars.yaml`` (or ``path``), validated."""
     path = Path(path) if path else config_path("rover_exomars.yaml")
-    data = load_yaml(path)
-    if "rover" not in data:
-        raise ConfigError(f"{path}: missing key 'rover'")
-    return Rover.from_mapping(data["rover"])
+    return Rover.from_mapping(required(load_yaml(path), "rover", str(path)))

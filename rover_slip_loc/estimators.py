@@ -26,7 +26,7 @@ import numpy as np
 from rover_slip_loc.config import Rover, Soil
 from rover_slip_loc.errors import MeasurementError
 from rover_slip_loc.quasi_static import QuasiStaticSolver, kinematic_velocity, rigid_wheel_rates
-from rover_slip_loc.rover_model import RoverModel, world_velocity
+from rover_slip_loc.rover_model import RoverModel, world_velocity, wrap_angle
 from rover_slip_loc.terramechanics import ContactOptions
 
 
@@ -103,10 +103,6 @@ class OdometryUncertainty:
     slip_floor: float = 0.005  # slip correction: a floor on the slip error, fraction of distance
 
 
-def _wrap(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
-
-
 class _Odometry:
     """What both estimators share: timing, heading filter, covariance, trapezoidal integration."""
 
@@ -159,7 +155,7 @@ class _Odometry:
         psi_pred = psi0 + dt * m.yaw_rate
         var_pred = self._heading_var + (dt * self.imu.yaw_rate_sigma) ** 2
         gain = var_pred / (var_pred + self.imu.heading_sigma**2)
-        psi1 = psi_pred + gain * _wrap(m.heading - psi_pred)
+        psi1 = psi_pred + gain * wrap_angle(m.heading - psi_pred)
         self._heading_var = (1.0 - gain) * var_pred
 
         (u0, v0), (u1, v1), slip = self._body_velocities(m, previous)

@@ -105,6 +105,11 @@ class RoverModel:
         return np.array([du, dv, dr]), wheels
 
 
+def wrap_angle(angle: float) -> float:
+    """Angle [rad] wrapped to (-pi, pi]."""
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
 def world_velocity(u: float, v: float, psi: float) -> tuple[float, float]:
     """(dX/dt, dY/dt) = (u cos psi - v sin psi, u sin psi + v cos psi) (Eq. 11)."""
     c, s = math.cos(psi), math.sin(psi)
