@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -342,7 +342,3 @@ def final_position_difference(x: float, y: float, x_ref: float, y_ref: float, di
     """|position - reference| as a percentage of the distance travelled [%]."""
     return 100.0 * math.hypot(x - x_ref, y - y_ref) / distance
 
-
-def summarise_limits(limits: Sequence[TrafficabilityLimit]) -> dict[str, float]:
-    """``{soil: limit [deg]}``."""
-    return {limit.soil: math.degrees(limit.limit) for limit in limits}

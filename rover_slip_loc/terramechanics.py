@@ -27,7 +27,6 @@ from rover_slip_loc.config import Soil
 from rover_slip_loc.errors import ConfigError
 
 SHEAR_DISPLACEMENTS = ("paper", "janosi")
-MAX_ENTRY_ANGLE = kernel.MAX_ENTRY_ANGLE  # a sinkage of one wheel radius: the wheel is buried
 ENTRY_ANGLE_RTOL = 1e-11  # relative residual of Eq. 2 at the solved theta0
 ENTRY_ANGLE_MAX_ITER = 100  # Newton (or bisection) steps per stage of the theta0 solve
 
@@ -135,19 +134,10 @@ class ContactModel:
         theta0, slip = _wheel_arrays(theta0, slip)
         return kernel.vertical_load(theta0, slip, self._parameters, self._rule)
 
-    def entry_angle(self, load, slip, *, rtol: float = ENTRY_ANGLE_RTOL, max_iter: int = ENTRY_ANGLE_MAX_ITER) -> np.ndarray:
-        """theta0 solving Eq. 2, ``vertical_load(theta0, slip) = load`` to ``rtol`` of the load.
-
-        A load the soil cannot carry even at ``theta0 = pi/2`` gives ``pi/2`` (a buried wheel);
-        a load ``<= 0`` gives 0. Inputs are sanitised as in :meth:`solve`.
-        """
-        load, slip = _wheel_arrays(load, slip)
-        out = kernel.solve_wheels(load, slip, np.zeros_like(load), self._parameters, self._rule, self._coarse_rule,
-                                  float(rtol), int(max_iter))
-        return out[kernel.OUT_THETA0]
-
     def solve(self, load, slip, sideslip) -> ContactSolution:
-        """Contact solution for ``load`` [N], ``slip`` [-] in [-1, 1] and ``sideslip`` [rad].
+        """Contact solution (Eqs. 1–9) for ``load`` [N], ``slip`` [-] in [-1, 1] and ``sideslip``
+        [rad]: theta0 from Eq. 2 to ``ENTRY_ANGLE_RTOL`` of the load (``pi/2`` for a load the soil
+        cannot carry, a buried wheel; 0 for a load ``<= 0``), then Fx, Fy, Mz (Eqs. 3, 6, 9).
 
         Inputs broadcast to one shape (m,); non-finite or out-of-range values are clipped so
         that the result is always finite (a non-finite load counts as 0, slip is clipped to

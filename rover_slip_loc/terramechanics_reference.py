@@ -12,11 +12,11 @@ Only the model's *constants* are read from the :class:`ContactModel` instance (s
 ``width``, ``tyre_pressure``, ``gravity``, ``k``, ``flat_depth``, ``tan_phi``, ``d1``, ``d2``,
 ``options``); the geometry (``theta1``, sinkage), the stresses (Eqs. 1, 4, 8), the bulldozing
 resistance (Eq. 7) and the integrands of Eqs. 2, 3, 6 and 9 are written out again here, so that
-a mistake in the vectorised code does not repeat itself in its check.
+a mistake in the compiled kernel does not repeat itself in its check.
 
-It is meant for tests and benchmarks, not for simulation: ~0.4 ms per wheel (about 2000 scalar
-integrand calls for six wheels), a few times to tens of times slower than the vectorised model
-(see ``benchmarks/bench_contact.py``). Where it differs from ``ContactModel`` on purpose, it is
+It is meant for tests and benchmarks, not for simulation: ~0.3 ms per wheel (about 2 ms for
+six wheels), some 150–250 times slower than the compiled model (``benchmarks/bench_contact.py``,
+``benchmarks/RESULTS_contact.md``). Where it differs from ``ContactModel`` on purpose, it is
 for precision only: ``cos theta - cos theta0`` and ``theta - sin theta`` are written so that they
 do not cancel at the tiny angles of a very light load. Angles in radians, SI units throughout.
 """
