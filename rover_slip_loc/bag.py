@@ -530,6 +530,25 @@ def message_counts(path: str | os.PathLike[str]) -> dict[str, int]:
     return {name: info.message_count for name, info in topic_infos(path).items()}
 
 
+def select_topics(
+    bag: str | os.PathLike[str], available: Iterable[str], topics: Iterable[str] | None
+) -> list[str]:
+    """The topics of ``available`` (a bag's topic names) that ``topics`` asks for, in the order
+    of ``available``; all of them if ``topics`` is ``None``. Names may lack the leading ``/``;
+    one that the bag does not have raises :class:`~rover_slip_loc.errors.UnknownTopicError`."""
+    available = list(available)
+    if topics is None:
+        return available
+    wanted = {absolute_topic(name) for name in ([topics] if isinstance(topics, str) else topics)}
+    missing = wanted.difference(available)
+    if missing:
+        raise UnknownTopicError(
+            f"bag {bag} has no topic {', '.join(sorted(missing))}; "
+            f"it has: {', '.join(sorted(available)) or 'none'}"
+        )
+    return [name for name in available if name in wanted]
+
+
 def _plan_reading(
     path: str | os.PathLike[str], topics: Iterable[str] | None, *, known_types: bool = False
 ) -> tuple[Path, dict[str, str], set[str]]:
@@ -548,16 +567,7 @@ def _plan_reading(
         unknown = sorted(f"{n} ({t})" for n, t in types.items() if t not in store.fielddefs)
         if unknown:
             raise BagError(f"bag {bag}: types not in the Jazzy type store: {', '.join(unknown)}")
-    if topics is None:
-        return bag, types, set(types)
-    wanted = {absolute_topic(name) for name in ([topics] if isinstance(topics, str) else topics)}
-    missing = wanted - set(types)
-    if missing:
-        raise UnknownTopicError(
-            f"bag {bag} has no topic {', '.join(sorted(missing))}; "
-            f"it has: {', '.join(sorted(types)) or 'none'}"
-        )
-    return bag, types, wanted
+    return bag, types, set(select_topics(bag, types, topics))
 
 
 def read_raw_messages(

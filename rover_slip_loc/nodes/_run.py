@@ -1,14 +1,27 @@
-"""The ``main()`` of every node: init, construct, spin, shut down, exit code."""
+"""What the nodes share: their ``main()`` (init, construct, spin, shut down, exit code) and
+read-only parameter declaration."""
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+
+
+def declare_read_only(node: Node, name: str, default: Any, description: str, **descriptor: Any) -> Any:
+    """Declare a read-only parameter of ``node`` and return its value; ``descriptor`` holds
+    further :class:`ParameterDescriptor` fields (``type``, ranges)."""
+    return node.declare_parameter(
+        name, default, ParameterDescriptor(description=description, read_only=True, **descriptor)
+    ).value
 
 
 def run_node(
@@ -21,6 +34,7 @@ def run_node(
     error_status: int = 2,
     fatal: bool = True,
     own_signals: bool = False,
+    help_text: str | None = None,
 ) -> int:
     """Init rclpy with ``args``, build the node with ``factory()`` and spin it until shutdown
     (SIGINT, ``ExternalShutdownException``) or ``until(node)``; then destroy the node and shut
@@ -29,7 +43,15 @@ def run_node(
 
     ``own_signals``: rclpy installs no signal handlers; SIGINT and SIGTERM end the spin instead
     (the previous handlers are restored at the end), so that the node's ``destroy_node`` runs
-    on both."""
+    on both.
+
+    ``help_text``: printed instead (exit code 0) when the non-ROS arguments hold ``-h`` or
+    ``--help``."""
+    if help_text is not None:
+        args = sys.argv if args is None else args
+        if {"-h", "--help"} & set(remove_ros_args(args)[1:]):
+            print(help_text, end="")
+            return 0
     stop = threading.Event()
     previous = {}
     if own_signals:

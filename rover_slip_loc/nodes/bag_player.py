@@ -33,24 +33,18 @@ from pathlib import Path
 from typing import Any
 
 from builtin_interfaces.msg import Time
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from rover_slip_loc.bag import TopicInfo, absolute_topic, read_raw_messages, topic_infos
-from rover_slip_loc.errors import BagError, UnknownTopicError
-from rover_slip_loc.nodes._run import run_node
+from rover_slip_loc.bag import TopicInfo, read_raw_messages, select_topics, topic_infos
+from rover_slip_loc.errors import BagError
+from rover_slip_loc.nodes._run import declare_read_only, run_node
 from rover_slip_loc.nodes.bag_recorder import message_class
 
 NODE_NAME = "bag_player"
@@ -137,7 +131,7 @@ class BagPlayer:
         self._wait_for = int(wait_for_subscribers)
         self._on_finished = on_finished
         infos = topic_infos(self._bag)
-        selected = self._select(infos, topics)
+        selected = select_topics(self._bag, infos, topics or None)
         if publish_clock:
             selected = [name for name in selected if name != CLOCK_TOPIC]
         self._topics = selected
@@ -169,18 +163,6 @@ class BagPlayer:
             f"playing {self._bag} ({', '.join(selected) or 'no topics'}), "
             f"rate {'as fast as possible' if self._rate == 0 else self._rate}"
         )
-
-    @staticmethod
-    def _select(infos: dict[str, TopicInfo], topics: Sequence[str] | None) -> list[str]:
-        if not topics:
-            return list(infos)
-        wanted = [absolute_topic(name) for name in topics]
-        missing = [name for name in wanted if name not in infos]
-        if missing:
-            raise UnknownTopicError(
-                f"bag has no topic {', '.join(missing)}; it has: {', '.join(infos) or 'none'}"
-            )
-        return [name for name in infos if name in wanted]
 
     # -- state --------------------------------------------------------------------------------
 
@@ -313,10 +295,6 @@ class BagPlayer:
         self._clock_publisher = None
 
 
-def _read_only(description: str, **ranges: Any) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, read_only=True, **ranges)
-
-
 class BagPlayerNode(Node):
     """The ``bag_player`` node: a :class:`BagPlayer` configured by parameters.
 
@@ -328,41 +306,35 @@ class BagPlayerNode(Node):
         """Create the node (``kwargs`` go to :class:`rclpy.node.Node`) and start playing."""
         super().__init__(node_name, **kwargs)
         self.player: BagPlayer | None = None
-        bag = self.declare_parameter(
-            "bag", DEFAULT_BAG,
-            _read_only("Bag directory to play (rosbag2, MCAP storage).",
-                       type=ParameterType.PARAMETER_STRING),
-        ).value
-        rate = self.declare_parameter(
-            "rate", 0.0,
-            _read_only(
-                "Sim-time speed factor (the data has a 60 s cadence); 0 = as fast as possible.",
-                type=ParameterType.PARAMETER_DOUBLE,
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=MAX_RATE)],
-            ),
-        ).value
-        topics = self.declare_parameter(
-            "topics", Parameter.Type.STRING_ARRAY,
-            _read_only("Topics to play; unset = all topics of the bag."),
-        ).value
-        loop = self.declare_parameter(
-            "loop", False,
-            _read_only("Start again at the end of the bag instead of finishing.",
-                       type=ParameterType.PARAMETER_BOOL),
-        ).value
-        publish_clock = self.declare_parameter(
-            "publish_clock", True,
-            _read_only("Publish /clock from the bag timestamps (a recorded /clock is then "
-                       "not republished).", type=ParameterType.PARAMETER_BOOL),
-        ).value
-        wait_for = self.declare_parameter(
-            "wait_for_subscribers", 0,
-            _read_only(
-                "Before playing, wait until every played topic has this many subscriptions.",
-                type=ParameterType.PARAMETER_INTEGER,
-                integer_range=[IntegerRange(from_value=0, to_value=1000, step=1)],
-            ),
-        ).value
+        bag = declare_read_only(
+            self, "bag", DEFAULT_BAG, "Bag directory to play (rosbag2, MCAP storage).",
+            type=ParameterType.PARAMETER_STRING,
+        )
+        rate = declare_read_only(
+            self, "rate", 0.0,
+            "Sim-time speed factor (the data has a 60 s cadence); 0 = as fast as possible.",
+            type=ParameterType.PARAMETER_DOUBLE,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=MAX_RATE)],
+        )
+        topics = declare_read_only(
+            self, "topics", Parameter.Type.STRING_ARRAY,
+            "Topics to play; unset = all topics of the bag.",
+        )
+        loop = declare_read_only(
+            self, "loop", False, "Start again at the end of the bag instead of finishing.",
+            type=ParameterType.PARAMETER_BOOL,
+        )
+        publish_clock = declare_read_only(
+            self, "publish_clock", True,
+            "Publish /clock from the bag timestamps (a recorded /clock is then not republished).",
+            type=ParameterType.PARAMETER_BOOL,
+        )
+        wait_for = declare_read_only(
+            self, "wait_for_subscribers", 0,
+            "Before playing, wait until every played topic has this many subscriptions.",
+            type=ParameterType.PARAMETER_INTEGER,
+            integer_range=[IntegerRange(from_value=0, to_value=1000, step=1)],
+        )
         try:
             self.player = BagPlayer(
                 self, bag, rate=rate, topics=[name for name in topics or () if name], loop=loop,
@@ -400,11 +372,10 @@ parameters:
 
 def main(args: list[str] | None = None) -> int:
     """Run ``bag_player`` until the bag is played (or SIGINT/SIGTERM); returns the exit code."""
-    argv = sys.argv if args is None else args
-    if {"-h", "--help"} & set(remove_ros_args(argv)[1:]):
-        print(HELP, end="")
-        return 0
-    return run_node(NODE_NAME, BagPlayerNode, argv, until=lambda node: node.finished, errors=(BagError,), error_status=1, fatal=False, own_signals=True)
+    return run_node(
+        NODE_NAME, BagPlayerNode, args, until=lambda node: node.finished, errors=(BagError,),
+        error_status=1, fatal=False, own_signals=True, help_text=HELP,
+    )
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import FloatingPointRange, ParameterType
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -40,11 +40,10 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 from rclpy.subscription import Subscription
-from rclpy.utilities import remove_ros_args
 
 from rover_slip_loc.bag import BagWriter
 from rover_slip_loc.errors import BagError
-from rover_slip_loc.nodes._run import run_node
+from rover_slip_loc.nodes._run import declare_read_only, run_node
 
 NODE_NAME = "bag_recorder"
 DEFAULT_TOPICS = (
@@ -207,7 +206,8 @@ class BagRecorder:
         self._subscriptions[topic] = self._node.create_subscription(
             msg_class,
             topic,
-            lambda data, name=topic: self._on_message(name, data),
+            # also while closing: until the bag is closed, nothing is lost
+            lambda data, name=topic: self._write(name, data),
             qos,
             callback_group=self._callback_group,
             raw=True,
@@ -221,9 +221,6 @@ class BagRecorder:
     def _refuse(self, topic: str, reason: str) -> None:
         del self._pending[topic]
         self._logger.error(f"not recording {topic}: {reason}")
-
-    def _on_message(self, topic: str, data: bytes) -> None:
-        self._write(topic, data)  # also while closing: until the bag is closed, nothing is lost
 
     def _write(self, topic: str, data: bytes) -> None:
         stamp = self._node.get_clock().now().nanoseconds
@@ -268,10 +265,6 @@ class BagRecorder:
             self._logger.warning(f"never saw a publisher of {', '.join(sorted(self._pending))}")
 
 
-def _read_only(description: str, **ranges: Any) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, read_only=True, **ranges)
-
-
 class BagRecorderNode(Node):
     """The ``bag_recorder`` node: a :class:`BagRecorder` configured by parameters.
 
@@ -283,37 +276,27 @@ class BagRecorderNode(Node):
         """Create the node (``kwargs`` go to :class:`rclpy.node.Node`) and open the bag."""
         super().__init__(node_name, **kwargs)
         self.recorder: BagRecorder | None = None
-        topics = self.declare_parameter(
-            "topics",
-            list(DEFAULT_TOPICS),
-            _read_only(
-                "Topics to record (relative names are resolved in the node's namespace); "
-                "each is subscribed when its first publisher appears.",
-                type=ParameterType.PARAMETER_STRING_ARRAY,
-            ),
-        ).value
-        output = self.declare_parameter(
-            "output",
-            DEFAULT_OUTPUT,
-            _read_only("Bag directory to create (rosbag2, MCAP storage).",
-                       type=ParameterType.PARAMETER_STRING),
-        ).value
-        overwrite = self.declare_parameter(
-            "overwrite",
-            False,
-            _read_only("Replace an existing bag directory at `output`.",
-                       type=ParameterType.PARAMETER_BOOL),
-        ).value
-        flush_period = self.declare_parameter(
-            "flush_period",
-            DEFAULT_FLUSH_PERIOD_S,
-            _read_only(
-                "Wall-clock period [s] of writing buffered messages to the file; at most this "
-                "much (or the last sensor epoch) is lost if the recorder is killed.",
-                type=ParameterType.PARAMETER_DOUBLE,
-                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
-            ),
-        ).value
+        topics = declare_read_only(
+            self, "topics", list(DEFAULT_TOPICS),
+            "Topics to record (relative names are resolved in the node's namespace); "
+            "each is subscribed when its first publisher appears.",
+            type=ParameterType.PARAMETER_STRING_ARRAY,
+        )
+        output = declare_read_only(
+            self, "output", DEFAULT_OUTPUT, "Bag directory to create (rosbag2, MCAP storage).",
+            type=ParameterType.PARAMETER_STRING,
+        )
+        overwrite = declare_read_only(
+            self, "overwrite", False, "Replace an existing bag directory at `output`.",
+            type=ParameterType.PARAMETER_BOOL,
+        )
+        flush_period = declare_read_only(
+            self, "flush_period", DEFAULT_FLUSH_PERIOD_S,
+            "Wall-clock period [s] of writing buffered messages to the file; at most this "
+            "much (or the last sensor epoch) is lost if the recorder is killed.",
+            type=ParameterType.PARAMETER_DOUBLE,
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
+        )
         try:
             self.recorder = BagRecorder(
                 self, output, list(topics), overwrite=overwrite, flush_period_s=flush_period
@@ -344,11 +327,10 @@ parameters:
 
 def main(args: list[str] | None = None) -> int:
     """Run ``bag_recorder`` until SIGINT/SIGTERM, then close the bag; returns the exit code."""
-    argv = sys.argv if args is None else args
-    if {"-h", "--help"} & set(remove_ros_args(argv)[1:]):
-        print(HELP, end="")
-        return 0
-    return run_node(NODE_NAME, BagRecorderNode, argv, errors=(BagError,), error_status=1, fatal=False, own_signals=True)
+    return run_node(
+        NODE_NAME, BagRecorderNode, args, errors=(BagError,), error_status=1, fatal=False,
+        own_signals=True, help_text=HELP,
+    )
 
 
 if __name__ == "__main__":

@@ -56,8 +56,8 @@ DR_ODOM_TOPIC = "odometry/wheel_imu"
 SLIP_TOPIC = "wheel_slip"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 
-INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
-OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
+INPUT_QOS = OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
+
 
 def _float_descriptor(description: str, low: float, high: float) -> ParameterDescriptor:
     return ParameterDescriptor(
@@ -82,22 +82,16 @@ class SlipEstimatorNode(Node):
         self.odom_frame = str(p("odom_frame").value)
         self.base_frame = str(p("base_frame").value)
         self.warn_throttle_s = float(p("warn_throttle_s").value)
-        self.loop_reset_threshold_s = float(p("loop_reset_threshold_s").value)
-        self.max_pending = int(p("max_pending").value)
         self.initial_pose = (
             float(p("initial_x_m").value),
             float(p("initial_y_m").value),
             math.radians(float(p("initial_heading_deg").value)),
         )
-        self.rover = load_rover()
         self.stream = MeasurementStream(
-            self.rover, self.soil, self.initial_pose,
-            loop_reset_threshold_s=self.loop_reset_threshold_s, max_pending=self.max_pending, on_event=self._on_event,
+            load_rover(), self.soil, self.initial_pose,
+            loop_reset_threshold_s=float(p("loop_reset_threshold_s").value), max_pending=int(p("max_pending").value),
+            on_event=self._on_event,
         )
-        self.slip_corrected = self.stream.slip_corrected
-        self.dead_reckoning = self.stream.dead_reckoning
-        self.counts = self.stream.counts  # updated in place by the stream
-        self.rejected = self.stream.rejected
 
         self.slip_odom_pub = self.create_publisher(Odometry, SLIP_ODOM_TOPIC, OUTPUT_QOS)
         self.dr_odom_pub = self.create_publisher(Odometry, DR_ODOM_TOPIC, OUTPUT_QOS)
@@ -110,6 +104,11 @@ class SlipEstimatorNode(Node):
             f"rho {self.soil.rho:.0f} kg/m^3); initial pose ({self.initial_pose[0]:g} m, {self.initial_pose[1]:g} m, "
             f"{math.degrees(self.initial_pose[2]):g} deg); frames {self.odom_frame} -> {self.base_frame}"
         )
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """The stream's input counters (:attr:`MeasurementStream.counts`, updated in place)."""
+        return self.stream.counts
 
     # -- parameters ---------------------------------------------------------------------------
 
@@ -150,10 +149,6 @@ class SlipEstimatorNode(Node):
             self._warn(event.reason, f"skipped: {event.text}")
         self._publish_diagnostics()
 
-    def reset(self, why: str) -> None:
-        """Both estimators back to the initial pose; buffers cleared (counted as a reset)."""
-        self.stream.reset(why)
-
     def _on_joint_state(self, msg: JointState) -> None:
         self._publish(self.stream.add_joint_state(msg).estimates)
 
@@ -165,8 +160,9 @@ class SlipEstimatorNode(Node):
     def twist_variances(self, estimate: Estimate, slip_sigma: float) -> tuple[float, float, float]:
         """(u, v, yaw rate) variances from the estimator's own uncertainty model."""
         speed = math.hypot(estimate.u, estimate.v)
-        sigma = speed * math.hypot(self.slip_corrected.uncertainty.speed_sigma_fraction, slip_sigma) + 1e-6
-        return sigma**2, sigma**2, self.slip_corrected.imu.yaw_rate_sigma**2
+        sc = self.stream.slip_corrected
+        sigma = speed * math.hypot(sc.uncertainty.speed_sigma_fraction, slip_sigma) + 1e-6
+        return sigma**2, sigma**2, sc.imu.yaw_rate_sigma**2
 
     def _publish(self, estimates: tuple[Estimate, Estimate] | None) -> None:
         if estimates is None:
@@ -177,12 +173,14 @@ class SlipEstimatorNode(Node):
             self.stream.reject("estimator_failure", f"{type(exc).__name__}: {exc}")
 
     def _publish_estimates(self, slip: Estimate, dr: Estimate) -> None:
-        sc = self.slip_corrected
-        slip_sigma = sc.uncertainty.slip_floor + sc.uncertainty.slip_relative_sigma * float(np.mean(np.abs(slip.slip)))
-        self.slip_odom_pub.publish(odometry_from_estimate(
-            slip, None, self.odom_frame, self.base_frame, twist_variances=self.twist_variances(slip, slip_sigma)))
-        self.dr_odom_pub.publish(odometry_from_estimate(
-            dr, None, self.odom_frame, self.base_frame, twist_variances=self.twist_variances(dr, self.dead_reckoning.uncertainty.slip_sigma)))
+        unc = self.stream.slip_corrected.uncertainty
+        slip_sigma = unc.slip_floor + unc.slip_relative_sigma * float(np.mean(np.abs(slip.slip)))
+        for pub, estimate, sigma in (
+            (self.slip_odom_pub, slip, slip_sigma),
+            (self.dr_odom_pub, dr, self.stream.dead_reckoning.uncertainty.slip_sigma),
+        ):
+            pub.publish(odometry_from_estimate(
+                estimate, None, self.odom_frame, self.base_frame, twist_variances=self.twist_variances(estimate, sigma)))
         self.slip_pub.publish(slip_message(slip))
         self._publish_diagnostics()
 
@@ -191,17 +189,12 @@ class SlipEstimatorNode(Node):
         status.name = f"{self.get_name()}: localization"
         status.hardware_id = "rover"
         stream = self.stream
-        rejected_total = sum(self.rejected.values())
         mean_slip = float(np.mean(stream.last_estimate.slip)) if stream.last_estimate is not None else 0.0
-        if stream.ok:
-            status.level = DiagnosticStatus.OK
-            status.message = stream.last_event
-        else:
-            status.level = DiagnosticStatus.WARN
-            status.message = stream.last_event[:200]
-        values = dict(self.counts)
-        values["rejected_total"] = rejected_total
-        values.update({f"rejected_{reason}": n for reason, n in self.rejected.items()})
+        status.level = DiagnosticStatus.OK if stream.ok else DiagnosticStatus.WARN
+        status.message = stream.last_event if stream.ok else stream.last_event[:200]
+        values = dict(stream.counts)
+        values["rejected_total"] = sum(stream.rejected.values())
+        values.update({f"rejected_{reason}": n for reason, n in stream.rejected.items()})
         values["mean_slip"] = f"{mean_slip:.6f}"
         values["last_stamp_s"] = "none" if stream.last_used is None else f"{stream.last_used:.3f}"
         values["assumed_soil"] = self.soil.name
