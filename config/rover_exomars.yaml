@@ -5,11 +5,11 @@ rover:
   yaw_inertia_kgm2: 93.0         # yaw inertia Jz about the centre of mass
   axle_x_m: [0.76, 0.14, -0.59]  # axle positions x1 (front), x2, x3 (rear) from the centre of mass, forward +
   wheel_y_m: [0.6, -0.6]         # lateral wheel positions: left (j = L), right (j = R)
-  wheelbase_m: 1.35              # L, front to rear axle, for the kinematic bicycle model
+  wheelbase_m: 1.35              # L, front to rear axle: the Ackermann turn radius and the bicycle model
   wheel_radius_m: 0.1425         # R, undeformed
   wheel_width_m: 0.12            # b
-  kingpin_distance_m: 1.2        # t, distance between left and right steering axes
+  kingpin_distance_m: 1.2        # t, distance between left and right steering axes (Table 1; not used by the model)
   tyre_ground_pressure_pa: 14600.0  # p_gr, pressure on the flattened part of the tyre
-  v_max_kmh: 0.1                 # maximum speed (commanded speed is held below it)
+  v_max_kmh: 0.1                 # maximum speed: the speed loop holds the commanded speed Omega R at or below it
   v_nominal_kmh: 0.04            # nominal speed v_c
   gravity_mps2: 3.711            # Mars surface gravity g

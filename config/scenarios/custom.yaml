@@ -1,5 +1,6 @@
-# A template for your own run, not part of the paper's set: `reproduce --soil S --slope-deg D
-# --steer-deg A --hours H` (without --scenario) runs this file with those keys replaced.
+# A template for your own run, not part of the paper's set: `reproduce` with any of --soil S,
+# --slope-deg D, --steer-deg A (and --hours H), without --scenario, runs this file with those
+# keys replaced (--hours alone shortens the paper's set instead).
 # Edit it, or copy it to a new name and run `reproduce --scenario NEW_NAME`.
 kind: drive                 # drive: one simulated run (others: trafficability; unknown kinds are ignored)
 description: "template for a user's own run (overrides without --scenario apply here)"  # one line shown by `reproduce --list`

@@ -12,7 +12,7 @@ steering:                   # all-wheel Ackermann steering about one turn centre
 speed_control:              # how the wheel rate Omega is set (METHOD §5)
   mode: open_loop           # open_loop: constant wheel rate | pd: the PD speed loop of Eqs. 12–13
   commanded_speed_mh: 40.0  # commanded speed Vbar = Omega R [m/h], in (0, v_max]: Omega = Vbar / R, the nominal speed v_c
-duration_h: 5.5             # simulated time [h], in (0, 100]; about one loop of the 38.66 m kinematic circle
+duration_h: 5.5             # simulated time [h], in (0, 100]; about 0.9 of a loop (2 pi 38.66 m at 40 m/h: 6.1 h)
 control_period_s: 60.0      # inputs held constant (zero-order hold) over this period [s], in (0, 3600]
 initial_pose:               # pose of the centre of mass at t = 0
   x_m: 0.0                  # initial X (east) of the centre of mass [m]

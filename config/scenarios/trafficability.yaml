@@ -10,6 +10,6 @@ soils: [cloddy, mixed, drift]   # soil names of config/soils.yaml, at least one
 slip_threshold: 0.9         # steady slip s [-] at or above which a slope is untrafficable, in (0, 1)
 target_speed_mh: 40.0       # desired speed Vd of the speed loop [m/h], in (v_min_mh, v_max]
 v_min_mh: 3.6               # lower hold of the commanded speed [m/h], in (0, v_max)
-slope_range_deg: [0.0, 45.0]  # bisection bracket [low, high] of the slope [deg], 0 <= low < high <= 60
+slope_range_deg: [0.0, 45.0]  # bisection bracket [low, high] of the slope [deg], 0 <= low < high < 60
 tolerance_deg: 0.01         # bisection stops when the bracket is narrower than this [deg], in (0, 1]
 sweep_step_deg: 1.0         # step of the slip-versus-slope curve drawn in the figure [deg], in (0, 10]
