@@ -32,7 +32,8 @@ TurnSchedule = Callable[[float, np.ndarray], Turn]
 
 
 def full_rhs(model: RoverModel, slope: float, t: float, state: np.ndarray, turn: Turn, wheel_rate_law: WheelRateLaw | None) -> np.ndarray:
-    """d/dt of ``[X, Y, psi, u, v, r, Omega]`` (Eqs. 10, 11, 12)."""
+    """d/dt of ``state = [X, Y, psi, u, v, r, Omega]`` (Eqs. 10, 11, 12), shape (7,): [m/s, m/s,
+    rad/s, m/s^2, m/s^2, rad/s^2, rad/s^2] at time ``t`` [s] on a plane inclined by ``slope`` [rad]."""
     x_pos, y_pos, psi, u, v, r, omega = state
     rover = model.rover
     omega_wheels = turn.wheel_rate_ratios(rover) * omega
