@@ -35,7 +35,8 @@ from rover_slip_loc.ros_conversions import (
     InputError,
     estimate_is_finite,
     imu_inputs_from_imu,
-    measurement_from_messages,
+    measurement_from_inputs,
+    stamp_key,
     wheel_inputs_from_joint_state,
 )
 
@@ -53,8 +54,18 @@ STREAM_REASONS = (
 """Rejection reasons added by the stream to the message checks' :data:`REASONS`."""
 ALL_REASONS = REASONS + STREAM_REASONS
 
-DEFAULT_LOOP_RESET_THRESHOLD_S = 600.0
-DEFAULT_MAX_PENDING = 10
+ESTIMATOR_DEFAULTS: dict[str, Any] = {
+    "soil": "drift",
+    "soil_error": 0.0,
+    "initial_x_m": 0.0,
+    "initial_y_m": 0.0,
+    "initial_heading_deg": 0.0,
+    "loop_reset_threshold_s": 600.0,
+    "max_pending": 10,
+}
+"""Defaults of the ``slip_estimator`` parameters that shape its estimates: the node declares
+them, the offline rerun uses them where no params file says otherwise, and
+:class:`MeasurementStream` takes its own from them."""
 
 
 @dataclass(frozen=True)
@@ -77,10 +88,6 @@ class Step:
     events: tuple[Event, ...]
 
 
-def _seconds(key: tuple[int, int]) -> float:
-    return key[0] + 1e-9 * key[1]
-
-
 class MeasurementStream:
     """Input checks, stamp order, pairing and the two estimators (see the module docstring).
 
@@ -95,8 +102,8 @@ class MeasurementStream:
         soil: Soil,
         initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
         *,
-        loop_reset_threshold_s: float = DEFAULT_LOOP_RESET_THRESHOLD_S,
-        max_pending: int = DEFAULT_MAX_PENDING,
+        loop_reset_threshold_s: float = ESTIMATOR_DEFAULTS["loop_reset_threshold_s"],
+        max_pending: int = ESTIMATOR_DEFAULTS["max_pending"],
         on_event: Callable[[Event], None] | None = None,
     ) -> None:
         self.soil = soil
@@ -112,7 +119,8 @@ class MeasurementStream:
         self.last_estimate: Estimate | None = None  # the last slip-corrected estimate returned
         self.last_event = "no input yet"
         self.ok = True  # False after a rejection or a non-finite estimate, until the next use
-        self._pending: dict[str, OrderedDict[tuple[int, int], Any]] = {JOINT_TOPIC: OrderedDict(), IMU_TOPIC: OrderedDict()}
+        # per topic: stamp key -> the checked inputs of a message waiting for its partner
+        self._pending: dict[str, OrderedDict[tuple[int, int], tuple]] = {JOINT_TOPIC: OrderedDict(), IMU_TOPIC: OrderedDict()}
         self._last_seen: dict[str, float | None] = {JOINT_TOPIC: None, IMU_TOPIC: None}  # newest stamp per topic [s]
         self._events: list[Event] = []
 
@@ -177,35 +185,33 @@ class MeasurementStream:
         return False
 
     def _receive(self, topic: str, msg: Any) -> tuple[Estimate, Estimate] | None:
+        is_joint = topic == JOINT_TOPIC
         try:
-            if topic == JOINT_TOPIC:
-                stamp = wheel_inputs_from_joint_state(msg)[0]
-            else:
-                stamp = imu_inputs_from_imu(msg)[0]
+            inputs = wheel_inputs_from_joint_state(msg) if is_joint else imu_inputs_from_imu(msg)
         except InputError as exc:
             self.reject(exc.reason, str(exc))
             return None
+        stamp = inputs[0]
         if not self._check_order(topic, stamp):
             return None
         self._last_seen[topic] = stamp
-        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        other_topic = IMU_TOPIC if topic == JOINT_TOPIC else JOINT_TOPIC
+        key = stamp_key(msg)
+        other_topic = IMU_TOPIC if is_joint else JOINT_TOPIC
         mine, other = self._pending[topic], self._pending[other_topic]
-        mine_reason, other_reason = ("unmatched_joint_states", "unmatched_imu") if topic == JOINT_TOPIC else ("unmatched_imu", "unmatched_joint_states")
+        mine_reason, other_reason = ("unmatched_joint_states", "unmatched_imu") if is_joint else ("unmatched_imu", "unmatched_joint_states")
         # The other topic's messages older than this one can no longer be matched.
         for old in [k for k in other if k < key]:
-            del other[old]
-            self.reject(other_reason, f"{other_topic} stamped {_seconds(old):.3f} s had no partner on {topic}")
+            old_stamp = other.pop(old)[0]
+            self.reject(other_reason, f"{other_topic} stamped {old_stamp:.3f} s had no partner on {topic}")
         partner = other.pop(key, None)
         if partner is None:
-            mine[key] = msg
+            mine[key] = inputs
             while len(mine) > self.max_pending:
-                old, _ = mine.popitem(last=False)
-                self.reject(mine_reason, f"{topic} stamped {_seconds(old):.3f} s: buffer full ({self.max_pending}) before its partner came")
+                _, (old_stamp, *_) = mine.popitem(last=False)
+                self.reject(mine_reason, f"{topic} stamped {old_stamp:.3f} s: buffer full ({self.max_pending}) before its partner came")
             return None
-        js, imu = (msg, partner) if topic == JOINT_TOPIC else (partner, msg)
         try:
-            m = measurement_from_messages(js, imu)
+            m = measurement_from_inputs(*((inputs, partner) if is_joint else (partner, inputs)))
         except InputError as exc:
             self.reject(exc.reason, str(exc))
             return None
@@ -236,18 +242,6 @@ class MeasurementStream:
         self.ok = True
         return slip, dr
 
-
-ESTIMATOR_DEFAULTS: dict[str, Any] = {
-    "soil": "drift",
-    "soil_error": 0.0,
-    "initial_x_m": 0.0,
-    "initial_y_m": 0.0,
-    "initial_heading_deg": 0.0,
-    "loop_reset_threshold_s": 600.0,
-    "max_pending": 10,
-}
-"""Defaults of the ``slip_estimator`` parameters that shape its estimates: the node declares
-them, and the offline rerun uses them where no params file says otherwise."""
 
 # Soil by value: parameter -> (Soil field, to SI, description, range)
 SOIL_VALUE_PARAMS = {

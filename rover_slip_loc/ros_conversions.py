@@ -26,7 +26,9 @@ the field and whose ``reason`` is a short key for counting (see :data:`REASONS`)
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -78,6 +80,11 @@ class InputError(MeasurementError):
 def seconds_from_time(stamp: Time) -> float:
     """A ``builtin_interfaces/Time`` as seconds."""
     return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def stamp_key(msg: Any) -> tuple[int, int]:
+    """``(sec, nanosec)`` of a message's header stamp: exact, for matching stamps."""
+    return int(msg.header.stamp.sec), int(msg.header.stamp.nanosec)
 
 
 def time_from_seconds(seconds: float) -> Time:
@@ -139,8 +146,7 @@ def wheel_inputs_from_joint_state(msg: JointState) -> tuple[float, np.ndarray, n
             )
     if len(msg.effort) not in (0, n):
         raise InputError(f"joint_states: {len(msg.effort)} effort values for {n} names (must be 0 or {n})", "unequal_lengths")
-    seen: set[str] = set()
-    duplicates = sorted({name for name in names if name in seen or seen.add(name)})  # type: ignore[func-returns-value]
+    duplicates = sorted(name for name, k in Counter(names).items() if k > 1)
     if duplicates:
         raise InputError(f"joint_states: joint(s) named more than once: {', '.join(duplicates)}", "duplicate_joint")
     unknown = [name for name in names if name not in ALL_JOINTS]
@@ -149,7 +155,7 @@ def wheel_inputs_from_joint_state(msg: JointState) -> tuple[float, np.ndarray, n
             f"joint_states: unknown joint(s) {', '.join(repr(u) for u in unknown)}; expected exactly {', '.join(ALL_JOINTS)}",
             "unknown_joint",
         )
-    missing = [name for name in ALL_JOINTS if name not in seen]
+    missing = [name for name in ALL_JOINTS if name not in names]
     if missing:
         raise InputError(f"joint_states: missing joint(s) {', '.join(missing)}", "missing_joint")
     index = {name: i for i, name in enumerate(names)}
@@ -194,11 +200,23 @@ def measurement_from_messages(joint_state: JointState, imu: Imu) -> Measurement:
     """The :class:`Measurement` of one sample from its wheel and IMU messages (equal stamps).
 
     Raises :class:`InputError` (a :class:`MeasurementError`) naming what is wrong."""
-    js_stamp, rates, steer = wheel_inputs_from_joint_state(joint_state)
-    imu_stamp, yaw_rate, heading, force = imu_inputs_from_imu(imu)
-    if (joint_state.header.stamp.sec, joint_state.header.stamp.nanosec) != (imu.header.stamp.sec, imu.header.stamp.nanosec):
-        raise InputError(f"joint_states stamped {js_stamp:.9f} s but imu/data {imu_stamp:.9f} s: a sample needs equal stamps", "stamp_mismatch")
-    m = Measurement(stamp=js_stamp, wheel_rates=rates, steer=steer, yaw_rate=yaw_rate, heading=heading, specific_force=force)
+    wheel = wheel_inputs_from_joint_state(joint_state)
+    inertial = imu_inputs_from_imu(imu)
+    if stamp_key(joint_state) != stamp_key(imu):
+        raise InputError(f"joint_states stamped {wheel[0]:.9f} s but imu/data {inertial[0]:.9f} s: a sample needs equal stamps", "stamp_mismatch")
+    return measurement_from_inputs(wheel, inertial)
+
+
+def measurement_from_inputs(
+    wheel: tuple[float, np.ndarray, np.ndarray], inertial: tuple[float, float, float, np.ndarray]
+) -> Measurement:
+    """The :class:`Measurement` of the checked inputs of one sample, as
+    :func:`wheel_inputs_from_joint_state` and :func:`imu_inputs_from_imu` return them (the
+    caller has matched their stamps; the wheel stamp is used).
+
+    Raises :class:`InputError` (``invalid_measurement``) if the measurement is not valid."""
+    (stamp, rates, steer), (_, yaw_rate, heading, force) = wheel, inertial
+    m = Measurement(stamp=stamp, wheel_rates=rates, steer=steer, yaw_rate=yaw_rate, heading=heading, specific_force=force)
     try:
         m.validate()
     except MeasurementError as exc:
