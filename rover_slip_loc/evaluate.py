@@ -37,7 +37,7 @@ from rover_slip_loc.errors import ConfigError, RoverSlipLocError
 from rover_slip_loc.estimators import Estimate
 from rover_slip_loc.measurement_stream import ESTIMATOR_DEFAULTS, MeasurementStream, soil_from_parameters
 from rover_slip_loc.resources import config_path
-from rover_slip_loc.ros_conversions import yaw_from_quaternion
+from rover_slip_loc.ros_conversions import stamp_key, yaw_from_quaternion
 
 # -- topics (bag names are absolute; the node's are relative to its namespace) ----------------
 
@@ -88,12 +88,7 @@ def node_parameters(path: str | os.PathLike[str] | None = None) -> dict[str, Any
     raise ConfigError(f"{path}: no slip_estimator.ros__parameters mapping")
 
 
-# -- stamps ----------------------------------------------------------------------------------
-
-
-def stamp_key(msg: Any) -> tuple[int, int]:
-    """``(sec, nanosec)`` of a message's header stamp."""
-    return int(msg.header.stamp.sec), int(msg.header.stamp.nanosec)
+# -- stamps (a message's (sec, nanosec) key: ros_conversions.stamp_key) ----------------------------------------------------------------------------------
 
 
 def seconds_from_key(key: tuple[int, int]) -> float:
@@ -154,12 +149,15 @@ class OfflineSlipEstimator:
 
 def _offline_estimator(
     bag_path: str | os.PathLike[str],
+    topics: Iterable[str],
     soil: Soil | str | None,
     soil_error: float | None,
     initial_pose: tuple[float, float, float],
-    params: str | os.PathLike[str] | None,
+    params: Mapping[str, Any],
 ) -> OfflineSlipEstimator:
-    p = node_parameters(params)
+    """Run the bag (whose topics are ``topics``) through an :class:`OfflineSlipEstimator` set
+    up from the node's parameters ``params`` (:func:`node_parameters`) and the overrides."""
+    p = dict(params)
     if soil is None:
         if soil_error is not None:
             p["soil_error"] = soil_error
@@ -172,7 +170,7 @@ def _offline_estimator(
         load_rover(), assumed, initial_pose,
         loop_reset_threshold_s=float(p["loop_reset_threshold_s"]), max_pending=int(p["max_pending"]),
     )
-    present = set(topic_infos(bag_path))
+    present = set(topics)
     missing = [t for t in (JOINT_TOPIC, IMU_TOPIC) if t not in present]
     if missing:
         raise EvaluationError(f"bag {bag_path} has no {' and no '.join(missing)} topic: nothing to rerun")
@@ -203,7 +201,8 @@ def rerun(
         params: the node's params file (for the soil and ``loop_reset_threshold_s``,
             ``max_pending``).
     """
-    est = _offline_estimator(bag_path, soil, soil_error, initial_pose, params)
+    p = node_parameters(params)
+    est = _offline_estimator(bag_path, topic_infos(bag_path), soil, soil_error, initial_pose, p)
     return {topic: list(estimates) for topic, estimates in est.outputs.items()}
 
 
@@ -257,12 +256,17 @@ class Errors:
     truth_index: np.ndarray  # (n,) row of the truth track
 
 
+def _matched_rows(track: Track, other: Track) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of ``track`` whose stamp ``other`` has (in order), and the rows of ``other`` they
+    match (of a stamp ``other`` repeats: its last row)."""
+    where = {k: i for i, k in enumerate(other.keys)}
+    rows = [(i, where[k]) for i, k in enumerate(track.keys) if k in where]
+    return np.array([r[0] for r in rows], dtype=int), np.array([r[1] for r in rows], dtype=int)
+
+
 def match_errors(track: Track, truth: Track) -> Errors:
     """Errors at the track's samples whose stamp the truth has (in the track's order)."""
-    where = {k: i for i, k in enumerate(truth.keys)}
-    rows = [(i, where[k]) for i, k in enumerate(track.keys) if k in where]
-    est_i = np.array([r[0] for r in rows], dtype=int)
-    tru_i = np.array([r[1] for r in rows], dtype=int)
+    est_i, tru_i = _matched_rows(track, truth)
     e, t = track.xyyaw[est_i], truth.xyyaw[tru_i]
     return Errors(
         seconds=track.seconds[est_i] if len(est_i) else np.zeros(0),
@@ -298,16 +302,12 @@ def track_metrics(errors: Errors, truth: Track) -> dict[str, Any]:
 def max_abs_diff(a: Track, b: Track) -> tuple[float | None, int]:
     """max over the stamps both tracks hold of max(|dx|, |dy|, |dyaw| wrapped), and how many
     stamps matched (a stamp repeated in a track: its last sample)."""
-    where = {k: i for i, k in enumerate(b.keys)}
-    worst, n = 0.0, 0
-    for i, k in enumerate(a.keys):
-        j = where.get(k)
-        if j is None:
-            continue
-        d = a.xyyaw[i] - b.xyyaw[j]
-        worst = max(worst, abs(d[0]), abs(d[1]), abs(math.atan2(math.sin(d[2]), math.cos(d[2]))))
-        n += 1
-    return (worst if n else None), n
+    ia, ib = _matched_rows(a, b)
+    if not len(ia):
+        return None, 0
+    d = a.xyyaw[ia] - b.xyyaw[ib]
+    d[:, 2] = _wrap(d[:, 2])
+    return float(np.max(np.abs(d))), len(ia)
 
 
 def tum_name(topic: str) -> str:
@@ -459,7 +459,7 @@ def evaluate(
         p = node_parameters(params)
         if initial_pose is None:
             initial_pose = (float(p["initial_x_m"]), float(p["initial_y_m"]), math.radians(float(p["initial_heading_deg"])))
-        est = _offline_estimator(bag, soil, soil_error, initial_pose, params)
+        est = _offline_estimator(bag, infos, soil, soil_error, initial_pose, p)
         diffs: dict[str, Any] = {}
         matched: dict[str, int] = {}
         for topic, estimates in est.outputs.items():
