@@ -63,7 +63,8 @@ REASONS = (
     "stamp_mismatch",
     "invalid_measurement",
 )
-"""The ``reason`` keys of :class:`InputError` raised here (the node adds its own)."""
+"""The ``reason`` keys of :class:`InputError` raised here (the stream of
+:mod:`rover_slip_loc.measurement_stream` adds its own)."""
 
 
 class InputError(MeasurementError):
