@@ -116,24 +116,24 @@ class OfflineSlipEstimator:
         rover: Rover,
         soil: Soil,
         initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
-        *,
-        loop_reset_threshold_s: float = ESTIMATOR_DEFAULTS["loop_reset_threshold_s"],
-        max_pending: int = ESTIMATOR_DEFAULTS["max_pending"],
+        **stream_options: Any,
     ) -> None:
-        self.stream = MeasurementStream(
-            rover, soil, initial_pose, loop_reset_threshold_s=loop_reset_threshold_s, max_pending=max_pending
-        )
-        self.soil = soil
+        """``stream_options``: ``loop_reset_threshold_s`` and ``max_pending`` of the
+        :class:`~rover_slip_loc.measurement_stream.MeasurementStream` (default: the node's)."""
+        self.stream = MeasurementStream(rover, soil, initial_pose, **stream_options)
+        self.soil = self.stream.soil
         self.initial_pose = self.stream.initial_pose
         self.outputs: dict[str, list[Estimate]] = {t: [] for t in NODE_OUTPUT_TOPICS}
         self._add = {JOINT_TOPIC: self.stream.add_joint_state, IMU_TOPIC: self.stream.add_imu}
 
     @property
     def rejected(self) -> dict[str, int]:
+        """Reason -> count of the rejections that occurred."""
         return {reason: n for reason, n in self.stream.rejected.items() if n}
 
     @property
     def resets(self) -> int:
+        """How many times the estimators were reset."""
         return self.stream.counts["resets"]
 
     def receive(self, topic: str, msg: Any) -> None:
