@@ -35,6 +35,7 @@ from rover_slip_loc.bag import read_messages, topic_infos
 from rover_slip_loc.config import Rover, Soil, load_rover, load_soil, load_yaml
 from rover_slip_loc.errors import ConfigError, RoverSlipLocError
 from rover_slip_loc.estimators import Estimate
+from rover_slip_loc import measurement_stream as stream
 from rover_slip_loc.measurement_stream import ESTIMATOR_DEFAULTS, MeasurementStream, soil_from_parameters
 from rover_slip_loc.resources import config_path
 from rover_slip_loc.ros_conversions import stamp_key, yaw_from_quaternion
@@ -42,10 +43,10 @@ from rover_slip_loc.ros_conversions import stamp_key, yaw_from_quaternion
 # -- topics (bag names are absolute; the node's are relative to its namespace) ----------------
 
 GROUND_TRUTH_TOPIC = "/ground_truth/odom"
-JOINT_TOPIC = "/joint_states"
-IMU_TOPIC = "/imu/data"
-SLIP_ODOM_TOPIC = "odometry/slip_corrected"
-DR_ODOM_TOPIC = "odometry/wheel_imu"
+JOINT_TOPIC = "/" + stream.JOINT_TOPIC  # as recorded: absolute names
+IMU_TOPIC = "/" + stream.IMU_TOPIC
+SLIP_ODOM_TOPIC = stream.SLIP_ODOM_TOPIC
+DR_ODOM_TOPIC = stream.DR_ODOM_TOPIC
 NODE_OUTPUT_TOPICS = (SLIP_ODOM_TOPIC, DR_ODOM_TOPIC)
 """Keys of :func:`rerun`'s result: the node's output topic names."""
 RERUN_PREFIX = "rerun/"

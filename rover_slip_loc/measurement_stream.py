@@ -42,6 +42,8 @@ from rover_slip_loc.ros_conversions import (
 
 JOINT_TOPIC = "joint_states"
 IMU_TOPIC = "imu/data"
+SLIP_ODOM_TOPIC = "odometry/slip_corrected"  # the slip-corrected estimate (node output)
+DR_ODOM_TOPIC = "odometry/wheel_imu"  # the dead-reckoning estimate (node output)
 
 STREAM_REASONS = (
     "repeated_stamp",

@@ -46,13 +46,20 @@ from rover_slip_loc.config import Soil, load_rover
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimators import Estimate
 from rover_slip_loc.measurement_stream import ESTIMATOR_DEFAULTS as DEFAULTS
-from rover_slip_loc.measurement_stream import IMU_TOPIC, JOINT_TOPIC, SOIL_VALUE_PARAMS, Event, MeasurementStream, soil_from_parameters
+from rover_slip_loc.measurement_stream import (
+    DR_ODOM_TOPIC,
+    IMU_TOPIC,
+    JOINT_TOPIC,
+    SLIP_ODOM_TOPIC,
+    SOIL_VALUE_PARAMS,
+    Event,
+    MeasurementStream,
+    soil_from_parameters,
+)
 from rover_slip_loc.nodes._run import run_node
 from rover_slip_loc.ros_conversions import odometry_from_estimate, slip_message
 
 NODE_NAME = "slip_estimator"
-SLIP_ODOM_TOPIC = "odometry/slip_corrected"
-DR_ODOM_TOPIC = "odometry/wheel_imu"
 SLIP_TOPIC = "wheel_slip"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 
