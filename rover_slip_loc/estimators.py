@@ -106,7 +106,14 @@ class OdometryUncertainty:
 class _Odometry:
     """What both estimators share: timing, heading filter, covariance, trapezoidal integration."""
 
-    def __init__(self, rover: Rover, initial_pose: tuple[float, float, float], imu: ImuNoise | None, uncertainty: OdometryUncertainty | None) -> None:
+    def __init__(
+        self,
+        rover: Rover,
+        initial_pose: tuple[float, float, float],
+        *,
+        imu: ImuNoise | None = None,
+        uncertainty: OdometryUncertainty | None = None,
+    ) -> None:
         self.rover = rover
         self.initial_pose = tuple(float(p) for p in initial_pose)
         self.imu = imu or ImuNoise()
@@ -124,8 +131,8 @@ class _Odometry:
     def estimate(self) -> Estimate:
         return self._estimate
 
-    def _body_velocities(self, m: Measurement, previous: Measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(u, v) at the period's start and end [m/s] and the wheel slip (6,)."""
+    def _body_velocity(self, m: Measurement, previous: Measurement) -> tuple[float, float, np.ndarray]:
+        """Body velocity (u, v) [m/s] over the period closed by ``m``, and the wheel slip (6,)."""
         raise NotImplementedError
 
     def _slip_sigma(self, slip: np.ndarray) -> float:
@@ -158,14 +165,14 @@ class _Odometry:
         psi1 = psi_pred + gain * wrap_angle(m.heading - psi_pred)
         self._heading_var = (1.0 - gain) * var_pred
 
-        (u0, v0), (u1, v1), slip = self._body_velocities(m, previous)
-        vx0, vy0 = world_velocity(u0, v0, psi0)
-        vx1, vy1 = world_velocity(u1, v1, psi1)
-        x = est.x + 0.5 * dt * (vx0 + vx1)  # trapezoidal rule over the period
+        u, v, slip = self._body_velocity(m, previous)
+        vx0, vy0 = world_velocity(u, v, psi0)
+        vx1, vy1 = world_velocity(u, v, psi1)
+        x = est.x + 0.5 * dt * (vx0 + vx1)  # trapezoidal rule over the heading's change
         y = est.y + 0.5 * dt * (vy0 + vy1)
 
         # Covariance: along-track (speed noise, slip uncertainty) and cross-track (heading).
-        step_length = 0.5 * dt * (math.hypot(u0, v0) + math.hypot(u1, v1))
+        step_length = dt * math.hypot(u, v)
         along_sigma = step_length * math.hypot(self.uncertainty.speed_sigma_fraction, self._slip_sigma(slip))
         course = 0.5 * (psi0 + psi1)
         c, s = math.cos(course), math.sin(course)
@@ -174,19 +181,16 @@ class _Odometry:
         cov[:2, :2] += along_sigma**2 * np.outer([c, s], [c, s])
         cov[2, 2] = self._heading_var
         self._last = m
-        self._estimate = Estimate(m.stamp, x, y, psi1, u1, v1, m.yaw_rate, cov, slip)
+        self._estimate = Estimate(m.stamp, x, y, psi1, u, v, m.yaw_rate, cov, slip)
         return self._estimate
 
 
 class DeadReckoning(_Odometry):
     """Kinematic integration of WO speed along the IMU heading: no slip (METHOD §7)."""
 
-    def __init__(self, rover: Rover, initial_pose: tuple[float, float, float], *, imu: ImuNoise | None = None, uncertainty: OdometryUncertainty | None = None) -> None:
-        super().__init__(rover, initial_pose, imu, uncertainty)
-
-    def _body_velocities(self, m, previous):
+    def _body_velocity(self, m, previous):
         u, v, _ = kinematic_velocity(self.rover, m.wheel_rates, m.steer)
-        return (u, v), (u, v), np.zeros(6)
+        return u, v, np.zeros(6)
 
     def _slip_sigma(self, slip):
         return self.uncertainty.slip_sigma
@@ -197,8 +201,8 @@ class SlipCorrectedOdometry(_Odometry):
 
     For each period the rover model on ``assumed_soil`` balances the forces for the measured
     wheel rates and steering under the gravity the accelerometer reads (minus the specific
-    force) at the period's two ends; the predicted body velocities are integrated by the
-    trapezoidal rule. The quasi-static form is used: the velocity transient lasts
+    force, averaged over the period's two ends); the predicted body velocity is integrated
+    instead of ``Omega R``. The quasi-static form is used: the velocity transient lasts
     milliseconds, far below the 60 s sample period (METHOD §4).
     """
 
@@ -214,13 +218,13 @@ class SlipCorrectedOdometry(_Odometry):
     ) -> None:
         self.model = RoverModel(rover, assumed_soil, contact_options)
         self.solver = QuasiStaticSolver(self.model)
-        super().__init__(rover, initial_pose, imu, uncertainty)
+        super().__init__(rover, initial_pose, imu=imu, uncertainty=uncertainty)
 
     def reset(self) -> None:
         super().reset()
         self.solver.reset()
 
-    def _body_velocities(self, m, previous):
+    def _body_velocity(self, m, previous):
         # The wheels are driven by an electronic differential, so their true rates belong to one
         # rigid motion; projecting the noisy rates onto it keeps the noise from making the
         # model's wheels fight (which would bias the predicted speed low).
@@ -228,7 +232,7 @@ class SlipCorrectedOdometry(_Odometry):
         # One balance per period, at the mean of the gravity seen at its two ends (midpoint rule).
         gravity = -0.5 * (np.asarray(previous.specific_force, dtype=float) + np.asarray(m.specific_force, dtype=float))
         state = self.solver.solve(rates, m.steer, gravity)
-        return (state.u, state.v), (state.u, state.v), state.wheels.slip
+        return state.u, state.v, state.wheels.slip
 
     def _slip_sigma(self, slip):
         u = self.uncertainty
