@@ -44,9 +44,9 @@ import numpy as np
 import scipy
 
 from rover_slip_loc import terramechanics_kernel
-from rover_slip_loc.config import load_rover, load_soil
-from rover_slip_loc.terramechanics import ENTRY_ANGLE_MAX_ITER, ENTRY_ANGLE_RTOL, ContactModel, ContactOptions, ContactSolution
-from rover_slip_loc.terramechanics_reference import reference_solve
+from rover_slip_loc.physics.config import load_rover, load_soil
+from rover_slip_loc.physics.terramechanics import ENTRY_ANGLE_MAX_ITER, ENTRY_ANGLE_RTOL, ContactModel, ContactOptions, ContactSolution
+from rover_slip_loc.physics.terramechanics_reference import reference_solve
 
 ROVER = load_rover()
 LOADS = ROVER.static_wheel_load() * np.array([1.2, 1.2, 1.0, 1.0, 0.8, 0.8])  # N, wheels 1L..3R
@@ -150,8 +150,8 @@ FIRST_CALL = """
 import time
 start = time.perf_counter()
 import numpy as np
-from rover_slip_loc.config import load_rover, load_soil
-from rover_slip_loc.terramechanics import ContactModel
+from rover_slip_loc.physics.config import load_rover, load_soil
+from rover_slip_loc.physics.terramechanics import ContactModel
 imported = time.perf_counter()
 rover = load_rover()
 model = ContactModel(load_soil("drift"), rover.wheel_radius, rover.wheel_width, rover.tyre_pressure, rover.gravity)

@@ -25,8 +25,8 @@ def main() -> None:
         demo_s = time.perf_counter() - start
     stages = next(line for line in result.stdout.splitlines() if line.startswith("stage times"))
 
-    from rover_slip_loc.config import load_rover, load_soil
-    from rover_slip_loc.estimators import DeadReckoning, SlipCorrectedOdometry
+    from rover_slip_loc.physics.config import load_rover, load_soil
+    from rover_slip_loc.estimation.estimators import DeadReckoning, SlipCorrectedOdometry
     from rover_sim.sensors import SensorNoise, sample_measurements
     from rover_sim.traverse import run_traverse
 

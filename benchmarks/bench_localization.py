@@ -15,8 +15,8 @@ import sys
 import tempfile
 import time
 
-from rover_slip_loc.config import load_rover, load_soil
-from rover_slip_loc.estimators import DeadReckoning, SlipCorrectedOdometry
+from rover_slip_loc.physics.config import load_rover, load_soil
+from rover_slip_loc.estimation.estimators import DeadReckoning, SlipCorrectedOdometry
 from rover_sim.sensors import SensorNoise, sample_measurements
 from rover_sim.traverse import run_traverse
 

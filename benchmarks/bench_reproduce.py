@@ -28,7 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from rover_slip_loc.config import load_rover
+from rover_slip_loc.physics.config import load_rover
 from rover_sim.scenarios import DriveScenario, load_scenario
 from rover_sim.traversability import final_position_difference, replay_quasi_static, replay_stiff, run_drive
 

@@ -1,4 +1,4 @@
-# Parameters of the slip_estimator node (rover_slip_loc/nodes/slip_estimator.py).
+# Parameters of the slip_estimator node (rover_slip_loc/ros/slip_estimator.py).
 # Use: slip_estimator --ros-args --params-file config/slip_estimator.yaml
 slip_estimator:
   ros__parameters:

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rover_slip_loc.rover_model import wrap_angle
-from rover_slip_loc.steering import Turn
+from rover_slip_loc.physics.rover_model import wrap_angle
+from rover_slip_loc.physics.steering import Turn
 
 
 HOLD_TOLERANCE = 1e-9  # relative: how close to a bound the v_min / v_max holds engage
@@ -24,7 +24,7 @@ class SpeedGains:
 
 @dataclass(frozen=True)
 class PDSpeedLaw:
-    """Eqs. 12–13 as a wheel-rate law for :func:`rover_slip_loc.dynamics.integrate_stiff`.
+    """Eqs. 12–13 as a wheel-rate law for :func:`rover_slip_loc.physics.dynamics.integrate_stiff`.
 
     ``dOmega/dt = -Kp (V - Vd) - Kd1 du/dt - Kd2 dv/dt`` with ``V = hypot(u, v)``, held at 0 when
     the commanded speed ``Vbar = Omega R`` is at or above ``v_max`` and would grow, or at or

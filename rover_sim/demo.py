@@ -22,9 +22,10 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-from rover_slip_loc.evaluate import evaluate
-from rover_slip_loc.nodes.bag_recorder import BagRecorderNode
-from rover_slip_loc.nodes.slip_estimator import SLIP_ODOM_TOPIC, SlipEstimatorNode
+from rover_slip_loc.evaluation import evaluate
+from rover_sim.evaluate_cli import load_scene
+from rover_slip_loc.ros.bag_recorder import BagRecorderNode
+from rover_slip_loc.ros.slip_estimator import SLIP_ODOM_TOPIC, SlipEstimatorNode
 from rover_sim.simulator_node import SimulatorNode
 
 EPOCH_TIMEOUT_S = 10.0  # wall time an epoch may take through the pipeline before we give up
@@ -103,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.try_shutdown(context=context)
     started = time.perf_counter()
     report_dir = args.out.parent / f"{args.out.name}_eval"
-    metrics = evaluate(args.out, report_dir, do_rerun=True, soil_error=args.soil_error)
+    metrics = evaluate(args.out, report_dir, do_rerun=True, soil_error=args.soil_error, scene_loader=load_scene)
     stages["evaluate"] = time.perf_counter() - started
     print(f"\nBag: {args.out}   report and figures: {report_dir}")
     print(f"{'method':<30} {'final error [m]':>16} {'RMSE [m]':>10} {'% of distance':>14}")

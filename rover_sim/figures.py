@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rover_slip_loc.config import MH, WHEEL_NAMES, Rover  # noqa: E402
+from rover_slip_loc.physics.config import MH, WHEEL_NAMES, Rover  # noqa: E402
 from rover_sim.traversability import DriveRun, TrafficabilityLimit, ackermann_reference, loop_differences  # noqa: E402
 
 DPI = 110

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rover_slip_loc.config import MH, load_rover  # noqa: E402
+from rover_slip_loc.physics.config import MH, load_rover  # noqa: E402
 from rover_sim.sensors import SensorNoise, sample_measurements  # noqa: E402
 from rover_sim.traverse import TraverseRun  # noqa: E402
 

@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rover_slip_loc.config import Rover, Soil, load_rover, load_soil
+from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.errors import ConfigError
-from rover_slip_loc.estimators import DeadReckoning, Estimate, SlipCorrectedOdometry
-from rover_slip_loc.rover_model import wrap_angle
+from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, SlipCorrectedOdometry
+from rover_slip_loc.physics.rover_model import wrap_angle
 from rover_sim.sensors import SensorNoise, sample_measurements
 from rover_sim.traverse import TraverseRun, run_traverse
 

@@ -26,7 +26,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any, NoReturn
 
-from rover_slip_loc.config import MH, load_rover, load_soils
+from rover_slip_loc.physics.config import MH, load_rover, load_soils
 from rover_slip_loc.errors import ConfigError
 from rover_sim.progress import ProgressBar
 from rover_sim.scenarios import (

@@ -2,7 +2,7 @@
 
 Inputs (wheel rates, steering) are held constant over each control period (zero-order hold);
 within it the pose is integrated with the velocity states on the quasi-static balance
-(:func:`rover_slip_loc.dynamics.propagate_quasi_static`). The runner records the full time
+(:func:`rover_slip_loc.physics.dynamics.propagate_quasi_static`). The runner records the full time
 series at every control instant.
 """
 from __future__ import annotations
@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rover_slip_loc.dynamics import propagate_quasi_static
-from rover_slip_loc.quasi_static import QuasiStaticSolver, solve_for_speed
-from rover_slip_loc.rover_model import RoverModel, gravity_in_body
+from rover_slip_loc.physics.dynamics import propagate_quasi_static
+from rover_slip_loc.physics.quasi_static import QuasiStaticSolver, solve_for_speed
+from rover_slip_loc.physics.rover_model import RoverModel, gravity_in_body
 from rover_sim.controllers import Command
 
 # (t, x, y, psi) -> the command for the next period, or None to stop (e.g. target reached).

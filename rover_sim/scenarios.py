@@ -11,7 +11,7 @@ One scenario per file ``config/scenarios/NAME.yaml``; its name is the file's ste
 Files of any other kind (e.g. the localization traverse of issue 4) are tolerated: they are
 left out of :func:`list_scenarios`, and :func:`load_scenario` refuses them with a message
 naming the kinds it handles. Every value is validated as the rest of the config is
-(:func:`rover_slip_loc.config.number`): a bad one raises :class:`ConfigError` naming the key,
+(:func:`rover_slip_loc.physics.config.number`): a bad one raises :class:`ConfigError` naming the key,
 the value and the allowed range. The YAML uses degrees, hours and m/h (units in the key names);
 the dataclasses hold SI values (rad, s, m/s).
 """
@@ -24,10 +24,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
-from rover_slip_loc.config import MH, Rover, load_rover, load_soils, load_yaml, number, required
+from rover_slip_loc.physics.config import MH, Rover, load_rover, load_soils, load_yaml, number, required
 from rover_slip_loc.errors import ConfigError, UnknownNameError
 from rover_slip_loc.resources import config_path
-from rover_slip_loc.steering import STEERING_MODES
+from rover_slip_loc.physics.steering import STEERING_MODES
 
 DRIVE = "drive"
 TRAFFICABILITY = "trafficability"
@@ -128,7 +128,7 @@ class DriveScenario:
     description: str
     soil: str  # soil name in config/soils.yaml
     slope: float  # inclination i [rad], the plane rising towards world +Y
-    steering_mode: str  # "front" or "front_rear" (rover_slip_loc.steering.STEERING_MODES)
+    steering_mode: str  # "front" or "front_rear" (rover_slip_loc.physics.steering.STEERING_MODES)
     steer: float  # bicycle steering angle delta [rad], positive to the left
     speed: SpeedControl
     duration: float  # [s]

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rover_slip_loc.estimators import Measurement
-from rover_slip_loc.rover_model import gravity_in_body
+from rover_slip_loc.estimation.estimators import Measurement
+from rover_slip_loc.physics.rover_model import gravity_in_body
 from rover_sim.runner import Trajectory
 
 NOMINAL_WHEEL_RATE = 0.0779  # rad/s: the rate at which the rate noise reaches its quoted sigma

@@ -6,7 +6,7 @@ each stamped with the sim time ``t_k``:
 
 * ``/clock`` (rosgraph_msgs/Clock) = ``t_k`` first — the simulator owns the clock (it does not
   itself use sim time: its timers run on the steady clock);
-* ``joint_states`` (sensor_msgs/JointState, contract of :mod:`rover_slip_loc.ros_conversions`;
+* ``joint_states`` (sensor_msgs/JointState, contract of :mod:`rover_slip_loc.ros.conversions`;
   wheel angles integrated from the sampled rates);
 * ``imu/data`` (sensor_msgs/Imu, covariances from :class:`SensorNoise`);
 * ``ground_truth/odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``, zero covariance).
@@ -35,15 +35,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 
-from rover_slip_loc.config import load_rover
+from rover_slip_loc.physics.config import load_rover
 from rover_slip_loc.errors import RoverSlipLocError
-from rover_slip_loc.nodes._run import run_node
-from rover_slip_loc.ros_conversions import (
-    imu_from_measurement,
-    joint_state_from_measurement,
-    quaternion_from_euler,
-    time_from_seconds,
-)
+from rover_slip_loc.ros.run import run_node
+from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, quaternion_from_euler, time_from_seconds
 from rover_sim.sensors import SensorNoise, sample_measurements
 from rover_sim.traverse import TraverseConfig, run_traverse
 

@@ -20,11 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rover_slip_loc.config import MH, Rover, load_rover, load_soil
-from rover_slip_loc.dynamics import integrate_stiff
-from rover_slip_loc.quasi_static import QuasiStaticSolver, solve_for_speed
-from rover_slip_loc.rover_model import RoverModel, gravity_in_body
-from rover_slip_loc.steering import Turn, bicycle_trajectory, turn
+from rover_slip_loc.physics.config import MH, Rover, load_rover, load_soil
+from rover_slip_loc.physics.dynamics import integrate_stiff
+from rover_slip_loc.physics.quasi_static import QuasiStaticSolver, solve_for_speed
+from rover_slip_loc.physics.rover_model import RoverModel, gravity_in_body
+from rover_slip_loc.physics.steering import Turn, bicycle_trajectory, turn
 from rover_sim.controllers import Command
 from rover_sim.runner import Controller, Trajectory, simulate
 from rover_sim.scenarios import DriveScenario, TrafficabilityScenario

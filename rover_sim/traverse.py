@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from rover_slip_loc.config import MH, Rover, load_soil, load_yaml, number, number_list
+from rover_slip_loc.physics.config import MH, Rover, load_soil, load_yaml, number, number_list
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.resources import config_path
-from rover_slip_loc.rover_model import RoverModel, wrap_angle
-from rover_slip_loc.steering import front_turn
+from rover_slip_loc.physics.rover_model import RoverModel, wrap_angle
+from rover_slip_loc.physics.steering import front_turn
 from rover_sim.controllers import Command, PathGains, line_steer
 from rover_sim.runner import Trajectory, simulate
 

@@ -1,6 +1,6 @@
 """rover_slip_loc: wheel-odometry/IMU rover localization with model-based slip correction.
 
-The physics core (``config``, ``terramechanics``, ``rover_model``, ``steering``,
-``quasi_static``, ``dynamics``) and the estimators are pure numpy/scipy; only the modules
-under ``rover_slip_loc.nodes`` import rclpy.
+Subpackages by concern, every import arrow pointing down: ``physics`` (the model) <- ``estimation``
+(the estimators) <- ``ros`` (rclpy nodes); ``bags`` (rosbag2 MCAP) <- ``evaluation`` (offline
+metrics); ``cli``. Only ``rover_slip_loc.ros`` imports rclpy; nothing here imports ``rover_sim``.
 """

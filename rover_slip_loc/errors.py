@@ -21,6 +21,23 @@ class MeasurementError(RoverSlipLocError, ValueError):
     """A measurement cannot be used (NaN, wrong shape, out-of-order stamp, ...)."""
 
 
+class StaleMeasurementError(MeasurementError):
+    """A measurement older than the last one used (out of order)."""
+
+
+class InputError(MeasurementError):
+    """A ROS message cannot be used; ``reason`` names why (one of
+    :data:`rover_slip_loc.estimation.inputs.REASONS`)."""
+
+    def __init__(self, message: str, reason: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+class EvaluationError(RoverSlipLocError):
+    """A bag or an argument cannot be evaluated (the ``evaluate`` CLI prints it and exits 2)."""
+
+
 class BagError(RoverSlipLocError):
     """A rosbag2 directory cannot be written or read as expected."""
 

@@ -120,7 +120,7 @@ def test_every_module_is_installed(prefix: Path) -> None:
                 if not (installed / relative).is_file():
                     missing.append(str(relative))
     assert not missing, f"not installed: {missing}"
-    assert (installed / PACKAGE / "bag.py").is_file()
+    assert (installed / PACKAGE / "bags" / "writer.py").is_file()
 
 
 def test_installed_package_runs_from_the_install(prefix: Path) -> None:

@@ -21,9 +21,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from rover_slip_loc.config import load_rover, load_soils
+from rover_slip_loc.physics.config import load_rover, load_soils
 from rover_slip_loc.errors import ConfigError
-from rover_slip_loc.terramechanics import SHEAR_DISPLACEMENTS, ContactModel, ContactOptions
+from rover_slip_loc.physics.terramechanics import SHEAR_DISPLACEMENTS, ContactModel, ContactOptions
 
 DEFAULT_SLIPS = (0.0, 0.05, 0.1, 0.2, 0.5, 0.9)
 DEFAULT_SIDESLIPS_DEG = (0.0, 5.0)

@@ -1,0 +1,196 @@
+"""The estimator's message contract, read by attribute: ROS messages, rosbags messages and test
+doubles all work, and nothing here imports rclpy or a message package.
+
+Topic contract (all SI, ENU, REP 103):
+
+* ``sensor_msgs/JointState`` on ``joint_states``: twelve joints, in any order, each exactly once:
+
+  - drive joints ``wheel_1L_drive`` ... ``wheel_3R_drive``: ``position`` = wheel angle [rad],
+    ``velocity`` = the mean rate over the sample period that the stamp closes [rad/s];
+  - steering joints ``wheel_1L_steer`` ... ``wheel_3R_steer``: ``position`` = steering angle
+    over the period [rad], ``velocity`` = 0.
+
+  ``position`` and ``velocity`` must have one entry per name; ``effort`` is empty or has one
+  entry per name (and is ignored).
+* ``sensor_msgs/Imu`` on ``imu/data``: ``orientation`` (its ZYX yaw is the heading from +X/east,
+  counter-clockwise; must be a unit quaternion), ``angular_velocity.z`` = yaw rate averaged
+  over the period [rad/s], ``linear_acceleration`` = specific force in the body frame at the
+  stamp [m/s^2] (at rest: +g along body z). A covariance whose first element is -1 (REP 145:
+  "not provided") makes the message unusable for that field.
+
+The stamps of the two messages of one sample are equal: sample ``k`` stamped ``t_k`` closes the
+period ``(t_{k-1}, t_k]`` (see :mod:`rover_slip_loc.estimation.estimators`).
+
+Every rejection raises :class:`InputError` (a :class:`MeasurementError`) whose message names
+the field and whose ``reason`` is a short key for counting (see :data:`REASONS`).
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from rover_slip_loc.errors import InputError, MeasurementError
+from rover_slip_loc.estimation.estimators import Estimate, Measurement
+from rover_slip_loc.physics.config import WHEEL_NAMES
+
+DRIVE_JOINTS = tuple(f"wheel_{w}_drive" for w in WHEEL_NAMES)
+
+
+STEER_JOINTS = tuple(f"wheel_{w}_steer" for w in WHEEL_NAMES)
+
+
+ALL_JOINTS = DRIVE_JOINTS + STEER_JOINTS
+
+
+QUATERNION_NORM_TOLERANCE = 1e-3
+"""An IMU orientation whose norm differs from 1 by more than this is rejected."""
+
+
+REASONS = (
+    "non_finite",
+    "unequal_lengths",
+    "missing_joint",
+    "unknown_joint",
+    "duplicate_joint",
+    "bad_orientation",
+    "covariance_not_provided",
+    "stamp_mismatch",
+    "invalid_measurement",
+)
+"""The ``reason`` keys of :class:`InputError` raised here (the stream of
+:mod:`rover_slip_loc.estimation.measurement_stream` adds its own)."""
+
+
+def seconds_from_time(stamp: Any) -> float:
+    """A ``builtin_interfaces/Time`` as seconds."""
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def stamp_key(msg: Any) -> tuple[int, int]:
+    """``(sec, nanosec)`` of a message's header stamp: exact, for matching stamps."""
+    return int(msg.header.stamp.sec), int(msg.header.stamp.nanosec)
+
+
+def yaw_from_quaternion(q: Any) -> float:
+    """The ZYX yaw [rad] in (-pi, pi] of a unit quaternion (anything with x, y, z, w)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def tilt_from_specific_force(specific_force: Sequence[float]) -> tuple[float, float]:
+    """(roll, pitch) [rad] of the body from the accelerometer's specific force at rest."""
+    fx, fy, fz = (float(f) for f in specific_force)
+    return math.atan2(fy, fz), math.atan2(-fx, math.hypot(fy, fz))
+
+
+def _finite(where: str, values: Sequence[float]) -> None:
+    array = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(array)):
+        bad = [i for i, v in enumerate(array) if not math.isfinite(v)]
+        raise InputError(f"{where} holds non-finite values at index {bad}: {array.tolist()}", "non_finite")
+
+
+def wheel_inputs_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(stamp [s], wheel_rates (6,), steer (6,))`` in :data:`WHEEL_NAMES` order.
+
+    Raises :class:`InputError` for unequal array lengths, duplicate, unknown or missing joint
+    names, and non-finite values of the joints used."""
+    names = list(msg.name)
+    n = len(names)
+    for field in ("position", "velocity"):
+        if len(getattr(msg, field)) != n:
+            raise InputError(
+                f"joint_states: {len(getattr(msg, field))} {field} values for {n} names", "unequal_lengths"
+            )
+    if len(msg.effort) not in (0, n):
+        raise InputError(f"joint_states: {len(msg.effort)} effort values for {n} names (must be 0 or {n})", "unequal_lengths")
+    duplicates = sorted(name for name, k in Counter(names).items() if k > 1)
+    if duplicates:
+        raise InputError(f"joint_states: joint(s) named more than once: {', '.join(duplicates)}", "duplicate_joint")
+    unknown = [name for name in names if name not in ALL_JOINTS]
+    if unknown:
+        raise InputError(
+            f"joint_states: unknown joint(s) {', '.join(repr(u) for u in unknown)}; expected exactly {', '.join(ALL_JOINTS)}",
+            "unknown_joint",
+        )
+    missing = [name for name in ALL_JOINTS if name not in names]
+    if missing:
+        raise InputError(f"joint_states: missing joint(s) {', '.join(missing)}", "missing_joint")
+    index = {name: i for i, name in enumerate(names)}
+    rates = np.array([msg.velocity[index[j]] for j in DRIVE_JOINTS], dtype=float)
+    steer = np.array([msg.position[index[j]] for j in STEER_JOINTS], dtype=float)
+    stamp = seconds_from_time(msg.header.stamp)
+    _finite("joint_states drive velocity (" + ", ".join(DRIVE_JOINTS) + ")", rates)
+    _finite("joint_states steer position (" + ", ".join(STEER_JOINTS) + ")", steer)
+    return stamp, rates, steer
+
+
+def imu_inputs_from_imu(msg: Any) -> tuple[float, float, float, np.ndarray]:
+    """``(stamp [s], yaw_rate [rad/s], heading [rad], specific_force (3,))`` of an IMU message.
+
+    Raises :class:`InputError` for non-finite values, a non-unit orientation and fields whose
+    covariance says "not provided"."""
+    q = msg.orientation
+    for field, cov in (
+        ("orientation", msg.orientation_covariance),
+        ("angular_velocity", msg.angular_velocity_covariance),
+        ("linear_acceleration", msg.linear_acceleration_covariance),
+    ):
+        if len(cov) and cov[0] == -1.0:
+            raise InputError(f"imu/data: {field}_covariance[0] = -1: the {field} is not provided", "covariance_not_provided")
+    quat = (q.x, q.y, q.z, q.w)
+    _finite("imu/data orientation (x, y, z, w)", quat)
+    _finite("imu/data angular_velocity.z", [msg.angular_velocity.z])
+    a = msg.linear_acceleration
+    force = np.array([a.x, a.y, a.z], dtype=float)
+    _finite("imu/data linear_acceleration", force)
+    norm = math.sqrt(sum(c * c for c in quat))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        raise InputError(
+            f"imu/data orientation has norm {norm:.6g}; a unit quaternion is required (tolerance {QUATERNION_NORM_TOLERANCE:g})",
+            "bad_orientation",
+        )
+    unit = SimpleNamespace(x=q.x / norm, y=q.y / norm, z=q.z / norm, w=q.w / norm)
+    return seconds_from_time(msg.header.stamp), float(msg.angular_velocity.z), yaw_from_quaternion(unit), force
+
+
+def measurement_from_messages(joint_state: Any, imu: Any) -> Measurement:
+    """The :class:`Measurement` of one sample from its wheel and IMU messages (equal stamps).
+
+    Raises :class:`InputError` (a :class:`MeasurementError`) naming what is wrong."""
+    wheel = wheel_inputs_from_joint_state(joint_state)
+    inertial = imu_inputs_from_imu(imu)
+    if stamp_key(joint_state) != stamp_key(imu):
+        raise InputError(f"joint_states stamped {wheel[0]:.9f} s but imu/data {inertial[0]:.9f} s: a sample needs equal stamps", "stamp_mismatch")
+    return measurement_from_inputs(wheel, inertial)
+
+
+def measurement_from_inputs(
+    wheel: tuple[float, np.ndarray, np.ndarray], inertial: tuple[float, float, float, np.ndarray]
+) -> Measurement:
+    """The :class:`Measurement` of the checked inputs of one sample, as
+    :func:`wheel_inputs_from_joint_state` and :func:`imu_inputs_from_imu` return them (the
+    caller has matched their stamps; the wheel stamp is used).
+
+    Raises :class:`InputError` (``invalid_measurement``) if the measurement is not valid."""
+    (stamp, rates, steer), (_, yaw_rate, heading, force) = wheel, inertial
+    m = Measurement(stamp=stamp, wheel_rates=rates, steer=steer, yaw_rate=yaw_rate, heading=heading, specific_force=force)
+    try:
+        m.validate()
+    except MeasurementError as exc:
+        raise InputError(str(exc), "invalid_measurement") from exc
+    return m
+
+
+def estimate_is_finite(estimate: Estimate) -> bool:
+    """Whether every number of ``estimate`` is finite (so that it may be published)."""
+    scalars = (estimate.stamp, estimate.x, estimate.y, estimate.psi, estimate.u, estimate.v, estimate.yaw_rate)
+    return (
+        all(math.isfinite(s) for s in scalars)
+        and bool(np.all(np.isfinite(estimate.covariance)))
+        and bool(np.all(np.isfinite(estimate.slip)))
+    )

@@ -1,1 +1,0 @@
-"""ROS 2 nodes of rover_slip_loc: thin rclpy adapters around the pure-Python core."""

@@ -1,0 +1,204 @@
+"""Quasi-static reduction of the rover dynamics (METHOD §4).
+
+The velocity states (u, v, r) relax in milliseconds while a manoeuvre lasts hours, so between
+control updates they sit on the slow manifold where Eqs. 10–11 give ``du/dt = dv/dt = dr/dt = 0``
+for the current wheel rates, steering and gravity. This module solves that force balance by
+Newton's method (finite-difference Jacobian, reused between calls while it still converges
+fast, with a backtracking line search), warm-started from the previous solution.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rover_slip_loc.physics.config import Rover
+from rover_slip_loc.physics.rover_model import RoverModel, WheelState
+
+# m/s^2 (and rad/s^2 for dr/dt): Newton stops when no acceleration is larger. With force
+# gradients of ~400 1/s per unit velocity this is a velocity error of ~3e-10 m/s (3e-8 of the speed: 15 µm over a 13 h traverse).
+ACCELERATION_TOL = 1e-7
+FD_STEP = 1e-8  # m/s (and rad/s for r): finite-difference step for the Jacobian
+LATERAL_WEIGHT = 1e4  # weight of the no-sideslip rows in kinematic_velocity: constraints in effect
+
+
+def kinematic_velocity(rover: Rover, omega: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Body velocity (u, v, r) of a rover whose wheels neither slip nor sideslip, shape (3,).
+
+    Every wheel-centre velocity across its heading is zero (6 equations, held as constraints:
+    the steering angles set the turn centre) and along it equals ``R Omega`` in the
+    least-squares sense (6 equations: the encoder rates are the noisy part).
+    """
+    return _kinematic_velocity(rover, omega, np.cos(delta), np.sin(delta))
+
+
+def _kinematic_velocity(rover: Rover, omega, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """:func:`kinematic_velocity` from the cosines ``c`` and sines ``s`` of the steering angles."""
+    x, y = rover.wheel_x, rover.wheel_y
+    # v_long = c (u - r y) + s (v + r x);  v_lat = -s (u - r y) + c (v + r x)
+    along = np.column_stack([c, s, -c * y + s * x])
+    across = np.column_stack([-s, c, s * y + c * x])
+    a = np.vstack([along, LATERAL_WEIGHT * across])
+    rhs = np.concatenate([rover.wheel_radius * np.broadcast_to(np.asarray(omega, dtype=float), (6,)), np.zeros(6)])
+    return np.linalg.lstsq(a, rhs, rcond=None)[0]
+
+
+def rigid_wheel_rates(rover: Rover, omega: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """The wheel rates (6,) [rad/s] nearest to ``omega`` that a rigid body rolling without slip or
+    sideslip at steering ``delta`` could have: the rim speeds of :func:`kinematic_velocity`'s
+    motion. Noisy encoder rates projected this way no longer make the model's wheels fight."""
+    c, s = np.cos(delta), np.sin(delta)
+    u, v, r = _kinematic_velocity(rover, omega, c, s)
+    v_long = c * (u - r * rover.wheel_y) + s * (v + r * rover.wheel_x)
+    return v_long / rover.wheel_radius
+
+
+@dataclass(frozen=True)
+class QuasiStaticState:
+    """The balanced velocity state and the wheels' slip and loads in it."""
+
+    u: float  # forward speed [m/s]
+    v: float  # lateral speed [m/s]
+    r: float  # yaw rate [rad/s]
+    omega: np.ndarray  # wheel rates used [rad/s], shape (6,)
+    wheels: WheelState
+    residual: float  # largest |acceleration| left [m/s^2]
+    converged: bool
+
+
+class QuasiStaticSolver:
+    """Solves Eqs. 10–11 for the steady (u, v, r) of given wheel rates, steering and gravity."""
+
+    def __init__(self, model: RoverModel, *, max_iter: int = 40) -> None:
+        self.model = model
+        self.max_iter = max_iter
+        self._jacobian: np.ndarray | None = None
+        self._last: np.ndarray | None = None
+        self._last_omega_sum = 0.0
+
+    def reset(self) -> None:
+        """Forget the warm start (e.g. after a jump in the inputs)."""
+        self._jacobian = None
+        self._last = None
+
+    def _residual(self, x: np.ndarray, omega: np.ndarray, delta: np.ndarray, gravity_body: np.ndarray) -> tuple[np.ndarray, WheelState]:
+        """(du/dt, dv/dt, dr/dt) at ``x = (u, v, r)`` (Eqs. 10–11) and the wheel state."""
+        return self.model.accelerations(x[0], x[1], x[2], omega, delta, gravity_body)
+
+    def _fd_jacobian(self, x, f, args) -> np.ndarray:
+        jac = np.empty((3, 3))
+        for k in range(3):
+            step = np.zeros(3)
+            step[k] = FD_STEP
+            jac[:, k] = (self._residual(x + step, *args)[0] - f) / FD_STEP
+        return jac
+
+    def solve(self, omega, delta, gravity_body) -> QuasiStaticState:
+        """Balanced (u, v, r) for wheel rates ``omega`` [rad/s] (scalar or (6,)), steering
+        ``delta`` [rad] (6,) and body-frame gravity [m/s^2] (3,). Never NaN: if Newton fails to
+        converge, the best iterate is returned with ``converged=False``. The first call starts
+        from :func:`kinematic_velocity`, later ones from the previous solution.
+
+        Newton–chord: the Jacobian is kept between iterations and calls while each step at
+        least divides the residual by ten, and refreshed (3 extra force evaluations) when it does not.
+        """
+        omega = np.broadcast_to(np.asarray(omega, dtype=float), (6,)).copy()
+        delta = np.asarray(delta, dtype=float)
+        args = (omega, delta, np.asarray(gravity_body, dtype=float))
+        if self._last is not None:
+            # Forces depend on slip and sideslip only (ratios of speeds), so the balance is
+            # homogeneous: velocities scale with the wheel rates and the Jacobian inversely.
+            scale = float(np.sum(omega)) / self._last_omega_sum if self._last_omega_sum > 0.0 else 1.0
+            if scale > 0.0:
+                x = self._last * scale
+                if self._jacobian is not None:
+                    self._jacobian = self._jacobian / scale
+            else:
+                x = self._last.copy()
+        else:
+            x = kinematic_velocity(self.model.rover, omega, delta)
+        f, wheels = self._residual(x, *args)
+        norm = float(np.max(np.abs(f)))
+        fresh = False
+        for _ in range(self.max_iter):
+            if norm <= ACCELERATION_TOL:
+                break
+            if self._jacobian is None:
+                self._jacobian = self._fd_jacobian(x, f, args)
+                fresh = True
+            try:
+                dx = -np.linalg.solve(self._jacobian, f)
+            except np.linalg.LinAlgError:
+                dx = np.full(3, np.nan)
+            if not np.all(np.isfinite(dx)):
+                if fresh:
+                    break  # singular at this point: keep the best iterate
+                self._jacobian = None
+                continue
+            step = 1.0
+            x_new = x + dx
+            f_new, wheels_new = self._residual(x_new, *args)
+            norm_new = float(np.max(np.abs(f_new)))
+            # A fresh Jacobian that overshoots: backtrack along the Newton direction.
+            while fresh and not norm_new < norm and step > 1e-3:
+                step *= 0.5
+                x_new = x + step * dx
+                f_new, wheels_new = self._residual(x_new, *args)
+                norm_new = float(np.max(np.abs(f_new)))
+            if norm_new < norm:
+                contraction = norm_new / norm
+                x, f, wheels, norm = x_new, f_new, wheels_new, norm_new
+                if contraction > 0.1:
+                    self._jacobian = None  # converging too slowly: refresh
+                fresh = False
+            elif fresh:
+                break  # no descent even with a fresh Jacobian: the best iterate stands
+            else:
+                self._jacobian = None  # stale Jacobian: refresh and retry from the same point
+        self._last = x.copy()
+        self._last_omega_sum = float(np.sum(omega))
+        return QuasiStaticState(x[0], x[1], x[2], omega, wheels, norm, norm <= ACCELERATION_TOL)
+
+
+def solve_for_speed(
+    solver: QuasiStaticSolver,
+    target_speed: float,
+    rate_ratios: np.ndarray,
+    delta: np.ndarray,
+    gravity_body: np.ndarray,
+    omega_bounds: tuple[float, float],
+    omega_guess: float | None = None,
+    *,
+    tol: float = 1e-9,
+    max_iter: int = 30,
+) -> tuple[float, QuasiStaticState]:
+    """The reference wheel rate Omega [rad/s] at which the balanced ground speed
+    ``hypot(u, v)`` equals ``target_speed`` [m/s], limited to ``omega_bounds``.
+
+    This is the fixed point of the PD speed loop of Eqs. 12–13, which settles in
+    ``1/(R Kp)`` ≈ 35 ms — instantaneous on the quasi-static time scale; the bounds are its
+    ``v_min``/``v_max`` holds. Secant iteration on Omega; each wheel turns at
+    ``rate_ratios * Omega``.
+    """
+    lo, hi = omega_bounds
+    radius = solver.model.rover.wheel_radius
+
+    def speed_error(omega: float) -> tuple[float, QuasiStaticState]:
+        state = solver.solve(rate_ratios * omega, delta, gravity_body)
+        return float(np.hypot(state.u, state.v)) - target_speed, state
+
+    # The contact forces depend on slip and sideslip only (no rate terms), so the balanced
+    # velocities scale with Omega up to the tiny centripetal terms: V(Omega) ~ c Omega. The
+    # update Omega <- Omega Vd / V is therefore Newton's step of that model, then exact.
+    omega = float(np.clip(omega_guess if omega_guess is not None else target_speed / radius, lo, hi))
+    error, state = speed_error(omega)
+    for _ in range(max_iter):
+        if abs(error) <= tol:
+            break
+        speed = error + target_speed
+        new = float(np.clip(omega * target_speed / speed, lo, hi)) if speed > 0.0 else hi
+        if new == omega:  # held at a bound (the v_min or v_max hold)
+            break
+        omega = new
+        error, state = speed_error(omega)
+    return omega, state

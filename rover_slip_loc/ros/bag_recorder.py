@@ -1,0 +1,337 @@
+"""``bag_recorder``: records topics into a rosbag2 directory (MCAP), like ``ros2 bag record``.
+
+For each requested topic the recorder polls the ROS graph until a publisher of it appears,
+takes the type from the graph, records the publishers' offered QoS in the bag, and subscribes
+with ``raw=True`` so that the CDR bytes go into the bag unchanged. The subscription QoS is
+compatible with every publisher and loses nothing: keep-all history, reliable if all
+publishers are reliable (else best effort), transient-local if all publishers are (so their
+latched history is recorded too; else volatile). A publisher that appears later with an
+incompatible QoS is not recorded (rclpy warns about the incompatible QoS).
+
+The timestamp of a bag message is its *receive* time on the node clock: with
+``use_sim_time`` the simulation time of the last ``/clock`` message, else the system time.
+
+Durability: the bag is closed cleanly (summary, index, ``metadata.yaml``) on SIGINT and
+SIGTERM; messages already received by DDS but not yet handled are written first. After a
+SIGKILL at most the last sensor epoch, or the last ``flush_period`` seconds, are lost and
+``python -m rover_slip_loc.bags recover <bag>`` repairs the bag (see
+:mod:`rover_slip_loc.bags`).
+
+In-process use: :class:`BagRecorder` records through any node;
+:class:`BagRecorderNode` is the node with parameters, to add to an executor.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, ParameterType
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.subscription import Subscription
+
+from rover_slip_loc.bags import BagWriter
+from rover_slip_loc.errors import BagError
+from rover_slip_loc.ros.run import declare_read_only, run_node
+
+NODE_NAME = "bag_recorder"
+DEFAULT_TOPICS = (
+    "joint_states",
+    "imu/data",
+    "ground_truth/odom",
+    "odometry/slip_corrected",
+    "odometry/wheel_imu",
+    "wheel_slip",
+    "/diagnostics",
+    "/clock",
+)
+DEFAULT_OUTPUT = "bags/recording"
+DEFAULT_FLUSH_PERIOD_S = 1.0
+DISCOVERY_PERIOD_S = 0.1
+
+
+def message_class(msgtype: str) -> type:
+    """The Python class of a ROS 2 type name such as ``sensor_msgs/msg/JointState``."""
+    package, _, name = msgtype.rpartition("/")
+    try:
+        module = importlib.import_module(package.replace("/", "."))
+        return getattr(module, name)
+    except (ImportError, AttributeError, ValueError):
+        raise BagError(f"message type {msgtype!r} is not installed for Python") from None
+
+
+def _duration_as_dict(duration: Any) -> dict[str, int]:
+    sec, nsec = divmod(int(duration.nanoseconds), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def offered_qos_as_dict(qos: QoSProfile) -> dict[str, Any]:
+    """An rclpy QoS profile as rosbag2 (metadata version 9) records an offered profile."""
+    return {
+        "history": qos.history.name.lower(),
+        "depth": int(qos.depth),
+        "reliability": qos.reliability.name.lower(),
+        "durability": qos.durability.name.lower(),
+        "deadline": _duration_as_dict(qos.deadline),
+        "lifespan": _duration_as_dict(qos.lifespan),
+        "liveliness": qos.liveliness.name.lower(),
+        "liveliness_lease_duration": _duration_as_dict(qos.liveliness_lease_duration),
+        "avoid_ros_namespace_conventions": bool(qos.avoid_ros_namespace_conventions),
+    }
+
+
+def recording_qos(offered: Sequence[QoSProfile]) -> QoSProfile:
+    """A subscription QoS compatible with all ``offered`` profiles that drops nothing."""
+    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = bool(offered) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+class BagRecorder:
+    """Records ``topics`` seen by ``node`` into a new bag at ``output``.
+
+    The bag is opened at once (:class:`~rover_slip_loc.errors.BagError` if ``output`` exists
+    and ``overwrite`` is false); topics are subscribed as their publishers appear. Call
+    :meth:`close` (idempotent) before destroying the node. Timers run on the steady clock, so
+    discovery and flushing work before the first ``/clock`` message of a sim-time node.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        output: str | Path = DEFAULT_OUTPUT,
+        topics: Sequence[str] = DEFAULT_TOPICS,
+        *,
+        overwrite: bool = False,
+        flush_period_s: float = DEFAULT_FLUSH_PERIOD_S,
+    ) -> None:
+        """Open the bag and start looking for the topics' publishers."""
+        if isinstance(topics, str) or not topics:
+            raise BagError(f"topics must be a non-empty list of topic names, not {topics!r}")
+        if not flush_period_s > 0.0:
+            raise BagError(f"flush_period_s must be > 0, not {flush_period_s!r}")
+        self._node = node
+        self._logger = node.get_logger()
+        self._lock = threading.Lock()
+        self._closed = False
+        self._pending = {node.resolve_topic_name(name): name for name in topics}
+        self._subscriptions: dict[str, Subscription] = {}
+        self._writer = BagWriter(Path(output), overwrite=overwrite).open()
+        self._callback_group = ReentrantCallbackGroup()
+        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._flush_timer = node.create_timer(
+            flush_period_s, self._writer.flush, clock=self._steady_clock
+        )
+        self._discovery_timer = node.create_timer(
+            DISCOVERY_PERIOD_S, self._discover, clock=self._steady_clock
+        )
+        self._logger.info(
+            f"recording into {self._writer.path}: waiting for {', '.join(sorted(self._pending))}"
+        )
+        self._discover()
+
+    @property
+    def output(self) -> Path:
+        """The bag directory."""
+        return self._writer.path
+
+    @property
+    def recorded_topics(self) -> dict[str, str]:
+        """Topic -> type of the topics subscribed (recorded) so far."""
+        return self._writer.topics
+
+    @property
+    def waiting_topics(self) -> list[str]:
+        """The requested topics whose publishers have not appeared (or were refused)."""
+        with self._lock:
+            return sorted(self._pending)
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        """Topic -> messages written so far."""
+        return self._writer.message_counts
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` was called."""
+        return self._closed
+
+    def _discover(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            for topic in sorted(self._pending):
+                self._try_subscribe(topic)
+            if not self._pending:
+                self._discovery_timer.cancel()
+
+    def _try_subscribe(self, topic: str) -> None:
+        publishers = self._node.get_publishers_info_by_topic(topic)
+        if not publishers:
+            return
+        types = sorted({info.topic_type for info in publishers})
+        if len(types) != 1:
+            self._refuse(topic, f"publishers disagree on its type: {', '.join(types)}")
+            return
+        offered = [info.qos_profile for info in publishers]
+        try:
+            msg_class = message_class(types[0])
+            self._writer.add_topic(
+                topic,
+                types[0],
+                [offered_qos_as_dict(qos) for qos in offered],
+                type_hash=str(publishers[0].topic_type_hash),
+            )
+        except BagError as exc:
+            self._refuse(topic, str(exc))
+            return
+        qos = recording_qos(offered)
+        self._subscriptions[topic] = self._node.create_subscription(
+            msg_class,
+            topic,
+            # also while closing: until the bag is closed, nothing is lost
+            lambda data, name=topic: self._write(name, data),
+            qos,
+            callback_group=self._callback_group,
+            raw=True,
+        )
+        del self._pending[topic]
+        self._logger.info(
+            f"recording {topic} ({types[0]}, {qos.reliability.name.lower()}, "
+            f"{qos.durability.name.lower()})"
+        )
+
+    def _refuse(self, topic: str, reason: str) -> None:
+        del self._pending[topic]
+        self._logger.error(f"not recording {topic}: {reason}")
+
+    def _write(self, topic: str, data: bytes) -> None:
+        stamp = self._node.get_clock().now().nanoseconds
+        try:
+            self._writer.write_raw(topic, stamp, data)
+        except BagError:
+            if not self._writer.is_open:  # closed under our feet: shutting down
+                return
+            raise
+
+    def _drain(self) -> None:
+        """Write the messages that DDS has received but the executor has not handled yet."""
+        for topic, subscription in self._subscriptions.items():
+            while True:
+                try:
+                    with subscription.handle:
+                        taken = subscription.handle.take_message(
+                            subscription.msg_type, subscription.raw
+                        )
+                except Exception:  # noqa: BLE001 - destroyed handle: nothing more to take
+                    break
+                if taken is None:
+                    break
+                self._write(topic, taken[0])
+
+    def close(self) -> None:
+        """Stop recording and close the bag (summary and ``metadata.yaml``). Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        for timer in (self._discovery_timer, self._flush_timer):
+            timer.cancel()
+            self._node.destroy_timer(timer)
+        self._drain()
+        for subscription in self._subscriptions.values():
+            self._node.destroy_subscription(subscription)
+        self._writer.close()
+        counts = ", ".join(f"{name}: {n}" for name, n in sorted(self.message_counts.items()))
+        self._logger.info(f"closed bag {self._writer.path} ({counts or 'no messages'})")
+        if self._pending:
+            self._logger.warning(f"never saw a publisher of {', '.join(sorted(self._pending))}")
+
+
+class BagRecorderNode(Node):
+    """The ``bag_recorder`` node: a :class:`BagRecorder` configured by parameters.
+
+    Parameters: ``topics`` (string array), ``output`` (bag directory), ``overwrite`` (bool),
+    ``flush_period`` (s, wall clock). Destroying the node closes the bag.
+    """
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        """Create the node (``kwargs`` go to :class:`rclpy.node.Node`) and open the bag."""
+        super().__init__(node_name, **kwargs)
+        self.recorder: BagRecorder | None = None
+        topics = declare_read_only(
+            self, "topics", list(DEFAULT_TOPICS),
+            "Topics to record (relative names are resolved in the node's namespace); "
+            "each is subscribed when its first publisher appears.",
+            type=ParameterType.PARAMETER_STRING_ARRAY,
+        )
+        output = declare_read_only(
+            self, "output", DEFAULT_OUTPUT, "Bag directory to create (rosbag2, MCAP storage).",
+            type=ParameterType.PARAMETER_STRING,
+        )
+        overwrite = declare_read_only(
+            self, "overwrite", False, "Replace an existing bag directory at `output`.",
+            type=ParameterType.PARAMETER_BOOL,
+        )
+        flush_period = declare_read_only(
+            self, "flush_period", DEFAULT_FLUSH_PERIOD_S,
+            "Wall-clock period [s] of writing buffered messages to the file; at most this "
+            "much (or the last sensor epoch) is lost if the recorder is killed.",
+            type=ParameterType.PARAMETER_DOUBLE,
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
+        )
+        try:
+            self.recorder = BagRecorder(
+                self, output, list(topics), overwrite=overwrite, flush_period_s=flush_period
+            )
+        except BagError:
+            super().destroy_node()
+            raise
+
+    def destroy_node(self) -> None:
+        """Close the bag, then destroy the node."""
+        if self.recorder is not None:
+            self.recorder.close()
+        super().destroy_node()
+
+
+HELP = f"""usage: bag_recorder [--ros-args -p NAME:=VALUE ...]
+
+Record topics into a rosbag2 directory (MCAP storage) until SIGINT or SIGTERM.
+
+parameters:
+  topics        string array, default {list(DEFAULT_TOPICS)}
+  output        bag directory to create, default {DEFAULT_OUTPUT!r}
+  overwrite     replace an existing bag directory, default false
+  flush_period  wall-clock seconds between writes to the file, default {DEFAULT_FLUSH_PERIOD_S}
+  use_sim_time  stamp messages with the /clock time, default false
+"""
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run ``bag_recorder`` until SIGINT/SIGTERM, then close the bag; returns the exit code."""
+    return run_node(
+        NODE_NAME, BagRecorderNode, args, errors=(BagError,), error_status=1, fatal=False,
+        own_signals=True, help_text=HELP,
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

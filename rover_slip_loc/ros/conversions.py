@@ -1,0 +1,148 @@
+"""ROS messages built from the estimator core's values (the inverse direction of
+:mod:`rover_slip_loc.estimation.inputs`, which reads them): stamps, quaternions, Odometry, the
+wheel-slip JointState, and the simulator's JointState / Imu from a measurement."""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Quaternion
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Imu, JointState
+
+from rover_slip_loc.estimation.estimators import Estimate, Measurement
+from rover_slip_loc.estimation.inputs import ALL_JOINTS, DRIVE_JOINTS, estimate_is_finite, tilt_from_specific_force
+
+UNOBSERVED_VARIANCE = 1e-6
+"""Variance [m^2, rad^2] put on the pose's z, roll and pitch (and twist's z, roll, pitch
+rates): the planar estimate does not observe them, and a small non-zero value keeps
+consumers that invert the covariance (e.g. robot_localization) well-conditioned."""
+
+
+def time_from_seconds(seconds: float) -> Time:
+    """Seconds (finite, >= 0) as a ``builtin_interfaces/Time`` (rounded to the nanosecond)."""
+    if not math.isfinite(seconds) or seconds < 0.0:
+        raise ValueError(f"stamp {seconds!r} s: must be finite and >= 0")
+    sec, nanosec = divmod(int(round(seconds * 1e9)), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> Quaternion:
+    """The ZYX (yaw, then pitch, then roll) rotation as a quaternion."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return Quaternion(
+        x=sr * cp * cy - cr * sp * sy,
+        y=cr * sp * cy + sr * cp * sy,
+        z=cr * cp * sy - sr * sp * cy,
+        w=cr * cp * cy + sr * sp * sy,
+    )
+
+
+def default_twist_variances(estimate: Estimate) -> tuple[float, float, float]:
+    """(u, v, yaw rate) variances used when the caller gives none: a sigma of 10 % of the speed
+    plus a floor of 1e-4 m/s on u and v, and the IMU yaw-rate sigma of METHOD §7 (0.013 deg/s)."""
+    speed = math.hypot(estimate.u, estimate.v)
+    var_speed = (0.1 * speed) ** 2 + 1e-4**2
+    return var_speed, var_speed, math.radians(0.013) ** 2
+
+
+def odometry_from_estimate(
+    estimate: Estimate,
+    stamp: Time | None = None,
+    frame_id: str = "odom",
+    child_frame_id: str = "base_link",
+    *,
+    twist_variances: tuple[float, float, float] | None = None,
+) -> Odometry:
+    """``nav_msgs/Odometry`` of an estimate: pose in ``frame_id``, twist (u, v, yaw rate) in
+    ``child_frame_id``. The 6x6 pose covariance (x, y, z, roll, pitch, yaw) carries the 3x3
+    (x, y, yaw) covariance and :data:`UNOBSERVED_VARIANCE` on z, roll, pitch; the twist
+    covariance ``twist_variances`` (default :func:`default_twist_variances`) on u, v, yaw rate.
+
+    Raises ValueError for a non-finite estimate (never publish NaN)."""
+    if not estimate_is_finite(estimate):
+        raise ValueError(f"estimate at {estimate.stamp!r} s holds non-finite values; not converted")
+    msg = Odometry()
+    msg.header.stamp = stamp if stamp is not None else time_from_seconds(estimate.stamp)
+    msg.header.frame_id = frame_id
+    msg.child_frame_id = child_frame_id
+    msg.pose.pose.position.x = float(estimate.x)
+    msg.pose.pose.position.y = float(estimate.y)
+    msg.pose.pose.orientation = quaternion_from_euler(0.0, 0.0, float(estimate.psi))
+    pose_cov = np.zeros((6, 6))
+    idx = [0, 1, 5]
+    pose_cov[np.ix_(idx, idx)] = np.asarray(estimate.covariance, dtype=float)
+    for i in (2, 3, 4):
+        pose_cov[i, i] = UNOBSERVED_VARIANCE
+    msg.pose.covariance = [float(c) for c in pose_cov.ravel()]
+    msg.twist.twist.linear.x = float(estimate.u)
+    msg.twist.twist.linear.y = float(estimate.v)
+    msg.twist.twist.angular.z = float(estimate.yaw_rate)
+    var_u, var_v, var_r = twist_variances if twist_variances is not None else default_twist_variances(estimate)
+    twist_cov = np.diag([var_u, var_v, UNOBSERVED_VARIANCE, UNOBSERVED_VARIANCE, UNOBSERVED_VARIANCE, var_r])
+    msg.twist.covariance = [float(c) for c in twist_cov.ravel()]
+    return msg
+
+
+def slip_message(estimate: Estimate, stamp: Time | None = None) -> JointState:
+    """Per-wheel slip on ``wheel_slip``: a ``sensor_msgs/JointState`` with the drive joint names,
+    ``effort`` = estimated longitudinal slip [-] (1 = spinning in place), position and velocity
+    empty."""
+    msg = JointState()
+    msg.header.stamp = stamp if stamp is not None else time_from_seconds(estimate.stamp)
+    msg.name = list(DRIVE_JOINTS)
+    msg.effort = [float(s) for s in np.asarray(estimate.slip, dtype=float)]
+    return msg
+
+
+def joint_state_from_measurement(
+    m: Measurement, wheel_angles: Sequence[float] | None = None, stamp: Time | None = None
+) -> JointState:
+    """The ``joint_states`` message of a measurement: drive joints (angle ``wheel_angles``,
+    default 0, and rate), then steering joints (angle, zero velocity)."""
+    angles = np.zeros(6) if wheel_angles is None else np.asarray(wheel_angles, dtype=float)
+    if angles.shape != (6,):
+        raise ValueError(f"wheel_angles has shape {angles.shape}; expected (6,)")
+    msg = JointState()
+    msg.header.stamp = stamp if stamp is not None else time_from_seconds(m.stamp)
+    msg.name = list(ALL_JOINTS)
+    msg.position = [float(a) for a in angles] + [float(s) for s in m.steer]
+    msg.velocity = [float(r) for r in m.wheel_rates] + [0.0] * 6
+    return msg
+
+
+def imu_from_measurement(
+    m: Measurement,
+    stamp: Time | None = None,
+    frame_id: str = "base_link",
+    *,
+    orientation_covariance: Sequence[float] | None = None,
+    angular_velocity_covariance: Sequence[float] | None = None,
+    linear_acceleration_covariance: Sequence[float] | None = None,
+) -> Imu:
+    """The ``imu/data`` message of a measurement: orientation from the heading (yaw) and the
+    tilt the specific force shows (roll, pitch), yaw rate on ``angular_velocity.z`` (x, y = 0),
+    specific force on ``linear_acceleration``. Covariances (9 values, row-major) default to
+    zeros ("unknown", REP 145)."""
+    msg = Imu()
+    msg.header.stamp = stamp if stamp is not None else time_from_seconds(m.stamp)
+    msg.header.frame_id = frame_id
+    roll, pitch = tilt_from_specific_force(m.specific_force)
+    msg.orientation = quaternion_from_euler(roll, pitch, float(m.heading))
+    msg.angular_velocity.z = float(m.yaw_rate)
+    fx, fy, fz = (float(f) for f in m.specific_force)
+    msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = fx, fy, fz
+    for field, cov in (
+        ("orientation_covariance", orientation_covariance),
+        ("angular_velocity_covariance", angular_velocity_covariance),
+        ("linear_acceleration_covariance", linear_acceleration_covariance),
+    ):
+        values = [0.0] * 9 if cov is None else [float(c) for c in cov]
+        if len(values) != 9:
+            raise ValueError(f"{field} has {len(values)} values; expected 9")
+        setattr(msg, field, values)
+    return msg

@@ -1,0 +1,175 @@
+"""Wheel kinematics, slip (Eq. 5), sideslip, Ackermann steering and the forces of Eqs. 10–11.
+
+Wheels are ordered 1L, 1R, 2L, 2R, 3L, 3R; body frame x forward, y left (METHOD §2, §4).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rover_slip_loc.physics.config import load_rover, load_soil
+from rover_slip_loc.physics.quasi_static import kinematic_velocity
+from rover_slip_loc.physics.rover_model import SPEED_EPS, RoverModel, gravity_in_body, sideslip_angle, slip_ratio, world_velocity
+from rover_slip_loc.physics.steering import Turn, bicycle_rates, front_rear_turn, front_turn
+
+ROVER = load_rover()
+MIRROR_WHEELS = [1, 0, 3, 2, 5, 4]  # 1L <-> 1R, 2L <-> 2R, 3L <-> 3R
+SPEED = ROVER.v_nominal  # 1.1 cm/s
+TURNS = {
+    "straight": Turn(0.0, 0.0),
+    "front 2 deg": front_turn(ROVER, math.radians(2.0)),
+    "front -7 deg": front_turn(ROVER, math.radians(-7.0)),
+    "front-rear 4 deg": front_rear_turn(ROVER, math.radians(4.0)),
+    "centre ahead, tight": Turn(1.0 / 3.0, 1.5),
+}
+
+
+# --- slip, Eq. 5 ------------------------------------------------------------------------------
+
+
+def test_slip_driving_branch_is_relative_to_the_rim_speed():
+    rim, ground = np.array([0.01, 0.02, 0.011]), np.array([0.008, 0.005, 0.011])
+    np.testing.assert_allclose(slip_ratio(rim, ground), (rim - ground) / rim, rtol=1e-8, atol=1e-15)
+    assert slip_ratio(0.01, 0.0) == pytest.approx(1.0)  # spinning in place: pure slip
+
+
+def test_slip_braking_branch_is_relative_to_the_ground_speed():
+    rim, ground = np.array([0.008, 0.005, 0.0]), np.array([0.01, 0.02, 0.01])
+    np.testing.assert_allclose(slip_ratio(rim, ground), (rim - ground) / ground, rtol=1e-8)
+    assert slip_ratio(0.0, 0.01) == pytest.approx(-1.0)  # locked wheel: pure skid
+
+
+def test_slip_is_continuously_differentiable_where_rim_and_ground_speed_meet():
+    rim = 0.011
+    h = 1e-7 * rim
+    left = (slip_ratio(rim, rim) - slip_ratio(rim, rim - h)) / h  # driving side (V < R Omega)
+    right = (slip_ratio(rim, rim + h) - slip_ratio(rim, rim)) / h  # braking side
+    assert slip_ratio(rim, rim) == 0.0
+    assert left == pytest.approx(-1.0 / rim, rel=1e-5)
+    assert right == pytest.approx(-1.0 / rim, rel=1e-5)
+
+
+def test_slip_is_finite_and_bounded_at_and_near_standstill():
+    speeds = np.array([0.0, 1e-15, 1e-9, SPEED_EPS, 1e-3, -1e-9])
+    rim, ground = np.meshgrid(speeds, speeds)
+    with np.errstate(all="raise"):
+        slip = slip_ratio(rim, ground)
+    assert np.all(np.isfinite(slip)) and np.all(np.abs(slip) <= 1.0)
+    assert slip_ratio(0.0, 0.0) == 0.0
+    # Far below SPEED_EPS the slip fades to 0 instead of jumping between +-1.
+    assert abs(slip_ratio(1e-12, 0.0)) < 1e-5
+
+
+# --- sideslip and wheel velocities ------------------------------------------------------------
+
+
+def test_sideslip_is_the_angle_of_the_centre_velocity_in_the_wheel_frame():
+    v_long = np.array([0.01, 0.01, 0.01, -0.01, 0.0])
+    v_lat = np.array([0.0, 0.01, -0.0025, 0.01, 0.0])
+    expected = np.array([0.0, math.pi / 4, -math.atan(0.25), math.pi / 4, 0.0])  # reverse: |V_long|
+    np.testing.assert_allclose(sideslip_angle(v_long, v_lat), expected, rtol=1e-8, atol=1e-12)
+    sideways = sideslip_angle(0.0, np.array([0.01, -0.01]))
+    assert np.all(np.abs(sideways) < 0.5 * math.pi) and sideways[0] == pytest.approx(0.5 * math.pi, abs=1e-3)
+
+
+def test_wheel_velocities_are_the_centre_velocity_rotated_into_the_wheel_frame():
+    model = RoverModel(ROVER, load_soil("drift"))
+    u, v, r = 0.011, -0.0007, 0.002
+    delta = np.radians([3.0, 2.0, 1.0, -1.0, -2.5, 0.5])
+    state = model.wheel_state(u, v, r, np.full(6, 0.08), delta, np.full(6, 190.0))
+    for i in range(6):
+        x, y = ROVER.wheel_x[i], ROVER.wheel_y[i]
+        centre = np.array([u - r * y, v + r * x])  # body frame
+        heading = np.array([math.cos(delta[i]), math.sin(delta[i])])
+        left = np.array([-math.sin(delta[i]), math.cos(delta[i])])
+        assert state.v_long[i] == pytest.approx(centre @ heading, rel=1e-14)
+        assert state.v_lat[i] == pytest.approx(centre @ left, rel=1e-12, abs=1e-18)
+    np.testing.assert_allclose(state.slip, slip_ratio(0.08 * ROVER.wheel_radius, state.v_long))
+    np.testing.assert_allclose(state.sideslip, sideslip_angle(state.v_long, state.v_lat))
+
+
+def test_gravity_in_the_body_frame_and_static_wheel_loads():
+    slope, psi = math.radians(10.0), math.radians(60.0)
+    g = gravity_in_body(slope, psi, ROVER.gravity)
+    assert np.linalg.norm(g) == pytest.approx(ROVER.gravity)
+    assert gravity_in_body(slope, 0.5 * math.pi, ROVER.gravity)[0] == pytest.approx(-ROVER.gravity * math.sin(slope))  # uphill
+    assert gravity_in_body(slope, 0.0, ROVER.gravity)[1] == pytest.approx(-ROVER.gravity * math.sin(slope))  # slope to the left
+    loads = RoverModel(ROVER, load_soil("drift")).wheel_loads(g)
+    np.testing.assert_allclose(loads, ROVER.static_wheel_load(slope), rtol=1e-14)
+    assert world_velocity(1.0, 0.0, 0.5 * math.pi) == pytest.approx((0.0, 1.0), abs=1e-16)
+
+
+# --- Ackermann steering -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("turn", TURNS.values(), ids=TURNS.keys())
+def test_ackermann_wheels_roll_without_sideslip_at_the_kinematic_velocity(turn):
+    delta = turn.wheel_angles(ROVER)
+    omega = turn.wheel_rate_ratios(ROVER) * SPEED / ROVER.wheel_radius
+    u, v, r = kinematic_velocity(ROVER, omega, delta)
+    vx, vy = u - r * ROVER.wheel_y, v + r * ROVER.wheel_x
+    v_long = np.cos(delta) * vx + np.sin(delta) * vy
+    v_lat = -np.sin(delta) * vx + np.cos(delta) * vy
+    np.testing.assert_allclose(v_lat, 0.0, atol=1e-15)
+    np.testing.assert_allclose(v_long, ROVER.wheel_radius * omega, rtol=1e-12)
+    assert math.hypot(u, v) == pytest.approx(SPEED, rel=1e-12)
+    assert r == pytest.approx(turn.yaw_rate(SPEED), rel=1e-12, abs=1e-18)
+
+
+def test_front_steering_by_2_degrees_turns_about_the_rear_axle_at_38_66_m():
+    turn = front_turn(ROVER, math.radians(2.0))
+    delta = turn.wheel_angles(ROVER)
+    u, v, r = kinematic_velocity(ROVER, turn.wheel_rate_ratios(ROVER) * SPEED / ROVER.wheel_radius, delta)
+    rear_x = ROVER.axle_x[2]
+    assert v + r * rear_x == pytest.approx(0.0, abs=1e-16)  # the rear axle's centre moves straight ahead
+    assert u / r == pytest.approx(38.66, abs=0.005)
+    assert u / turn.yaw_rate(SPEED) == pytest.approx(ROVER.wheelbase / math.tan(math.radians(2.0)), rel=1e-12)
+    # The bicycle model at the rear axle's speed turns at the same rate.
+    assert bicycle_rates(0.0, u, math.radians(2.0), ROVER.wheelbase)[2] == pytest.approx(r, rel=1e-12)
+    # Rear wheels straight; inner (left) wheels steer more than outer ones: cot(d_out) - cot(d_in) = track / L'.
+    np.testing.assert_array_equal(delta[4:], 0.0)
+    assert delta[0] > math.radians(2.0) > delta[1] > 0.0
+    track = ROVER.side_y[0] - ROVER.side_y[1]
+    assert 1.0 / math.tan(delta[1]) - 1.0 / math.tan(delta[0]) == pytest.approx(track / ROVER.wheelbase, rel=1e-12)
+    assert 0.0 < delta[3] < delta[2] < delta[1]  # the middle axle, ahead of the centre, steers a little
+
+
+def test_front_rear_steering_turns_about_the_midpoint_of_the_axles():
+    turn = front_rear_turn(ROVER, math.radians(4.0))
+    delta = turn.wheel_angles(ROVER)
+    np.testing.assert_allclose(delta[4:], -delta[:2], rtol=1e-12)  # the axles are symmetric about the centre
+    assert 1.0 / turn.curvature == pytest.approx(0.5 * ROVER.wheelbase / math.tan(math.radians(4.0)), rel=1e-12)
+
+
+# --- mirror symmetry of the forces ------------------------------------------------------------
+
+
+def test_mirrored_steering_gives_mirrored_forces():
+    """Reflecting y -> -y maps wheel 1L onto 1R, (u, v, r) onto (u, -v, -r), delta onto -delta and
+    the body gravity (gx, gy, gz) onto (gx, -gy, gz): Fx and du/dt stay, Fy, Mz, dv/dt, dr/dt flip."""
+    model = RoverModel(ROVER, load_soil("drift"))
+    turn = front_rear_turn(ROVER, math.radians(4.0))
+    mirrored_turn = front_rear_turn(ROVER, math.radians(-4.0))
+    delta = turn.wheel_angles(ROVER)
+    mirrored_delta = mirrored_turn.wheel_angles(ROVER)
+    np.testing.assert_allclose(mirrored_delta, -delta[MIRROR_WHEELS], rtol=1e-14)
+    ratios = turn.wheel_rate_ratios(ROVER)
+    np.testing.assert_allclose(mirrored_turn.wheel_rate_ratios(ROVER), ratios[MIRROR_WHEELS], rtol=1e-14)
+
+    omega = ratios * SPEED / ROVER.wheel_radius
+    u, v, r = kinematic_velocity(ROVER, omega, delta) * np.array([0.93, 1.4, 0.8])  # slipping, off balance
+    gravity = gravity_in_body(math.radians(12.0), math.radians(35.0), ROVER.gravity)
+    mirrored_gravity = gravity * np.array([1.0, -1.0, 1.0])
+
+    acc, wheels = model.accelerations(u, v, r, omega, delta, gravity)
+    m_acc, m_wheels = model.accelerations(u, -v, -r, omega[MIRROR_WHEELS], mirrored_delta, mirrored_gravity)
+    assert np.all(np.abs(acc) > 1e-6), "a non-trivial state"
+    np.testing.assert_allclose(m_acc, acc * np.array([1.0, -1.0, -1.0]), rtol=1e-10)
+    np.testing.assert_allclose(m_wheels.slip, wheels.slip[MIRROR_WHEELS], rtol=1e-10)
+    np.testing.assert_allclose(m_wheels.sideslip, -wheels.sideslip[MIRROR_WHEELS], rtol=1e-10)
+    np.testing.assert_allclose(m_wheels.contact.fx, wheels.contact.fx[MIRROR_WHEELS], rtol=1e-10)
+    np.testing.assert_allclose(m_wheels.contact.fy, -wheels.contact.fy[MIRROR_WHEELS], rtol=1e-10)
+    np.testing.assert_allclose(m_wheels.contact.mz, -wheels.contact.mz[MIRROR_WHEELS], rtol=1e-10)
+

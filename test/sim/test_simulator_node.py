@@ -1,0 +1,90 @@
+"""The simulator node in-process: the three topics and /clock at the 60 s cadence."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import Imu, JointState  # noqa: E402
+
+from rover_slip_loc.estimation.inputs import ALL_JOINTS, measurement_from_messages, seconds_from_time
+from rover_sim.simulator_node import SimulatorNode  # noqa: E402
+
+QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+TOPICS = (("clock", Clock, "/clock"), ("js", JointState, "joint_states"), ("imu", Imu, "imu/data"), ("truth", Odometry, "ground_truth/odom"))
+
+
+def listener(context):
+    node = Node("simulator_test_listener", context=context)
+    got = {key: [] for key, _, _ in TOPICS}
+    for key, cls, topic in TOPICS:
+        node.create_subscription(cls, topic, lambda m, key=key: got[key].append(m), QOS)
+    return node, got
+
+
+def stamp_of(key, msg):
+    return seconds_from_time(msg.clock if key == "clock" else msg.header.stamp)
+
+
+def test_stepped_epochs(ros_context, spin_until):
+    sim = SimulatorNode(context=ros_context, autostart=False, parameter_overrides=[Parameter("seed", value=3)])
+    peer, got = listener(ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(sim)
+    executor.add_node(peer)
+    try:
+        pubs = (sim.clock_pub, sim.joint_pub, sim.imu_pub, sim.truth_pub)
+        spin_until(executor, lambda: all(p.get_subscription_count() >= 1 for p in pubs), what="discovery")
+        assert sim.epochs == len(sim.trajectory.t) > 100
+        for _ in range(4):
+            assert sim.publish_next()
+        spin_until(executor, lambda: all(len(v) == 4 for v in got.values()), what="4 epochs")
+        for key, _, _ in TOPICS:
+            assert [stamp_of(key, m) for m in got[key]] == [0.0, 60.0, 120.0, 180.0], key
+        js, imu, truth = got["js"][-1], got["imu"][-1], got["truth"][-1]
+        assert sorted(js.name) == sorted(ALL_JOINTS)
+        assert all(c > 0 for c in (imu.orientation_covariance[8], imu.angular_velocity_covariance[8], imu.linear_acceleration_covariance[0]))
+        assert (truth.header.frame_id, truth.child_frame_id) == ("odom", "base_link")
+        assert truth.pose.pose.position.x == pytest.approx(float(sim.trajectory.x[3]))
+        m = measurement_from_messages(js, imu)  # the contract of the estimator node
+        assert m.stamp == 180.0 and m.wheel_rates == pytest.approx(sim.measurements[3].wheel_rates, abs=0)
+        # wheel angles: the rates integrated over the periods
+        assert js.position[0] == pytest.approx(sum(60.0 * sim.measurements[k].wheel_rates[0] for k in (1, 2, 3)))
+        # the end: the last epochs, then nothing more
+        sim.index = sim.epochs - 2
+        assert sim.publish_next() and sim.publish_next()
+        assert sim.finished and not sim.publish_next()
+        spin_until(executor, lambda: len(got["clock"]) == 6, what="last epochs")
+        assert stamp_of("clock", got["clock"][-1]) == pytest.approx(float(sim.trajectory.t[-1]))
+        assert all(math.isfinite(v) for v in got["imu"][-1].orientation_covariance)
+    finally:
+        executor.shutdown()
+        sim.destroy_node()
+        peer.destroy_node()
+
+
+def test_timer_mode_waits_for_subscribers(ros_context, spin_until):
+    sim = SimulatorNode(context=ros_context, parameter_overrides=[Parameter("wait_for_subscribers", value=1)])
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(sim)
+    try:
+        for _ in range(5):
+            executor.spin_once(timeout_sec=0.05)
+        assert sim.index == 0  # nobody listens yet
+        peer, got = listener(ros_context)
+        executor.add_node(peer)
+        spin_until(executor, lambda: len(got["truth"]) >= 10, what="10 timed epochs")
+        stamps = [stamp_of("truth", m) for m in got["truth"]]
+        assert stamps[:10] == [60.0 * k for k in range(10)]
+        peer.destroy_node()
+    finally:
+        executor.shutdown()
+        sim.destroy_node()

@@ -1,0 +1,99 @@
+"""The layout's import rules: every arrow points down.
+
+* ``physics`` imports only itself and the foundation (``errors``, ``resources``);
+* ``estimation`` adds ``physics``; ``bags`` only the foundation; ``evaluation`` adds
+  ``physics``, ``estimation`` and ``bags``; ``cli`` adds ``physics``;
+* none of them imports rclpy or a ROS message package (only ``rover_slip_loc.ros`` does);
+* nothing under ``rover_slip_loc`` imports ``rover_sim``.
+
+Checked twice: statically (every import statement, also the ones inside functions) and by
+importing every non-ROS module in a fresh interpreter and looking at ``sys.modules``.
+"""
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGE = REPO / "rover_slip_loc"
+FOUNDATION = {"errors", "resources"}
+ALLOWED = {
+    "physics": FOUNDATION | {"physics"},
+    "estimation": FOUNDATION | {"physics", "estimation"},
+    "bags": FOUNDATION | {"bags"},
+    "evaluation": FOUNDATION | {"physics", "estimation", "bags", "evaluation"},
+    "cli": FOUNDATION | {"physics", "cli"},
+    "ros": FOUNDATION | {"physics", "estimation", "bags", "ros"},
+}
+ROS_PACKAGES = {
+    "rclpy", "builtin_interfaces", "diagnostic_msgs", "geometry_msgs", "nav_msgs", "rcl_interfaces",
+    "rosgraph_msgs", "sensor_msgs", "std_msgs", "tf2_ros", "tf2_msgs",
+}
+
+
+def imported_modules(path: Path) -> set[str]:
+    """Absolute module names imported anywhere in ``path`` (relative imports are not used)."""
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            assert node.level == 0, f"{path}: relative import"
+            names.add(node.module or "")
+    return names
+
+
+def modules_of(subpackage: str) -> list[Path]:
+    return sorted((PACKAGE / subpackage).rglob("*.py"))
+
+
+def test_every_subpackage_has_a_rule_and_a_one_line_docstring() -> None:
+    subpackages = {p.parent.name for p in PACKAGE.glob("*/__init__.py")}
+    assert subpackages == set(ALLOWED)
+    for name in subpackages:
+        doc = ast.get_docstring(ast.parse((PACKAGE / name / "__init__.py").read_text()))
+        assert doc and "\n" not in doc.strip(), f"rover_slip_loc/{name}/__init__.py needs a one-line docstring"
+
+
+@pytest.mark.parametrize("subpackage", sorted(ALLOWED))
+def test_imports_point_down(subpackage: str) -> None:
+    wrong = []
+    for path in modules_of(subpackage):
+        for module in imported_modules(path):
+            top, _, rest = module.partition(".")
+            if top == "rover_sim":
+                wrong.append(f"{path.relative_to(REPO)} imports {module}")
+            elif top == "rover_slip_loc" and rest.split(".")[0] not in ALLOWED[subpackage]:
+                wrong.append(f"{path.relative_to(REPO)} imports {module}")
+            elif subpackage != "ros" and top in ROS_PACKAGES:
+                wrong.append(f"{path.relative_to(REPO)} imports {module}")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_foundation_imports_nothing_above_it() -> None:
+    for name in FOUNDATION:
+        for module in imported_modules(PACKAGE / f"{name}.py"):
+            assert module.split(".")[0] not in {"rover_sim", *ROS_PACKAGES}
+            assert not module.startswith("rover_slip_loc.") or module.split(".")[1] in FOUNDATION
+
+
+def test_non_ros_modules_import_without_rclpy_or_messages() -> None:
+    """Importing every module outside ``rover_slip_loc.ros`` and the rover_sim nodes loads
+    neither rclpy nor a message package, and never rover_sim from rover_slip_loc."""
+    code = (
+        "import pkgutil, importlib, sys, rover_slip_loc\n"
+        "names = [m.name for m in pkgutil.walk_packages(rover_slip_loc.__path__, 'rover_slip_loc.')]\n"
+        "core = [n for n in names if not n.startswith('rover_slip_loc.ros')]\n"
+        "for name in core: importlib.import_module(name)\n"
+        f"bad = sorted(m for m in sys.modules if m.split('.')[0] in {sorted(ROS_PACKAGES | {'rover_sim'})!r})\n"
+        "print(len(core), ','.join(bad) or '-')\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    count, loaded = result.stdout.split()
+    assert int(count) > 20
+    assert loaded == "-", f"imported: {loaded}"
