@@ -173,3 +173,29 @@ def test_mirrored_steering_gives_mirrored_forces():
     np.testing.assert_allclose(m_wheels.contact.fy, -wheels.contact.fy[MIRROR_WHEELS], rtol=1e-10)
     np.testing.assert_allclose(m_wheels.contact.mz, -wheels.contact.mz[MIRROR_WHEELS], rtol=1e-10)
 
+
+def test_lateral_forces_resist_a_sideways_slide_and_a_spin():
+    """Eqs. 10–11 with straight wheels on flat ground, each wheel turning at its own centre's
+    forward speed (no longitudinal slip, so the drawbar pulls are equal and exert no yaw moment):
+    a sideways slide (v > 0) is braked, m dv/dt = sum Fy < 0 (Newton's second law with delta = 0,
+    r = 0, no gravity along the plane); a spin (r > 0: front wheels slide left, rear ones right)
+    is braked, Jz dr/dt < 0. Standing still on the balance, nothing accelerates sideways."""
+    model = RoverModel(ROVER, load_soil("drift"))
+    flat = gravity_in_body(0.0, 0.0, ROVER.gravity)
+    straight = np.zeros(6)
+
+    def own_rates(u, r):  # rim speed = the wheel centre's forward speed u - r y
+        return (u - r * ROVER.wheel_y) / ROVER.wheel_radius
+
+    (du, dv, dr), wheels = model.accelerations(SPEED, 0.2 * SPEED, 0.0, own_rates(SPEED, 0.0), straight, flat)
+    assert np.all(wheels.sideslip > 0.0) and np.all(wheels.contact.fy < 0.0)
+    assert dv == pytest.approx(wheels.contact.fy.sum() / ROVER.mass, rel=1e-12)
+    assert du == pytest.approx(wheels.contact.fx.sum() / ROVER.mass, rel=1e-12)
+    assert dv < 0.0
+    spin = 0.5 * SPEED  # rad/s: the front wheels slide sideways at 0.38 V
+    (_, dv, dr), wheels = model.accelerations(SPEED, 0.0, spin, own_rates(SPEED, spin), straight, flat)
+    front, rear = slice(0, 2), slice(4, 6)
+    assert np.all(wheels.contact.fy[front] < 0.0) and np.all(wheels.contact.fy[rear] > 0.0)
+    assert dr < 0.0
+    (_, dv, dr), _ = model.accelerations(SPEED, 0.0, 0.0, own_rates(SPEED, 0.0), straight, flat)
+    assert dv == 0.0 and dr == 0.0

@@ -1,0 +1,324 @@
+#!/usr/bin/env python3
+"""Mutation check: does the test suite notice a deliberate bug in the physics or the estimator?
+
+Each entry of ``MUTATIONS`` below is one source edit: an exact snippet of a file, which must
+occur in it exactly once, and its replacement; and the tests that are *about* that code (fast,
+targeted ones). For every mutation the script
+
+1. writes the mutated file into a scratch copy of the working tree (a temporary directory;
+   the working tree itself is never touched),
+2. runs the tests named for it there (and, with ``--full``, the whole suite),
+3. puts the original file back,
+
+and reports which of the named tests fail ("catch" the mutation). Before any mutation the named
+tests run once on the unmutated copy and must all pass (otherwise a "catch" would mean nothing).
+
+Exit status 0 when every mutation is caught by at least one of its named tests; 1 when one
+survives, a snippet no longer applies (occurs 0 or 2+ times: the table needs updating), or a
+named test fails on the unmutated code; 2 on bad arguments.
+
+    .venv/bin/python tools/mutation_check.py                 # every mutation, its named tests
+    .venv/bin/python tools/mutation_check.py --full          # ... and the whole suite for each (slow)
+    .venv/bin/python tools/mutation_check.py --only kernel-fy-sign eq10-fy-sign
+    .venv/bin/python tools/mutation_check.py --list
+
+Adding a mutation: append a ``Mutation(...)`` to ``MUTATIONS`` (keep ``name`` unique); ``find``
+is copied verbatim from the source (indentation included), ``tests`` are pytest node ids
+relative to the repository root. The table in docs/testing.md is this script's ``--markdown``
+output.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import xml.etree.ElementTree as ElementTree
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+# Copied into the scratch tree: the packages, their tests and data, and what they read.
+COPIED = ("rover_slip_loc", "rover_sim", "test", "config", "launch", "resource", "bags",
+          "package.xml", "setup.py", "setup.cfg", "pytest.ini")
+IGNORED = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", ".pytest_cache")
+PER_MUTATION_TIMEOUT_S = 900
+
+
+@dataclass(frozen=True)
+class Mutation:
+    """One deliberate bug: replace ``find`` (exactly once in ``path``) by ``replace``."""
+
+    name: str  # short unique id
+    what: str  # the bug, in words
+    path: str  # file, relative to the repository root
+    find: str  # exact snippet, must occur exactly once
+    replace: str
+    tests: tuple[str, ...]  # pytest node ids about this code; at least one must fail
+
+
+KERNEL = "rover_slip_loc/physics/terramechanics_kernel.py"
+ROVER_MODEL = "rover_slip_loc/physics/rover_model.py"
+DYNAMICS = "rover_slip_loc/physics/dynamics.py"
+ESTIMATORS = "rover_slip_loc/estimation/estimators.py"
+T_TERRA = "test/physics/test_terramechanics.py"
+T_ROVER = "test/physics/test_rover_model.py"
+T_DYN = "test/physics/test_dynamics.py"
+T_EST = "test/estimation/test_estimators.py"
+
+MUTATIONS: list[Mutation] = [
+    # --- contact model (Eqs. 1–9) ------------------------------------------------------------
+    Mutation(
+        "kernel-fy-sign", "Fy of Eq. 6 with the wrong sign in the compiled kernel", KERNEL,
+        "return load, slope, fx, -fy_integral, -(r * r) * b * mz_integral",
+        "return load, slope, fx, fy_integral, -(r * r) * b * mz_integral",
+        (f"{T_TERRA}::test_lateral_force_and_aligning_moment_are_odd_in_sideslip",
+         f"{T_TERRA}::test_fast_quadrature_agrees_with_adaptive_reference"),
+    ),
+    Mutation(
+        "bulldozing-off", "the bulldozing term of Eq. 6 dropped", KERNEL,
+        "bulldoze_sign = math.tanh(sideslip / p[P_BULLDOZING_SIDESLIP])",
+        "bulldoze_sign = 0.0 * math.tanh(sideslip / p[P_BULLDOZING_SIDESLIP])",
+        (f"{T_TERRA}::test_bulldozing_is_continuous_through_zero_sideslip",
+         f"{T_TERRA}::test_fast_quadrature_agrees_with_adaptive_reference"),
+    ),
+    # --- rover model (Eqs. 5, 10, 11) --------------------------------------------------------
+    Mutation(
+        "eq5-braking-branch", "Eq. 5: only the driving branch (slip always relative to the rim speed)", ROVER_MODEL,
+        "scale = np.maximum(np.abs(rim_speed), np.abs(wheel_speed))",
+        "scale = np.abs(rim_speed)",
+        (f"{T_ROVER}::test_slip_braking_branch_is_relative_to_the_ground_speed",),
+    ),
+    Mutation(
+        "slip-regularisation", "Eq. 5 without its standstill regularisation", ROVER_MODEL,
+        "np.clip((rim_speed - wheel_speed) / np.hypot(scale, SPEED_EPS), -1.0, 1.0)",
+        "np.clip((rim_speed - wheel_speed) / scale, -1.0, 1.0)",
+        (f"{T_ROVER}::test_slip_is_finite_and_bounded_at_and_near_standstill",),
+    ),
+    Mutation(
+        "eq10-fy-sign", "Eqs. 10–11 with the lateral wheel forces of the wrong sign", ROVER_MODEL,
+        "fx, fy, mz = wheels.contact.fx, wheels.contact.fy, wheels.contact.mz",
+        "fx, fy, mz = wheels.contact.fx, -wheels.contact.fy, wheels.contact.mz",
+        (f"{T_ROVER}::test_lateral_forces_resist_a_sideways_slide_and_a_spin",),
+    ),
+    Mutation(
+        "heun-to-euler", "quasi-static pose integration by Euler instead of Heun's rule", DYNAMICS,
+        "        x += 0.5 * h * (vx0 + vx1)\n        y += 0.5 * h * (vy0 + vy1)\n        psi = psi + 0.5 * h * (state.r + end.r)\n",
+        "        x += h * vx0\n        y += h * vy0\n        psi = psi_end\n",
+        (f"{T_DYN}::test_stiff_and_quasi_static_integration_agree_after_the_transient",),
+    ),
+    # --- estimators ----------------------------------------------------------------------------
+    Mutation(
+        "cov-no-fpft", "covariance not propagated: F P F^T replaced by P", ESTIMATORS,
+        "cov = jac @ est.covariance @ jac.T",
+        "cov = est.covariance.copy()",
+        (f"{T_EST}::test_straight_line_covariance_equals_the_hand_derived_one",
+         f"{T_EST}::test_covariance_covers_the_error_over_seeds"),
+    ),
+    Mutation(
+        "cov-cross-term-sign", "F's heading-to-position term with the wrong sign", ESTIMATORS,
+        "[[1.0, 0.0, -s * step_length]",
+        "[[1.0, 0.0, s * step_length]",
+        (f"{T_EST}::test_straight_line_covariance_equals_the_hand_derived_one",),
+    ),
+    Mutation(
+        "heading-process-noise", "heading prediction without the gyro's process noise", ESTIMATORS,
+        "var_pred = self._heading_var + (dt * self.imu.yaw_rate_sigma) ** 2",
+        "var_pred = self._heading_var",
+        (f"{T_EST}::test_straight_line_covariance_equals_the_hand_derived_one",
+         f"{T_EST}::test_covariance_covers_the_error_over_seeds"),
+    ),
+    Mutation(
+        "euler-for-trapezoid", "position integrated by Euler (start heading) instead of the trapezoidal rule", ESTIMATORS,
+        "x = est.x + 0.5 * dt * (vx0 + vx1)  # trapezoidal rule over the heading's change\n        y = est.y + 0.5 * dt * (vy0 + vy1)\n",
+        "x = est.x + dt * vx0\n        y = est.y + dt * vy0\n",
+        (f"{T_EST}::test_position_integration_on_a_circle_is_second_order",),
+    ),
+    Mutation(
+        "heading-gain-1", "heading filter gain fixed at 1 (the measurement replaces the prediction)", ESTIMATORS,
+        "gain = var_pred / (var_pred + self.imu.heading_sigma**2)",
+        "gain = 1.0",
+        (f"{T_EST}::test_heading_update_is_the_inverse_variance_weighted_mean",
+         f"{T_EST}::test_straight_line_covariance_equals_the_hand_derived_one"),
+    ),
+]
+
+
+@dataclass
+class Outcome:
+    mutation: Mutation
+    applies: bool
+    caught_by: list[str]  # named tests that failed, "test_x (failed/cases)"
+    suite_failures: list[str]  # with --full: every failing test function of the suite
+    seconds: float
+    note: str = ""
+
+    @property
+    def caught(self) -> bool:
+        return self.applies and bool(self.caught_by)
+
+
+def apply_once(text: str, mutation: Mutation) -> str | None:
+    """The mutated text, or None when the snippet does not occur exactly once."""
+    if text.count(mutation.find) != 1:
+        return None
+    return text.replace(mutation.find, mutation.replace)
+
+
+def make_scratch(root: Path) -> Path:
+    """A copy of the working tree's packages, tests and data under ``root`` (no .git, no .venv)."""
+    tree = root / "tree"
+    tree.mkdir()
+    for name in COPIED:
+        source = REPO / name
+        if source.is_dir():
+            shutil.copytree(source, tree / name, ignore=IGNORED, copy_function=shutil.copy2)
+        elif source.is_file():
+            shutil.copy2(source, tree / name)
+    return tree
+
+
+def environment(tree: Path, numba_cache: Path) -> dict[str, str]:
+    """The scratch tree first on the path (also for subprocesses the tests start)."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(tree), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["PYTHONDONTWRITEBYTECODE"] = "1"
+    env["NUMBA_CACHE_DIR"] = str(numba_cache)  # a mutated kernel compiles into its own cache
+    env["MPLBACKEND"] = "Agg"
+    return env
+
+
+def base_id(node_id: str) -> str:
+    """The test function's id without its parameters: ``path::test_x[a-b]`` -> ``path::test_x``."""
+    return node_id.split("[", 1)[0]
+
+
+def run_pytest(tree: Path, tests: list[str], env: dict[str, str], report: Path) -> tuple[int, dict[str, list[int]], str]:
+    """Run pytest in ``tree``: (exit code, {test function id: [failed cases, cases]}, output tail)."""
+    command = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "addopts=",
+               f"--junitxml={report}", *tests]
+    result = subprocess.run(command, cwd=tree, env=env, capture_output=True, text=True, timeout=PER_MUTATION_TIMEOUT_S)
+    cases: dict[str, list[int]] = {}
+    if report.is_file():
+        for case in ElementTree.parse(report).getroot().iter("testcase"):
+            # junit's classname is the node id's path with dots: test.physics.test_x -> test/physics/test_x.py
+            node = base_id(case.get("classname", "").replace(".", "/") + ".py::" + case.get("name", ""))
+            counts = cases.setdefault(node, [0, 0])
+            counts[1] += 1
+            if case.find("failure") is not None or case.find("error") is not None:
+                counts[0] += 1
+        report.unlink()
+    return result.returncode, cases, (result.stdout + result.stderr)[-3000:]
+
+
+def failures(cases: dict[str, list[int]]) -> list[str]:
+    """``test_x (k/n)`` for every test function with k > 0 failing of its n cases."""
+    return [f"{short(node)} ({failed}/{total})" if total > 1 else short(node)
+            for node, (failed, total) in cases.items() if failed]
+
+
+def check_imports_from(tree: Path, env: dict[str, str]) -> None:
+    """The scratch copy, not the installed working tree, is what the tests import."""
+    probe = subprocess.run([sys.executable, "-c", "import rover_slip_loc, rover_sim; print(rover_slip_loc.__file__); print(rover_sim.__file__)"],
+                           cwd=tree, env=env, capture_output=True, text=True, check=True)
+    for line in probe.stdout.split():
+        if not Path(line).resolve().is_relative_to(tree.resolve()):
+            raise SystemExit(f"mutation_check: the scratch copy imports {line}, not its own packages")
+
+
+def short(node_id: str) -> str:
+    return node_id.split("::", 1)[-1]
+
+
+def markdown(outcomes: list[Outcome], full: bool) -> str:
+    head = "| mutation | file | what | caught by (named tests that fail) |" + (" failing tests in the whole suite |" if full else "")
+    rule = "|---|---|---|---|" + ("---|" if full else "")
+    rows = [head, rule]
+    for o in outcomes:
+        m = o.mutation
+        caught = ", ".join(f"`{t}`" for t in o.caught_by) if o.caught else ("**does not apply**" if not o.applies else "**SURVIVED**")
+        row = f"| `{m.name}` | `{m.path}` | {m.what} | {caught} |"
+        if full:
+            row += f" {len(o.suite_failures)}: " + ", ".join(f"`{t}`" for t in o.suite_failures) + " |"
+        rows.append(row)
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="mutation_check", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--only", nargs="+", metavar="NAME", help="run only these mutations")
+    parser.add_argument("--full", action="store_true", help="also run the whole suite against each mutation (slow)")
+    parser.add_argument("--list", action="store_true", help="list the mutations and exit")
+    parser.add_argument("--markdown", action="store_true", help="print the result table as Markdown")
+    args = parser.parse_args(argv)
+    names = [m.name for m in MUTATIONS]
+    if len(set(names)) != len(names):
+        parser.error("MUTATIONS holds a name twice")
+    if args.only:
+        unknown = sorted(set(args.only) - set(names))
+        if unknown:
+            parser.error(f"unknown mutation(s) {', '.join(unknown)}; known: {', '.join(names)}")
+    selected = [m for m in MUTATIONS if not args.only or m.name in args.only]
+    if args.list:
+        for m in selected:
+            print(f"{m.name:24} {m.path:40} {m.what}")
+        return 0
+
+    outcomes: list[Outcome] = []
+    with tempfile.TemporaryDirectory(prefix="mutation_check_") as scratch:
+        root = Path(scratch)
+        tree = make_scratch(root)
+        env = environment(tree, root / "numba_original")
+        check_imports_from(tree, env)
+        # Every snippet must apply before anything runs; the named tests must pass unmutated.
+        named = sorted({t for m in selected for t in m.tests})
+        print(f"baseline: {len(named)} named tests on the unmutated copy ...", flush=True)
+        code, cases, tail = run_pytest(tree, named, env, root / "report.xml")
+        missing = [t for t in named if base_id(t) not in cases]
+        if code != 0 or missing:
+            print(tail)
+            print(f"mutation_check: on the unmutated code, failing: {failures(cases) or '-'}; not found: {missing or '-'}")
+            return 1
+        for m in selected:
+            start = time.monotonic()
+            original = REPO / m.path
+            target = tree / m.path
+            mutated = apply_once(target.read_text(), m)
+            if mutated is None:
+                count = target.read_text().count(m.find)
+                outcomes.append(Outcome(m, False, [], [], 0.0, f"snippet occurs {count} times in {m.path}"))
+                print(f"{m.name}: DOES NOT APPLY (snippet occurs {count} times in {m.path})", flush=True)
+                continue
+            target.write_text(mutated)
+            mutation_env = environment(tree, root / f"numba_{m.name}") if m.path == KERNEL else env
+            try:
+                _, cases, tail = run_pytest(tree, list(m.tests), mutation_env, root / "report.xml")
+                suite_failures: list[str] = []
+                if args.full:
+                    _, suite_cases, _ = run_pytest(tree, [], mutation_env, root / "report.xml")
+                    suite_failures = failures(suite_cases)
+            finally:
+                shutil.copy2(original, target)  # the original back, with its timestamp (numba's cache key)
+            outcome = Outcome(m, True, failures(cases), suite_failures, time.monotonic() - start)
+            if not outcome.caught and not cases:
+                outcome.note = tail[-500:]  # nothing ran: say why
+                print(outcome.note)
+            outcomes.append(outcome)
+            verdict = "caught by " + ", ".join(outcome.caught_by) if outcome.caught else "SURVIVED"
+            extra = f"; {len(suite_failures)} failing in the whole suite" if args.full else ""
+            print(f"{m.name}: {verdict}{extra} ({outcome.seconds:.0f} s)", flush=True)
+
+    caught = sum(o.caught for o in outcomes)
+    print(f"\n{caught}/{len(outcomes)} mutations caught")
+    if args.markdown:
+        print()
+        print(markdown(outcomes, args.full))
+    return 0 if caught == len(outcomes) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
