@@ -74,20 +74,35 @@ def test_sideslip_is_the_angle_of_the_centre_velocity_in_the_wheel_frame():
     assert np.all(np.abs(sideways) < 0.5 * math.pi) and sideways[0] == pytest.approx(0.5 * math.pi, abs=1e-3)
 
 
-def test_wheel_velocities_are_the_centre_velocity_rotated_into_the_wheel_frame():
+def test_wheel_velocities_are_the_time_derivative_of_the_wheel_positions():
+    """Second method: move the rover rigidly (body velocity (u, v), yaw rate r, Eq. 11 integrated
+    in closed form along its circle), follow each wheel centre's world position
+    P(t) + Rot(psi(t)) (x_i, y_i), differentiate it numerically (central difference) and project
+    it on the wheel's heading psi + delta_i and on its left: that is V_long and V_lat."""
     model = RoverModel(ROVER, load_soil("drift"))
     u, v, r = 0.011, -0.0007, 0.002
     delta = np.radians([3.0, 2.0, 1.0, -1.0, -2.5, 0.5])
-    state = model.wheel_state(u, v, r, np.full(6, 0.08), delta, np.full(6, 190.0))
-    for i in range(6):
-        x, y = ROVER.wheel_x[i], ROVER.wheel_y[i]
-        centre = np.array([u - r * y, v + r * x])  # body frame
-        heading = np.array([math.cos(delta[i]), math.sin(delta[i])])
-        left = np.array([-math.sin(delta[i]), math.cos(delta[i])])
-        assert state.v_long[i] == pytest.approx(centre @ heading, rel=1e-14)
-        assert state.v_lat[i] == pytest.approx(centre @ left, rel=1e-12, abs=1e-18)
-    np.testing.assert_allclose(state.slip, slip_ratio(0.08 * ROVER.wheel_radius, state.v_long))
-    np.testing.assert_allclose(state.sideslip, sideslip_angle(state.v_long, state.v_lat))
+    rate = 0.09  # rad/s: every rim (12.8 mm/s) faster than its centre
+    state = model.wheel_state(u, v, r, np.full(6, rate), delta, np.full(6, 190.0))
+    psi0 = 0.7
+
+    def wheel_positions(t: float) -> np.ndarray:  # (6, 2) world positions at time t
+        psi = psi0 + r * t
+        centre = np.array([u * (math.sin(psi) - math.sin(psi0)) + v * (math.cos(psi) - math.cos(psi0)),
+                           -u * (math.cos(psi) - math.cos(psi0)) + v * (math.sin(psi) - math.sin(psi0))]) / r
+        c, s = math.cos(psi), math.sin(psi)
+        return centre + np.column_stack([c * ROVER.wheel_x - s * ROVER.wheel_y, s * ROVER.wheel_x + c * ROVER.wheel_y])
+
+    h = 0.01  # s: the central difference's error ~ (r h)^2 / 6 relative
+    world = (wheel_positions(h) - wheel_positions(-h)) / (2.0 * h)
+    heading = psi0 + delta
+    np.testing.assert_allclose(state.v_long, world[:, 0] * np.cos(heading) + world[:, 1] * np.sin(heading), rtol=1e-9)
+    np.testing.assert_allclose(state.v_lat, -world[:, 0] * np.sin(heading) + world[:, 1] * np.cos(heading), rtol=1e-8)
+    # Eq. 5 as printed (the rim is faster than the centre here: driving) and alpha = atan(V_lat / V_long).
+    rim = rate * ROVER.wheel_radius
+    assert np.all(rim > state.v_long)
+    np.testing.assert_allclose(state.slip, (rim - state.v_long) / rim, rtol=1e-8)
+    np.testing.assert_allclose(state.sideslip, np.arctan(state.v_lat / state.v_long), rtol=1e-8)
 
 
 def test_gravity_in_the_body_frame_and_static_wheel_loads():

@@ -54,18 +54,34 @@ def all_finite(solution: ContactSolution) -> bool:
 # --- the model's constants -------------------------------------------------------------------
 
 
+def test_pressure_constant_and_flat_depth_of_table_2():
+    """Eq. 1 worked by hand for Table 2's soils (kc = 1400, kphi = 820 000, n = 1) on the
+    0.12 m wide wheel: k = 1400/0.12 + 820 000 = 831 666.7 N/m^3, and the flattened tyre's depth,
+    where the soil pressure reaches p_gr = 14.6 kPa, h1 = 14 600 / 831 666.7 = 17.555 mm."""
+    for name in PAPER_SOILS:
+        model = contact(name)
+        assert model.k == pytest.approx(831_666.67, rel=1e-8)
+        assert model.flat_depth == pytest.approx(0.0175551, rel=1e-5)
+    # Any exponent: pressure continuity at A, k h1^n = p_gr; the rigid wheel never flattens.
+    for n in (0.7, 1.4):
+        model = contact(soil_with_exponent(n))
+        assert model.k * model.flat_depth**n == pytest.approx(ROVER.tyre_pressure, rel=1e-13)
+    assert math.isinf(contact("drift", OPTION_SETS["rigid"]).flat_depth)
+
+
 @pytest.mark.parametrize("name", sorted(SOILS))
-def test_constants_follow_eqs_1_and_7(name):
-    soil = SOILS[name]
+def test_bulldozing_coefficients_are_rankines_passive_ones(name):
+    """Eq. 7's D1 = cot Xc + tan(Xc + phi), D2 = cot Xc + cot^2 Xc / cot phi with Xc = 45 deg - phi/2
+    are, since tan(45 deg + phi/2) = sqrt(Kp), Rankine's passive earth pressure coefficient
+    Kp = (1 + sin phi)/(1 - sin phi) in disguise: D1 = 2 sqrt(Kp), D2 = sqrt(Kp) + Kp tan phi."""
+    phi = SOILS[name].phi
+    passive = (1.0 + math.sin(phi)) / (1.0 - math.sin(phi))
     model = contact(name)
-    b = ROVER.wheel_width
-    assert model.k == pytest.approx(soil.kc / b + soil.kphi, rel=1e-15)
-    assert model.flat_depth == pytest.approx((ROVER.tyre_pressure / model.k) ** (1.0 / soil.n), rel=1e-14)
-    # Eq. 7 with Xc = 45 deg - phi/2 (Ishigami 2007), written with cot() = 1/tan().
-    xc = math.radians(45.0) - 0.5 * soil.phi
-    assert model.d1 == pytest.approx(1.0 / math.tan(xc) + math.tan(xc + soil.phi), rel=1e-14)
-    assert model.d2 == pytest.approx(1.0 / math.tan(xc) + (1.0 / math.tan(xc)) ** 2 / (1.0 / math.tan(soil.phi)), rel=1e-14)
-    assert math.isinf(contact(name, OPTION_SETS["rigid"]).flat_depth)
+    assert model.d1 == pytest.approx(2.0 * math.sqrt(passive), rel=1e-13)
+    assert model.d2 == pytest.approx(math.sqrt(passive) + passive * math.tan(phi), rel=1e-13)
+    # Frictionless limit: Kp = 1, so D1 = 2 and D2 = 1.
+    frictionless = contact(dataclasses.replace(SOILS[name], phi=1e-12))
+    assert (frictionless.d1, frictionless.d2) == (pytest.approx(2.0, rel=1e-11), pytest.approx(1.0, rel=1e-11))
 
 
 # --- checks that follow from the physics (METHOD §1) ------------------------------------------
