@@ -12,6 +12,7 @@ initialised :class:`rclpy.context.Context` of their own, shut down afterwards) a
 """
 from __future__ import annotations
 
+import importlib.util
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -27,6 +28,47 @@ os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; would overrid
 
 SPIN_TIMEOUT_S = 5.0
 """Default bound of :func:`spin_until`: generous for a loaded 2-core machine."""
+
+
+# Import name -> the requirements.txt line that provides it. A missing one fails the whole run
+# at its start (no test is skipped for it): `bash tools/setup.sh` installs them all.
+REQUIRED_MODULES = {
+    "rclpy": "ros-jazzy-rclpy",
+    "sensor_msgs": "ros-jazzy-common-interfaces",
+    "nav_msgs": "ros-jazzy-common-interfaces",
+    "numpy": "numpy",
+    "scipy": "scipy",
+    "numba": "numba",
+    "yaml": "PyYAML",
+    "mcap": "mcap",
+    "mcap_ros2": "mcap-ros2-support",
+    "rosbags": "rosbags",
+    "matplotlib": "matplotlib",
+}
+
+
+def missing_requirements() -> dict[str, str]:
+    """The entries of REQUIRED_MODULES that this Python cannot import."""
+    missing = {}
+    for name, package in REQUIRED_MODULES.items():
+        try:
+            found = importlib.util.find_spec(name) is not None
+        except ImportError:  # e.g. a parent package that fails to import
+            found = False
+        if not found:
+            missing[name] = package
+    return missing
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Fail, naming what to install, instead of letting node or bag tests skip or error one by one."""
+    missing = missing_requirements()
+    if missing:
+        wanted = ", ".join(sorted(set(missing.values())))
+        raise pytest.UsageError(
+            f"the test suite needs {wanted} (cannot import {', '.join(sorted(missing))}): "
+            "run `bash tools/setup.sh`, or `pip install -r requirements.txt` in this Python"
+        )
 
 
 def pytest_configure(config: pytest.Config) -> None:

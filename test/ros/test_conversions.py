@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -108,11 +109,10 @@ def test_bad_input_raises_measurement_error(case):
     reason, text, corrupt = BAD_CASES[case]
     js, imu = messages()
     corrupt(js, imu)
-    with pytest.raises(MeasurementError, match=".*") as info:
+    with pytest.raises(InputError, match=re.escape(text)) as info:
         measurement_from_messages(js, imu)
-    assert isinstance(info.value, InputError)
+    assert isinstance(info.value, MeasurementError)  # what the estimator's callers catch
     assert info.value.reason == reason
-    assert text in str(info.value)
 
 
 def estimate() -> Estimate:

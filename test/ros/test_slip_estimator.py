@@ -6,18 +6,16 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("rclpy")
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, JointState
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from sensor_msgs.msg import Imu, JointState  # noqa: E402
-
-from rover_slip_loc.physics.config import load_rover, load_soil  # noqa: E402
-from rover_slip_loc.estimation.estimators import DeadReckoning, Measurement, SlipCorrectedOdometry  # noqa: E402
-from rover_slip_loc.ros.slip_estimator import SlipEstimatorNode  # noqa: E402
+from rover_slip_loc.physics.config import load_rover, load_soil
+from rover_slip_loc.estimation.estimators import DeadReckoning, Measurement, SlipCorrectedOdometry
+from rover_slip_loc.ros.slip_estimator import SlipEstimatorNode
 from rover_slip_loc.estimation.inputs import DRIVE_JOINTS, seconds_from_time, yaw_from_quaternion
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement
 

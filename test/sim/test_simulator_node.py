@@ -5,18 +5,16 @@ import math
 
 import pytest
 
-pytest.importorskip("rclpy")
-
-from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import Imu, JointState  # noqa: E402
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
 
 from rover_slip_loc.estimation.inputs import ALL_JOINTS, measurement_from_messages, seconds_from_time
-from rover_sim.simulator_node import SimulatorNode  # noqa: E402
+from rover_sim.simulator_node import SimulatorNode
 
 QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 TOPICS = (("clock", Clock, "/clock"), ("js", JointState, "joint_states"), ("imu", Imu, "imu/data"), ("truth", Odometry, "ground_truth/odom"))
