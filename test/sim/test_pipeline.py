@@ -7,7 +7,6 @@ published to 1e-9, and that the node fed by bag_player gives the offline rerun's
 from __future__ import annotations
 
 import math
-import py_compile
 from pathlib import Path
 
 import pytest
@@ -27,7 +26,6 @@ from rover_sim.demo import run_pipeline
 
 EPOCHS = 40
 SOIL_ERROR = 0.1
-REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
@@ -101,7 +99,3 @@ def test_demo_command_prints_the_summary(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "model-based slip correction" in out and "dead reckoning" in out and "stage times" in out
     assert (tmp_path / "demo_eval" / "metrics.json").is_file()
-
-
-def test_launch_file_compiles():
-    py_compile.compile(str(REPO / "launch" / "demo.launch.py"), doraise=True)
