@@ -1,4 +1,4 @@
-"""The `reproduce` executable: a shortened run of the whole study, single scenarios, errors."""
+"""The `reproduce` executable: the whole study against its published numbers, single scenarios, errors."""
 from __future__ import annotations
 
 import io
@@ -11,8 +11,13 @@ from pathlib import Path
 
 import pytest
 
+from rover_slip_loc.physics.config import load_rover, load_soil
+from rover_slip_loc.physics.quasi_static import QuasiStaticSolver
+from rover_slip_loc.physics.rover_model import RoverModel, gravity_in_body
 from rover_sim import reproduce
 from rover_sim.progress import ProgressBar
+from rover_sim.scenarios import load_scenario
+from rover_sim.traversability import kinematic_radius, kinematic_speed, scenario_command
 
 METRIC_KEYS = {"max_slip", "min_slip", "heading_change_deg", "max_commanded_speed_mh", "mean_speed_mh"}
 FIGURES = (
@@ -33,23 +38,67 @@ def _assert_float(value, where: str) -> None:
     assert isinstance(value, float) and math.isfinite(value), f"{where} = {value!r}"
 
 
+# docs/traversability.md, "Results", as printed there (`reproduce --out out`), with the half unit
+# of the last digit printed as the tolerance: the study is deterministic (no noise, fixed
+# steps), so beyond rounding only floating-point differences between machines (~1e-12) remain.
+PUBLISHED_LOOP = {"dx_m": (-2.816, 5e-4), "dy_m": (-4.282, 5e-4), "dpsi_deg": (-7.762, 5e-4)}
+PUBLISHED_SLOPES = {  # slope -> soil -> (max slip, min slip, heading change [deg], max Vbar [m/h])
+    "10": {"cloddy": (0.094, -0.030, 709.7, 44.08), "mixed": (0.113, -0.035, 708.5, 45.00), "drift": (0.155, -0.044, 705.3, 47.23)},
+    "20": {"cloddy": (0.227, -0.106, 682.6, 51.49), "mixed": (0.298, -0.128, 657.8, 56.58), "drift": (0.562, -0.176, 556.5, 90.58)},
+}
+PUBLISHED_LIMITS_DEG = {"cloddy": 30.23, "mixed": 26.87, "drift": 21.76}
+
+
 @pytest.fixture(scope="module")
-def quick_study(tmp_path_factory) -> Path:
-    """`reproduce --out DIR --hours 0.2`: every scenario, shortened, in the 2-worker pool."""
+def study(tmp_path_factory) -> Path:
+    """`reproduce --out DIR`: the paper's whole set in full, in the 2-worker pool (the
+    trafficability bisection dominates: about as long as the set shortened by --hours 0.2)."""
     out = tmp_path_factory.mktemp("reproduce")
-    result = _run("--out", str(out / "study"), "--hours", "0.2", cwd=out)
+    result = _run("--out", str(out / "study"), cwd=out)
     assert result.returncode == 0, result.stderr
     assert "\r" not in result.stderr  # no progress bar when stderr is not a terminal
     return out / "study"
 
 
-def test_shortened_study_writes_results_with_exactly_the_keys(quick_study: Path):
-    results = json.loads((quick_study / "results.json").read_text())
+def test_study_gives_the_published_numbers(study: Path):
+    results = json.loads((study / "results.json").read_text())
+    for key, (published, tolerance) in PUBLISHED_LOOP.items():
+        assert results["loop"][key] == pytest.approx(published, abs=tolerance), key
+    for deg, by_soil in PUBLISHED_SLOPES.items():
+        for soil, (max_slip, min_slip, heading_change, max_vbar) in by_soil.items():
+            metrics = results["slopes"][deg][soil]
+            where = f"{deg} deg {soil}"
+            assert metrics["max_slip"] == pytest.approx(max_slip, abs=5e-4), where
+            assert metrics["min_slip"] == pytest.approx(min_slip, abs=5e-4), where
+            assert metrics["heading_change_deg"] == pytest.approx(heading_change, abs=0.05), where
+            assert metrics["max_commanded_speed_mh"] == pytest.approx(max_vbar, abs=5e-3), where
+            assert metrics["mean_speed_mh"] == pytest.approx(40.0, abs=5e-3), where  # the speed loop holds Vd
+    for soil, limit in PUBLISHED_LIMITS_DEG.items():
+        assert results["trafficability_deg"][soil] == pytest.approx(limit, abs=5e-3), soil
+
+
+def test_loop_heading_lag_is_that_of_one_force_balance(study: Path):
+    """A second method for the loop's dpsi: on flat ground the balanced motion is steady, so the
+    dynamic heading runs ahead of the kinematic bicycle's by (r_balance - V_c / R_turn) t, with
+    r_balance from one quasi-static solve at the loop's wheel rates (no runner, no integration)."""
+    rover = load_rover()
+    scenario = load_scenario("loop_cloddy")
+    command = scenario_command(scenario, rover)
+    balance = QuasiStaticSolver(RoverModel(rover, load_soil(scenario.soil))).solve(
+        command.turn.wheel_rate_ratios(rover) * command.wheel_rate, command.turn.wheel_angles(rover),
+        gravity_in_body(0.0, 0.0, rover.gravity))
+    lag = (balance.r - kinematic_speed(scenario) / kinematic_radius(scenario, rover)) * scenario.duration
+    results = json.loads((study / "results.json").read_text())
+    assert results["loop"]["dpsi_deg"] == pytest.approx(math.degrees(lag), abs=1e-6)
+
+
+def test_study_writes_results_with_exactly_the_keys(study: Path):
+    results = json.loads((study / "results.json").read_text())
     assert set(results) == {"loop", "slopes", "trafficability_deg", "trafficability_slip_threshold"}
     assert set(results["loop"]) == {"duration_h", "kinematic_radius_m", "dx_m", "dy_m", "dpsi_deg"}
     for key, value in results["loop"].items():
         _assert_float(value, f"loop.{key}")
-    assert results["loop"]["duration_h"] == pytest.approx(0.2)
+    assert results["loop"]["duration_h"] == pytest.approx(5.5)
     assert results["loop"]["kinematic_radius_m"] == pytest.approx(38.66, abs=0.01)
     assert set(results["slopes"]) == {"10", "20"}
     for deg, by_soil in results["slopes"].items():
@@ -68,12 +117,12 @@ def test_shortened_study_writes_results_with_exactly_the_keys(quick_study: Path)
     assert results["trafficability_slip_threshold"] == 0.9
 
 
-def test_shortened_study_writes_the_figures_and_details(quick_study: Path):
+def test_study_writes_the_figures_and_details(study: Path):
     for name in FIGURES:
-        path = quick_study / name
+        path = study / name
         assert path.is_file() and path.stat().st_size > 10_000, name
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
-    details = json.loads((quick_study / "details.json").read_text())
+    details = json.loads((study / "details.json").read_text())
     assert "loop_cloddy" in details["runs"] and "trafficability" in details
 
 

@@ -28,11 +28,21 @@ def limits():
     return study, run_trafficability(study, ROVER)
 
 
-def test_trafficability_limits_are_ordered_cloddy_mixed_drift(limits):
-    _, found = limits
+# docs/traversability.md, "Scenario 3" (reproduce, bisection to 0.01 deg), rounded to 0.01 deg.
+PUBLISHED_LIMITS_DEG = {"cloddy": 30.23, "mixed": 26.87, "drift": 21.76}
+
+
+def test_trafficability_limits_are_the_published_ones(limits):
+    """Both bisections return the lower end of a bracket around the same limit L: the published
+    value P in [L - 0.01, L] (rounded to +-0.005), this fixture's F in [L - tolerance, L]; so
+    P - tolerance - 0.005 <= F <= P + 0.015. Ordered as the soils' strength."""
+    study, found = limits
     by_soil = {limit.soil: math.degrees(limit.limit) for limit in found}
-    assert by_soil["cloddy"] > by_soil["mixed"] > by_soil["drift"] > 5.0
-    assert by_soil["cloddy"] < 45.0
+    tolerance = math.degrees(study.tolerance)
+    assert set(by_soil) == set(PUBLISHED_LIMITS_DEG)
+    for soil, published in PUBLISHED_LIMITS_DEG.items():
+        assert published - tolerance - 0.005 <= by_soil[soil] <= published + 0.015, soil
+    assert by_soil["cloddy"] > by_soil["mixed"] > by_soil["drift"]
 
 
 def test_trafficability_limit_is_where_the_slip_reaches_the_threshold(limits):
