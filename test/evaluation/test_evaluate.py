@@ -39,6 +39,10 @@ TwistWithCovariance = T["geometry_msgs/msg/TwistWithCovariance"]
 T0 = 1000.0  # the bag's first stamp [s]
 BAD_EPOCH = 10  # its joint_states hold a NaN: the sample is skipped
 OTHER_OFFSET_M = 1.0  # /odometry/other = truth shifted east by this
+# The bag's "recorded" node outputs are NOT the library's estimates: each differs from them at
+# one epoch by a known amount (topic -> epoch, dx [m], dy [m], dyaw [rad]), so the report's
+# rerun-vs-recorded difference has a value known in advance instead of 0 by construction.
+RECORDED_OFFSETS = {"odometry/slip_corrected": (7, 0.25, 0.0, 0.0), "odometry/wheel_imu": (12, 0.0, -0.01, 0.03)}
 
 
 def _key(seconds: float) -> tuple[int, int]:
@@ -99,6 +103,7 @@ class Scenario:
     measurements: list
     used: list  # the measurements the node uses (BAD_EPOCH dropped)
     reference: dict  # topic -> list[Estimate] from the library estimators
+    recorded: dict  # topic -> list of (stamp, x, y, yaw) written as the node's output
 
 
 def _library_estimates(used, soil):
@@ -117,6 +122,7 @@ def scenario(tmp_path_factory) -> Scenario:
     used = [m for k, m in enumerate(measurements) if k != BAD_EPOCH]
     reference = _library_estimates(used, load_soil(ev.node_parameters()["soil"]))
     estimate_at = {topic: {_key(e.stamp): e for e in estimates} for topic, estimates in reference.items()}
+    recorded: dict = {topic: [] for topic in ev.NODE_OUTPUT_TOPICS}
     bag = tmp_path_factory.mktemp("eval") / "run"
     with BagWriter(bag) as w:
         w.add_topic("joint_states", "sensor_msgs/msg/JointState")
@@ -133,8 +139,11 @@ def scenario(tmp_path_factory) -> Scenario:
             for topic in ev.NODE_OUTPUT_TOPICS:
                 e = estimate_at[topic].get(_key(m.stamp))
                 if e is not None:
-                    w.write(topic, ns + 2, _odometry(e.stamp, e.x, e.y, e.psi))
-    return Scenario(bag, tr, measurements, used, reference)
+                    epoch, dx, dy, dyaw = RECORDED_OFFSETS[topic]
+                    row = (e.stamp, e.x + dx, e.y + dy, e.psi + dyaw) if k == epoch else (e.stamp, e.x, e.y, e.psi)
+                    recorded[topic].append(row)
+                    w.write(topic, ns + 2, _odometry(*row))
+    return Scenario(bag, tr, measurements, used, reference, recorded)
 
 
 @pytest.fixture(scope="module")
@@ -157,16 +166,18 @@ def test_metrics_equal_hand_computed_errors(scenario, evaluated) -> None:
     assert metrics["ground_truth"]["duration_h"] == pytest.approx((tr.t[-1] - tr.t[0]) / 3600.0, rel=1e-12)
     assert metrics["bag"] == str(scenario.bag)
     for topic, estimates in scenario.reference.items():
-        ks = [index[_key(e.stamp)] for e in estimates]
-        err = np.array([math.hypot(e.x - tr.x[k], e.y - tr.y[k]) for e, k in zip(estimates, ks)])
-        for name in (topic, "rerun/" + topic):
+        # The recorded topic's metrics from what was written, the rerun's from the library's estimates.
+        for name, rows in ((topic, scenario.recorded[topic]), ("rerun/" + topic, [(e.stamp, e.x, e.y, e.psi) for e in estimates])):
+            ks = [index[_key(stamp)] for stamp, *_ in rows]
+            err = np.array([math.hypot(x - tr.x[k], y - tr.y[k]) for (_, x, y, _), k in zip(rows, ks)])
             m = metrics[name]
             assert m["samples"] == len(scenario.used) == len(scenario.measurements) - 1
             assert m["final_error_m"] == pytest.approx(err[-1], abs=1e-9)
             assert m["rmse_m"] == pytest.approx(math.sqrt(np.mean(err**2)), abs=1e-9)
-            assert m["final_heading_error_deg"] == pytest.approx(math.degrees(_wrap(estimates[-1].psi - tr.psi[ks[-1]])), abs=1e-7)
+            assert m["final_heading_error_deg"] == pytest.approx(math.degrees(_wrap(rows[-1][3] - tr.psi[ks[-1]])), abs=1e-7)
             assert m["error_pct_of_distance"] == pytest.approx(100.0 * err[-1] / distance, rel=1e-9)
         assert metrics[topic]["final_error_m"] > 0.01  # a real error, not a trivially zero one
+        assert metrics[topic]["rmse_m"] != metrics["rerun/" + topic]["rmse_m"]  # the offset epoch counts
     other = metrics["odometry/other"]
     assert other["samples"] == len(scenario.measurements)
     assert other["final_error_m"] == pytest.approx(OTHER_OFFSET_M, abs=1e-9)
@@ -190,7 +201,8 @@ def test_rerun_equals_library_estimators(scenario, evaluated) -> None:
     _, metrics = evaluated
     diffs = metrics["rerun_vs_recorded_max_abs_diff"]
     assert set(diffs) == set(ev.NODE_OUTPUT_TOPICS)
-    assert all(d is not None and d <= 1e-12 for d in diffs.values()), diffs
+    for topic, (_, dx, dy, dyaw) in RECORDED_OFFSETS.items():  # the one offset epoch, nothing else
+        assert diffs[topic] == pytest.approx(max(abs(dx), abs(dy), abs(dyaw)), abs=1e-9), topic
     assert metrics["rerun_vs_recorded_samples"] == dict.fromkeys(ev.NODE_OUTPUT_TOPICS, len(scenario.used))
     # the NaN joint_states is skipped as the node skips it; its IMU partner then goes unmatched
     assert metrics["rerun_rejected"] == {"non_finite": 1, "unmatched_imu": 1}
