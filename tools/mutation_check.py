@@ -68,6 +68,9 @@ T_TERRA = "test/physics/test_terramechanics.py"
 T_ROVER = "test/physics/test_rover_model.py"
 T_DYN = "test/physics/test_dynamics.py"
 T_EST = "test/estimation/test_estimators.py"
+TERRAMECHANICS = "rover_slip_loc/physics/terramechanics.py"
+METRICS = "rover_slip_loc/evaluation/metrics.py"
+LAUNCH = "launch/demo.launch.py"
 
 MUTATIONS: list[Mutation] = [
     # --- contact model (Eqs. 1–9) ------------------------------------------------------------
@@ -85,7 +88,25 @@ MUTATIONS: list[Mutation] = [
         (f"{T_TERRA}::test_bulldozing_is_continuous_through_zero_sideslip",
          f"{T_TERRA}::test_fast_quadrature_agrees_with_adaptive_reference"),
     ),
+    Mutation(
+        "eq1-k-width", "Eq. 1's k with kc times the width instead of over it", TERRAMECHANICS,
+        "self.k = soil.kc / self.width + soil.kphi",
+        "self.k = soil.kc * self.width + soil.kphi",
+        (f"{T_TERRA}::test_pressure_constant_and_flat_depth_of_table_2",),
+    ),
+    Mutation(
+        "eq7-d2-cot-phi", "Eq. 7's D2 multiplied by cot(phi) instead of divided", TERRAMECHANICS,
+        "self.d2 = cot_xc + cot_xc**2 * self.tan_phi",
+        "self.d2 = cot_xc + cot_xc**2 / self.tan_phi",
+        (f"{T_TERRA}::test_bulldozing_coefficients_are_rankines_passive_ones",),
+    ),
     # --- rover model (Eqs. 5, 10, 11) --------------------------------------------------------
+    Mutation(
+        "wheel-centre-velocity", "wheel-centre velocity with the yaw term r x of the wrong sign", ROVER_MODEL,
+        "vy = v + r * self.wheel_x",
+        "vy = v - r * self.wheel_x",
+        (f"{T_ROVER}::test_wheel_velocities_are_the_time_derivative_of_the_wheel_positions",),
+    ),
     Mutation(
         "eq5-braking-branch", "Eq. 5: only the driving branch (slip always relative to the rim speed)", ROVER_MODEL,
         "scale = np.maximum(np.abs(rim_speed), np.abs(wheel_speed))",
@@ -109,6 +130,19 @@ MUTATIONS: list[Mutation] = [
         "        x += 0.5 * h * (vx0 + vx1)\n        y += 0.5 * h * (vy0 + vy1)\n        psi = psi + 0.5 * h * (state.r + end.r)\n",
         "        x += h * vx0\n        y += h * vy0\n        psi = psi_end\n",
         (f"{T_DYN}::test_stiff_and_quasi_static_integration_agree_after_the_transient",),
+    ),
+    # --- evaluation and launch ------------------------------------------------------------------
+    Mutation(
+        "rerun-diff-ignores-yaw", "rerun-vs-recorded difference without the heading", METRICS,
+        "d[:, 2] = _wrap(d[:, 2])",
+        "d[:, 2] = 0.0 * d[:, 2]",
+        ("test/evaluation/test_evaluate.py::test_rerun_equals_library_estimators",),
+    ),
+    Mutation(
+        "launch-wait-count", "the simulator waits for a subscriber the launch never starts", LAUNCH,
+        '"wait_for_subscribers": 2',
+        '"wait_for_subscribers": 3',
+        ("test/test_launch.py::test_the_simulator_waits_for_the_other_nodes_and_its_exit_ends_the_launch",),
     ),
     # --- estimators ----------------------------------------------------------------------------
     Mutation(
