@@ -41,10 +41,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-# Copied into the scratch tree: the packages, their tests and data, and what they read.
-COPIED = ("rover_slip_loc", "rover_sim", "test", "config", "launch", "resource", "bags",
-          "package.xml", "setup.py", "setup.cfg", "pytest.ini")
-IGNORED = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", ".pytest_cache")
+# Not copied into the scratch tree: version control, the environment, caches and outputs.
+IGNORED = shutil.ignore_patterns(".git", ".venv", "__pycache__", "*.pyc", "*.egg-info", ".pytest_cache",
+                                 "build", "install", "log", "out")
 PER_MUTATION_TIMEOUT_S = 900
 
 
@@ -203,15 +202,9 @@ def apply_once(text: str, mutation: Mutation) -> str | None:
 
 
 def make_scratch(root: Path) -> Path:
-    """A copy of the working tree's packages, tests and data under ``root`` (no .git, no .venv)."""
+    """A copy of the working tree (uncommitted edits included) under ``root``, without IGNORED."""
     tree = root / "tree"
-    tree.mkdir()
-    for name in COPIED:
-        source = REPO / name
-        if source.is_dir():
-            shutil.copytree(source, tree / name, ignore=IGNORED, copy_function=shutil.copy2)
-        elif source.is_file():
-            shutil.copy2(source, tree / name)
+    shutil.copytree(REPO, tree, ignore=IGNORED, copy_function=shutil.copy2)
     return tree
 
 
@@ -234,7 +227,11 @@ def run_pytest(tree: Path, tests: list[str], env: dict[str, str], report: Path) 
     """Run pytest in ``tree``: (exit code, {test function id: [failed cases, cases]}, output tail)."""
     command = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "addopts=",
                f"--junitxml={report}", *tests]
-    result = subprocess.run(command, cwd=tree, env=env, capture_output=True, text=True, timeout=PER_MUTATION_TIMEOUT_S)
+    try:
+        result = subprocess.run(command, cwd=tree, env=env, capture_output=True, text=True, timeout=PER_MUTATION_TIMEOUT_S)
+    except subprocess.TimeoutExpired:  # a hang fails CI too: count it, say so
+        report.unlink(missing_ok=True)
+        return -1, {f"(pytest timed out after {PER_MUTATION_TIMEOUT_S} s)": [1, 1]}, ""
     cases: dict[str, list[int]] = {}
     if report.is_file():
         for case in ElementTree.parse(report).getroot().iter("testcase"):
