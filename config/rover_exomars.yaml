@@ -13,3 +13,12 @@ rover:
   v_max_kmh: 0.1                 # maximum speed: the speed loop holds the commanded speed Omega R at or below it
   v_nominal_kmh: 0.04            # nominal speed v_c
   gravity_mps2: 3.711            # Mars surface gravity g
+
+# Plausibility bounds of the slip_estimator's inputs (rover_slip_loc/estimation/limits.py): what this
+# rover can physically produce, with a wide margin. A sample beyond them is a sensor or driver fault:
+# it is rejected (counted implausible_value in /diagnostics), never integrated.
+input_limits:
+  max_wheel_rate_radps: 2.0      # |drive joint velocity|: 10x the rate at v_max (v_max / R = 0.195 rad/s)
+  max_yaw_rate_degps: 10.0       # |IMU angular_velocity.z|: a turn on the spot at v_max is 2.7 deg/s
+  max_steer_deg: 90.0            # |steering joint position|: beyond 90 deg a wheel points backwards
+  specific_force_range_mps2: [1.86, 5.57]  # |IMU linear_acceleration|: gravity_mps2 +-50 % (the rover is quasi-static)

@@ -181,6 +181,32 @@ class _PoseIntegrator:
         return self._estimate
 
 
+    def hold(self, m: Measurement) -> Estimate:
+        """Fold in ``m`` after a gap too long to bridge: the rates of ``m`` describe its own
+        sample period only, not the gap, so nothing is integrated. The position is held and
+        its variance grown by ``(v_max * gap)^2`` on x and y (the farthest the rover can have
+        driven); the heading is predicted without a turn, its variance grown by the yaw-rate
+        noise over the gap, then corrected by the measured heading (the filter of
+        :meth:`step` with a zero rate). Raises like :meth:`step`; the next period starts at ``m``."""
+        m.validate()
+        if self._last is None:
+            return self.step(m)
+        dt = m.stamp - self._last.stamp
+        if dt <= 0.0:
+            return self.step(m)
+        est = self._estimate
+        var_pred = self._heading_var + (dt * self.imu.yaw_rate_sigma) ** 2
+        gain = var_pred / (var_pred + self.imu.heading_sigma**2)
+        psi1 = est.psi + gain * wrap_angle(m.heading - est.psi)
+        self._heading_var = (1.0 - gain) * var_pred
+        cov = np.array(est.covariance, dtype=float)
+        cov[:2, :2] += (self.rover.v_max * dt) ** 2 * np.eye(2)
+        cov[2, :2] = cov[:2, 2] = 0.0  # the held position no longer depends on the old heading
+        cov[2, 2] = self._heading_var
+        self._last = m
+        self._estimate = Estimate(m.stamp, est.x, est.y, psi1, 0.0, 0.0, m.yaw_rate, cov, np.zeros(6))
+        return self._estimate
+
 class DeadReckoning(_PoseIntegrator):
     """Kinematic integration of WO speed along the IMU heading: no slip (METHOD §7)."""
 

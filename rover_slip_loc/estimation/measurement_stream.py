@@ -1,19 +1,30 @@
 """The ``slip_estimator`` input handling without middleware (no rclpy).
 
 :class:`MeasurementStream` is what the node (:mod:`rover_slip_loc.ros.slip_estimator`) and the
-offline rerun (:mod:`rover_slip_loc.evaluation._evaluate`) share: it takes ``joint_states`` and ``imu/data``
-messages one at a time, checks them (:mod:`rover_slip_loc.ros.conversions`, which reads
-attributes only, so ROS messages and rosbags messages both work), checks the stamp order per
-topic, pairs the two topics by exact stamp and steps :class:`SlipCorrectedOdometry` and
-:class:`DeadReckoning` on each pair.
+offline rerun (:mod:`rover_slip_loc.evaluation.rerun`) share: it takes ``joint_states`` and
+``imu/data`` messages one at a time, checks them (:mod:`rover_slip_loc.estimation.inputs`, which
+reads attributes only, so ROS messages and rosbags messages both work), pairs the two topics by
+exact stamp and steps :class:`SlipCorrectedOdometry` and :class:`DeadReckoning` on each pair.
+Every message is used, rejected and counted, or (at most ``max_pending`` per topic) waiting.
 
-* Order: a message no newer than the newest stamp of its topic (or of the last measurement
-  used) is rejected (``repeated_stamp`` / ``out_of_order``) -- unless the stamps jumped back by
-  more than ``loop_reset_threshold_s`` (a looping bag): then both estimators are reset to the
-  initial pose and the message is accepted.
-* Pairing: a message waits (at most ``max_pending`` per topic) for its partner of the same
-  stamp; a waiting message is dropped (``unmatched_imu`` / ``unmatched_joint_states``) once the
-  other topic delivers a later stamp, or when its buffer is full.
+* Content: the checks of :mod:`~rover_slip_loc.estimation.inputs`, then the rover's
+  plausibility bounds (:class:`~rover_slip_loc.estimation.limits.InputLimits`:
+  ``implausible_value``). A negative stamp (or nanosec >= 1e9) is ``bad_stamp``.
+* Order: the stamps of a topic are compared with the last measurement used, never with a lone
+  message of one topic, so that one bad stamp cannot poison the next good one. A message
+  stamped like the last measurement used, or like one already waiting, is ``repeated_stamp``.
+  An older one waits like any other; it is used only if the other topic delivers the same
+  stamp, i.e. both inputs jumped back together (a looping bag, of any length): then both
+  estimators are reset to the initial pose and the pair starts the new run. A lone older
+  message is dropped (``out_of_order``) once the other topic delivers a later stamp.
+* Pairing: a message waits for its partner of the same stamp; a waiting message is dropped
+  (``unmatched_imu`` / ``unmatched_joint_states``) once the other topic delivers a later
+  stamp, or when the buffer is full (oldest first).
+* Cadence: consecutive measurements more than 1.5 ``sample_period_s`` apart mean lost epochs
+  (counted ``lost_epochs``, the number of periods missing); a gap of more than
+  ``max_bridged_gap_periods`` periods is not bridged with the stale rates: the estimators hold
+  the pose and grow its covariance (:meth:`~rover_slip_loc.estimation.estimators.SlipCorrectedOdometry.hold`,
+  counted ``gaps_held``).
 * A non-finite estimate is never returned: counted ``non_finite_estimate``, both estimators reset.
 * Bad input never raises: anything unexpected is counted ``estimator_failure``.
 """
@@ -27,11 +38,19 @@ from typing import Any
 
 import numpy as np
 
-from rover_slip_loc.physics.config import Rover, Soil, load_soil
-from rover_slip_loc.errors import ConfigError, MeasurementError, RoverSlipLocError
-from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, Measurement, SlipCorrectedOdometry, StaleMeasurementError
-from rover_slip_loc.estimation.inputs import REASONS, estimate_is_finite, imu_inputs_from_imu, measurement_from_inputs, stamp_key, wheel_inputs_from_joint_state
-from rover_slip_loc.errors import InputError
+from rover_slip_loc.errors import InputError, MeasurementError, RoverSlipLocError, StaleMeasurementError
+from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, Measurement, SlipCorrectedOdometry
+from rover_slip_loc.estimation.inputs import (
+    REASONS,
+    estimate_is_finite,
+    imu_inputs_from_imu,
+    measurement_from_inputs,
+    stamp_key,
+    wheel_inputs_from_joint_state,
+)
+from rover_slip_loc.estimation.limits import InputLimits
+from rover_slip_loc.estimation.parameters import DEFAULTS, soil_from_parameters
+from rover_slip_loc.physics.config import Rover, Soil, load_rover
 
 JOINT_TOPIC = "joint_states"
 IMU_TOPIC = "imu/data"
@@ -39,6 +58,8 @@ SLIP_ODOM_TOPIC = "odometry/slip_corrected"  # the slip-corrected estimate (node
 DR_ODOM_TOPIC = "odometry/wheel_imu"  # the dead-reckoning estimate (node output)
 
 STREAM_REASONS = (
+    "bad_stamp",
+    "implausible_value",
     "repeated_stamp",
     "out_of_order",
     "unmatched_imu",
@@ -49,25 +70,16 @@ STREAM_REASONS = (
 """Rejection reasons added by the stream to the message checks' :data:`REASONS`."""
 ALL_REASONS = REASONS + STREAM_REASONS
 
-ESTIMATOR_DEFAULTS: dict[str, Any] = {
-    "soil": "drift",
-    "soil_error": 0.0,
-    "initial_x_m": 0.0,
-    "initial_y_m": 0.0,
-    "initial_heading_deg": 0.0,
-    "loop_reset_threshold_s": 600.0,
-    "max_pending": 10,
-}
-"""Defaults of the ``slip_estimator`` parameters that shape its estimates: the node declares
-them, the offline rerun uses them where no params file says otherwise, and
-:class:`MeasurementStream` takes its own from them."""
+LOST_EPOCH_FACTOR = 1.5
+"""Consecutive measurements more than this many sample periods apart mean lost epochs."""
 
 
 @dataclass(frozen=True)
 class Event:
-    """A rejection (``kind`` ``"rejected"``, ``reason`` one of :data:`ALL_REASONS`) or a reset
-    (``kind`` ``"reset"``, ``reason`` ``"stamp_jump"`` or ``"non_finite_estimate"``); ``text``
-    says what happened."""
+    """What happened to a message: ``kind`` ``"rejected"`` (``reason`` one of
+    :data:`ALL_REASONS`), ``"reset"`` (``reason`` ``"stamp_jump"`` or
+    ``"non_finite_estimate"``), ``"lost"`` (epochs missing before a measurement) or ``"gap"``
+    (a gap held, not bridged); ``text`` says what."""
 
     kind: str
     reason: str
@@ -83,13 +95,19 @@ class Step:
     events: tuple[Event, ...]
 
 
+@dataclass
+class _Waiting:
+    inputs: tuple
+    backward: bool  # older than the last measurement used when it arrived
+
+
 class MeasurementStream:
-    """Input checks, stamp order, pairing and the two estimators (see the module docstring).
+    """Input checks, stamp order, pairing, cadence and the two estimators (module docstring).
 
     Counters: :attr:`counts` (``joint_states_received``, ``imu_received``,
-    ``measurements_used``, ``resets``) and :attr:`rejected` (by :data:`ALL_REASONS`); both dicts
-    are updated in place. ``on_event`` (optional) is called with every :class:`Event` as it
-    happens (after the counters are updated)."""
+    ``measurements_used``, ``resets``, ``lost_epochs``, ``gaps_held``) and :attr:`rejected` (by
+    :data:`ALL_REASONS`); both dicts are updated in place. ``on_event`` (optional) is called
+    with every :class:`Event` as it happens (after the counters are updated)."""
 
     def __init__(
         self,
@@ -97,27 +115,52 @@ class MeasurementStream:
         soil: Soil,
         initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
         *,
-        loop_reset_threshold_s: float = ESTIMATOR_DEFAULTS["loop_reset_threshold_s"],
-        max_pending: int = ESTIMATOR_DEFAULTS["max_pending"],
+        limits: InputLimits | None = None,
+        sample_period_s: float = DEFAULTS["sample_period_s"],
+        max_bridged_gap_periods: float = DEFAULTS["max_bridged_gap_periods"],
+        max_pending: int = DEFAULTS["max_pending"],
         on_event: Callable[[Event], None] | None = None,
     ) -> None:
         self.soil = soil
         self.initial_pose = tuple(float(p) for p in initial_pose)
-        self.loop_reset_threshold_s = float(loop_reset_threshold_s)
+        self.limits = limits if limits is not None else InputLimits.load()
+        self.sample_period_s = float(sample_period_s)
+        self.max_bridged_gap_periods = float(max_bridged_gap_periods)
         self.max_pending = int(max_pending)
         self.on_event = on_event
         self.slip_corrected = SlipCorrectedOdometry(rover, soil, self.initial_pose)
         self.dead_reckoning = DeadReckoning(rover, self.initial_pose)
-        self.counts = {"joint_states_received": 0, "imu_received": 0, "measurements_used": 0, "resets": 0}
+        self.counts = {"joint_states_received": 0, "imu_received": 0, "measurements_used": 0, "resets": 0,
+                       "lost_epochs": 0, "gaps_held": 0}
         self.rejected = dict.fromkeys(ALL_REASONS, 0)
         self.last_used: float | None = None  # stamp of the last measurement fed [s]
         self.last_estimate: Estimate | None = None  # the last slip-corrected estimate returned
         self.last_event = "no input yet"
-        self.ok = True  # False after a rejection or a non-finite estimate, until the next use
-        # per topic: stamp key -> the checked inputs of a message waiting for its partner
-        self._pending: dict[str, OrderedDict[tuple[int, int], tuple]] = {JOINT_TOPIC: OrderedDict(), IMU_TOPIC: OrderedDict()}
-        self._last_seen: dict[str, float | None] = {JOINT_TOPIC: None, IMU_TOPIC: None}  # newest stamp per topic [s]
+        self.ok = True  # False after a rejection, loss or held gap, until the next clean use
+        # per topic: stamp key -> a checked message waiting for its partner (arrival order)
+        self._pending: dict[str, OrderedDict[tuple[int, int], _Waiting]] = {JOINT_TOPIC: OrderedDict(), IMU_TOPIC: OrderedDict()}
         self._events: list[Event] = []
+
+    @classmethod
+    def from_parameters(
+        cls, params: Mapping[str, Any], rover: Rover | None = None, *, on_event: Callable[[Event], None] | None = None
+    ) -> MeasurementStream:
+        """The stream the node builds from its (validated, complete) parameters
+        (:func:`~rover_slip_loc.estimation.parameters.validate`)."""
+        return cls(
+            rover if rover is not None else load_rover(),
+            soil_from_parameters(params),
+            (float(params["initial_x_m"]), float(params["initial_y_m"]), math.radians(float(params["initial_heading_deg"]))),
+            sample_period_s=params["sample_period_s"],
+            max_bridged_gap_periods=params["max_bridged_gap_periods"],
+            max_pending=params["max_pending"],
+            on_event=on_event,
+        )
+
+    @property
+    def pending(self) -> int:
+        """Messages waiting for their partner (neither used nor rejected yet)."""
+        return sum(len(p) for p in self._pending.values())
 
     # -- input --------------------------------------------------------------------------------
 
@@ -153,31 +196,18 @@ class MeasurementStream:
         self._emit(Event("rejected", reason, text))
 
     def reset(self, why: str, reason: str = "stamp_jump") -> None:
-        """Both estimators back to the initial pose; buffers cleared (counted as a reset)."""
+        """Both estimators back to the initial pose (counted as a reset); waiting messages
+        are kept for the caller to sort."""
         self.slip_corrected.reset()
         self.dead_reckoning.reset()
-        for pending in self._pending.values():
-            pending.clear()
         self.last_used = None
-        self._last_seen = dict.fromkeys(self._last_seen)
         self.counts["resets"] += 1
         self.last_event = f"reset: {why}"
         self._emit(Event("reset", reason, why))
 
-    def _check_order(self, topic: str, stamp: float) -> bool:
-        """True if the message may be buffered. A large backward jump resets the estimators
-        (and the message is then accepted)."""
-        newest = max((s for s in (self.last_used, self._last_seen[topic]) if s is not None), default=None)
-        if newest is None or stamp > newest:
-            return True
-        if newest - stamp > self.loop_reset_threshold_s:
-            self.reset(f"{topic} stamp jumped back from {newest:.3f} s to {stamp:.3f} s")
-            return True
-        if stamp == newest:
-            self.reject("repeated_stamp", f"{topic} stamped {stamp:.3f} s repeats a stamp already received")
-        else:
-            self.reject("out_of_order", f"{topic} stamped {stamp:.3f} s is older than {newest:.3f} s")
-        return False
+    def _drop(self, topic: str, key: tuple[int, int], waiting: _Waiting, why: str) -> None:
+        reason = "out_of_order" if waiting.backward else ("unmatched_joint_states" if topic == JOINT_TOPIC else "unmatched_imu")
+        self.reject(reason, f"{topic} stamped {waiting.inputs[0]:.3f} s {why}")
 
     def _receive(self, topic: str, msg: Any) -> tuple[Estimate, Estimate] | None:
         is_joint = topic == JOINT_TOPIC
@@ -186,36 +216,61 @@ class MeasurementStream:
         except InputError as exc:
             self.reject(exc.reason, str(exc))
             return None
-        stamp = inputs[0]
-        if not self._check_order(topic, stamp):
+        stamp, key = inputs[0], stamp_key(msg)
+        if key[0] < 0 or not 0 <= key[1] < 1_000_000_000:
+            self.reject("bad_stamp", f"{topic} stamp sec {key[0]}, nanosec {key[1]}: allowed is sec >= 0 and 0 <= nanosec < 1e9")
             return None
-        self._last_seen[topic] = stamp
-        key = stamp_key(msg)
+        fault = self.limits.wheel_fault(inputs[1], inputs[2]) if is_joint else self.limits.imu_fault(inputs[1], inputs[3])
+        if fault is not None:
+            self.reject("implausible_value", f"{topic} stamped {stamp:.3f} s: {fault}")
+            return None
         other_topic = IMU_TOPIC if is_joint else JOINT_TOPIC
         mine, other = self._pending[topic], self._pending[other_topic]
-        mine_reason, other_reason = ("unmatched_joint_states", "unmatched_imu") if is_joint else ("unmatched_imu", "unmatched_joint_states")
-        # The other topic's messages older than this one can no longer be matched.
-        for old in [k for k in other if k < key]:
-            old_stamp = other.pop(old)[0]
-            self.reject(other_reason, f"{other_topic} stamped {old_stamp:.3f} s had no partner on {topic}")
+        if stamp == self.last_used or key in mine:
+            self.reject("repeated_stamp", f"{topic} stamped {stamp:.3f} s repeats a stamp already received")
+            return None
+        backward = self.last_used is not None and stamp < self.last_used
+        # The other topic's messages older than this one can no longer be matched (each topic
+        # is in order); a message from before a jump back does not clear the newer ones.
+        for old in [k for k, w in other.items() if k < key and (w.backward or not backward)]:
+            self._drop(other_topic, old, other.pop(old), f"had no partner on {topic}")
         partner = other.pop(key, None)
         if partner is None:
-            mine[key] = inputs
+            mine[key] = _Waiting(inputs, backward)
             while len(mine) > self.max_pending:
-                _, (old_stamp, *_) = mine.popitem(last=False)
-                self.reject(mine_reason, f"{topic} stamped {old_stamp:.3f} s: buffer full ({self.max_pending}) before its partner came")
+                old, waiting = mine.popitem(last=False)
+                self._drop(topic, old, waiting, f"dropped: buffer full ({self.max_pending}) before its partner came")
             return None
+        wheel, inertial = (inputs, partner.inputs) if is_joint else (partner.inputs, inputs)
+        if backward:
+            self._jump_back(stamp, key)
         try:
-            m = measurement_from_inputs(*((inputs, partner) if is_joint else (partner, inputs)))
+            m = measurement_from_inputs(wheel, inertial)
         except InputError as exc:
             self.reject(exc.reason, str(exc))
             return None
         return self._use(m)
 
+    def _jump_back(self, stamp: float, key: tuple[int, int]) -> None:
+        """Both inputs delivered a stamp older than the last measurement used: a new run
+        (a looping bag). Reset; messages from before the jump can no longer be matched."""
+        self.reset(f"joint_states and imu/data jumped back from {self.last_used:.3f} s to {stamp:.3f} s")
+        for topic, pending in self._pending.items():
+            for k, waiting in list(pending.items()):
+                if not waiting.backward or k < key:
+                    self._drop(topic, k, pending.pop(k), "was from before the jump back")
+                else:
+                    waiting.backward = False  # of the new run
+
     def _use(self, m: Measurement) -> tuple[Estimate, Estimate] | None:
+        gap = None if self.last_used is None else m.stamp - self.last_used
+        periods = 0.0 if gap is None else gap / self.sample_period_s
+        hold = periods > self.max_bridged_gap_periods
         try:
-            slip = self.slip_corrected.step(m)
-            dr = self.dead_reckoning.step(m)
+            if hold:
+                slip, dr = self.slip_corrected.hold(m), self.dead_reckoning.hold(m)
+            else:
+                slip, dr = self.slip_corrected.step(m), self.dead_reckoning.step(m)
         except StaleMeasurementError as exc:
             self.reject("out_of_order", str(exc))
             return None
@@ -235,32 +290,15 @@ class MeasurementStream:
         self.last_estimate = slip
         self.last_event = f"measurement at {m.stamp:.3f} s used"
         self.ok = True
+        if periods > LOST_EPOCH_FACTOR:
+            lost = max(1, round(periods) - 1)
+            self.counts["lost_epochs"] += lost
+            self.ok = False
+            self.last_event = f"{lost} epoch(s) lost before {m.stamp:.3f} s ({gap:.3f} s since the last measurement, cadence {self.sample_period_s:g} s)"
+            self._emit(Event("lost", "lost_epochs", self.last_event))
+        if hold:
+            self.counts["gaps_held"] += 1
+            self.last_event = (f"gap of {gap:.3f} s (> {self.max_bridged_gap_periods:g} periods) before {m.stamp:.3f} s "
+                               "not bridged: pose held, covariance grown")
+            self._emit(Event("gap", "gaps_held", self.last_event))
         return slip, dr
-
-
-# Soil by value: parameter -> (Soil field, to SI, description, range)
-SOIL_VALUE_PARAMS = {
-    "soil_c_pa": ("c", 1.0, "cohesion c [Pa]", (0.0, 1e6)),
-    "soil_phi_deg": ("phi", math.pi / 180.0, "internal friction angle phi [deg]", (0.1, 89.9)),
-    "soil_n": ("n", 1.0, "sinkage exponent n [-]", (0.01, 5.0)),
-    "soil_kc": ("kc", 1.0, "cohesive modulus kc [N/m^(n+1)]", (-1e8, 1e8)),
-    "soil_kphi": ("kphi", 1.0, "frictional modulus kphi [N/m^(n+2)]", (-1e10, 1e10)),
-    "soil_kx_m": ("kx", 1.0, "longitudinal shear deformation modulus Kx [m]", (1e-5, 1.0)),
-    "soil_ky_m": ("ky", 1.0, "lateral shear deformation modulus Ky [m]", (1e-5, 1.0)),
-    "soil_rho_kgm3": ("rho", 1.0, "bulk density rho [kg/m^3]", (1.0, 1e4)),
-}
-
-
-def soil_from_parameters(params: Mapping[str, Any]) -> Soil:
-    """The assumed soil as the node builds it: by value (all ``soil_*`` keys) or by name,
-    then mis-modelled by ``soil_error`` (:meth:`Soil.scaled`) unless that is 0."""
-    given = {k: params[k] for k in SOIL_VALUE_PARAMS if params.get(k) is not None}
-    error = float(params.get("soil_error", 0.0))
-    if given:
-        missing = [k for k in SOIL_VALUE_PARAMS if k not in given]
-        if missing:
-            raise ConfigError(f"soil by value needs all of {', '.join(SOIL_VALUE_PARAMS)}; missing {', '.join(missing)}")
-        soil = Soil(name="by_value", **{SOIL_VALUE_PARAMS[k][0]: float(v) * SOIL_VALUE_PARAMS[k][1] for k, v in given.items()})
-    else:
-        soil = load_soil(str(params["soil"]))
-    return soil.scaled(error) if error != 0.0 else soil

@@ -279,6 +279,8 @@ def main(argv: Sequence[str] | None = None, scene_loader: SceneLoader | None = N
     except SystemExit as exc:  # argparse has printed its message
         return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
     try:
+        if args.params is not None:
+            node_parameters(args.params)  # checked as the node checks it, rerun or not
         initial_pose = None
         given = (args.initial_x_m, args.initial_y_m, args.initial_heading_deg)
         if any(v is not None for v in given):

@@ -3,6 +3,7 @@ handling (:class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStrea
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -13,7 +14,8 @@ from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil, lo
 from rover_slip_loc.errors import ConfigError, EvaluationError
 from rover_slip_loc.estimation.estimators import Estimate
 from rover_slip_loc.estimation import measurement_stream as stream
-from rover_slip_loc.estimation.measurement_stream import ESTIMATOR_DEFAULTS, MeasurementStream, soil_from_parameters
+from rover_slip_loc.estimation.measurement_stream import MeasurementStream
+from rover_slip_loc.estimation.parameters import ParameterWarning, load_parameters, soil_from_parameters
 from rover_slip_loc.resources import config_path
 
 
@@ -34,28 +36,26 @@ ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
 
 
 def node_parameters(path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
-    """The ``slip_estimator`` parameters: :data:`ESTIMATOR_DEFAULTS` updated by the node's params
-    file (``path``, default ``config/slip_estimator.yaml`` if it exists).
+    """The ``slip_estimator`` parameters, complete and checked as the node checks them
+    (:func:`~rover_slip_loc.estimation.parameters.validate`): the node's params file ``path``
+    (default ``config/slip_estimator.yaml`` if it exists, else the schema's defaults).
 
     The file is a ROS 2 params file: ``slip_estimator`` (or ``/slip_estimator``, ``/**``) ->
-    ``ros__parameters`` -> values."""
-    params = dict(ESTIMATOR_DEFAULTS)
+    ``ros__parameters`` -> values. Raises ConfigError (``path: key = value: allowed is ...``)
+    for a bad value; warns (:class:`ParameterWarning`) for each unknown key."""
     if path is None:
         try:
             candidate = config_path("slip_estimator.yaml")
         except ConfigError:
-            return params
-        if not candidate.is_file():
-            return params
-        path = candidate
-    path = Path(path)
-    data = load_yaml(path)
-    for key in ("slip_estimator", "/slip_estimator", "/**"):
-        section = data.get(key)
-        if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
-            params.update(section["ros__parameters"])
-            return params
-    raise ConfigError(f"{path}: no slip_estimator.ros__parameters mapping")
+            candidate = None
+        path = candidate if candidate is not None and candidate.is_file() else None
+    try:
+        params, unknown = load_parameters(path)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    for text in unknown:
+        warnings.warn(f"{path}: {text}", ParameterWarning, stacklevel=2)
+    return params
 
 
 # -- the node's input handling, without middleware --------------------------------------------
@@ -74,7 +74,7 @@ class OfflineSlipEstimator:
         initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
         **stream_options: Any,
     ) -> None:
-        """``stream_options``: ``loop_reset_threshold_s`` and ``max_pending`` of the
+        """``stream_options``: ``sample_period_s``, ``max_bridged_gap_periods`` and ``max_pending`` of the
         :class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStream` (default: the node's)."""
         self.stream = MeasurementStream(rover, soil, initial_pose, **stream_options)
         self.soil = self.stream.soil
@@ -124,7 +124,7 @@ def offline_estimator(
             assumed = assumed.scaled(float(soil_error))
     est = OfflineSlipEstimator(
         load_rover(), assumed, initial_pose,
-        loop_reset_threshold_s=float(p["loop_reset_threshold_s"]), max_pending=int(p["max_pending"]),
+        sample_period_s=p["sample_period_s"], max_bridged_gap_periods=p["max_bridged_gap_periods"], max_pending=p["max_pending"],
     )
     present = set(topics)
     missing = [t for t in (JOINT_TOPIC, IMU_TOPIC) if t not in present]
@@ -154,8 +154,8 @@ def rerun(
         initial_pose: (x [m], y [m], heading [rad]), as the node's ``initial_*`` parameters.
         soil_error: mis-models the soil (:meth:`Soil.scaled`); ``None``: the params' value
             when ``soil`` is ``None``, else 0.
-        params: the node's params file (for the soil and ``loop_reset_threshold_s``,
-            ``max_pending``).
+        params: the node's params file (for the soil and the stream's options: ``sample_period_s``,
+            ``max_bridged_gap_periods``, ``max_pending``), checked as the node checks it.
     """
     p = node_parameters(params)
     est = offline_estimator(bag_path, topic_infos(bag_path), soil, soil_error, initial_pose, p)

@@ -1,5 +1,5 @@
-"""What the nodes share: their ``main()`` (init, construct, spin, shut down, exit code) and
-read-only parameter declaration."""
+"""What the nodes share: their ``main()`` (init, construct, spin, shut down, exit code),
+read-only parameter declaration, and the parameter values of a command line."""
 from __future__ import annotations
 
 import signal
@@ -9,11 +9,14 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
+import yaml
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
+
+from rover_slip_loc.estimation.parameters import read_params_file
 
 
 def declare_read_only(node: Node, name: str, default: Any, description: str, **descriptor: Any) -> Any:
@@ -23,6 +26,44 @@ def declare_read_only(node: Node, name: str, default: Any, description: str, **d
         name, default, ParameterDescriptor(description=description, read_only=True, **descriptor)
     ).value
 
+
+
+def _ros_arg_sections(args: Sequence[str]) -> list[list[str]]:
+    """The ``--ros-args ... [--]`` sections of a command line."""
+    sections, current = [], None
+    for arg in args:
+        if arg == "--ros-args":
+            current = []
+            sections.append(current)
+        elif arg == "--" and current is not None:
+            current = None
+        elif current is not None:
+            current.append(arg)
+    return sections
+
+
+def parameter_values_from_args(args: Sequence[str], node_name: str) -> dict[str, Any]:
+    """The parameter values a command line gives the node ``node_name`` (its params files'
+    sections, then ``-p NAME:=VALUE``, in order, as rclpy applies them), so that they can be
+    validated before the node starts. ``-r __node:=NEW`` renames the node."""
+    sections = _ros_arg_sections(args)
+    for tokens in sections:
+        for flag, value in zip(tokens, tokens[1:]):
+            if flag in ("-r", "--remap") and value.startswith("__node:="):
+                node_name = value.split(":=", 1)[1]
+    values: dict[str, Any] = {}
+    for tokens in sections:
+        for flag, value in zip(tokens, tokens[1:]):
+            if flag == "--params-file":
+                values.update(read_params_file(value, node_name, strict=False))
+            elif flag in ("-p", "--param") and ":=" in value:
+                name, _, text = value.partition(":=")
+                if ":" in name:  # node:name:=value
+                    target, _, name = name.rpartition(":")
+                    if target.rsplit("/", 1)[-1] != node_name.rsplit("/", 1)[-1]:
+                        continue
+                values[name] = yaml.safe_load(text) if text else ""
+    return values
 
 def run_node(
     name: str,

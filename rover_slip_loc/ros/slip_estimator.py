@@ -1,144 +1,150 @@
 """``slip_estimator``: wheel odometry + IMU localization with model-based slip correction.
 
-Subscribes ``joint_states`` (sensor_msgs/JointState) and ``imu/data`` (sensor_msgs/Imu) — the
-contract is in :mod:`rover_slip_loc.ros.conversions` — pairs them by exact stamp and feeds each
-pair to :class:`SlipCorrectedOdometry` (the assumed soil) and :class:`DeadReckoning`. On every
-measurement (no timer) it publishes:
+Subscribes ``joint_states`` (sensor_msgs/JointState) and ``imu/data`` (sensor_msgs/Imu) -- the
+contract is in :mod:`rover_slip_loc.estimation.inputs` -- pairs them by exact stamp and feeds
+each pair to :class:`SlipCorrectedOdometry` (the assumed soil) and :class:`DeadReckoning`. On
+every measurement (no timer) it publishes:
 
 * ``odometry/slip_corrected`` and ``odometry/wheel_imu`` (nav_msgs/Odometry, ``odom_frame`` ->
   ``base_frame``, stamped with the measurement's stamp);
 * ``wheel_slip`` (sensor_msgs/JointState): drive joint names, ``effort`` = estimated slip [-];
+* ``odom_frame -> base_frame`` on TF (``publish_tf``, from the slip-corrected estimate) where
+  ``tf2_ros`` is importable (every ROS install; the PyPI wheels have none: then one log line);
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): input counts, rejections by reason,
-  resets, mean slip and health (also after every rejection).
+  lost epochs, held gaps, resets, mean slip; WARN after a rejection, a loss or a held gap.
 
-The input handling is :class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStream`, shared
-with the offline rerun of :mod:`rover_slip_loc.evaluation`. Pairing: messages wait in a small
-buffer (``max_pending`` per topic) for their partner of the same stamp. A waiting message is
-dropped (counted ``unmatched_imu`` / ``unmatched_joint_states``) once the other topic delivers a
-later stamp (its partner can no longer come: each topic is in order) or when the buffer is full.
+The input handling -- content and plausibility checks, stamps, pairing, loss detection,
+gaps, loops -- is :class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStream`,
+shared with the offline rerun (``evaluate --rerun``). Bad input never stops the node and is
+never silent: skipped with a throttled warning and counted in ``/diagnostics``.
 
-Bad input never stops the node: NaN/inf, unequal lengths, missing/unknown/duplicate joints,
-bad orientation, stamps repeated or out of order — skipped with a throttled warning and counted.
-A backward jump of the stamps by more than ``loop_reset_threshold_s`` (a looping bag) resets
-both estimators to the initial pose instead (counted as ``resets``). A non-finite estimate is
-never published (counted ``non_finite_estimate``; both estimators are reset).
-
-Soil: ``soil`` names a soil of ``config/soils.yaml``; ``soil_error`` mis-models it as in
-METHOD §7 (:meth:`Soil.scaled`). Or give the soil by value: all of ``soil_c_pa``,
-``soil_phi_deg``, ``soil_n``, ``soil_kc``, ``soil_kphi``, ``soil_kx_m``, ``soil_ky_m``,
-``soil_rho_kgm3`` (all or none; ``soil_error`` then still applies).
+Parameters: one table, :data:`rover_slip_loc.estimation.parameters.SCHEMA` (every parameter
+declared with its value, type, description, range; all read-only: read once at start-up, so
+``ros2 param set`` is refused); ``config/slip_estimator.yaml`` holds each with a comment. A
+bad value in a params file or ``-p`` gives one line naming the key, the value and what is
+allowed (exit 2); an unknown key a warning naming it. Inputs: ``input_qos`` ``reliable``
+(default) or ``best_effort`` (for a SensorDataQoS driver), ``input_depth`` messages each.
 """
 from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from rover_slip_loc.physics.config import Soil, load_rover
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimation.estimators import Estimate
-from rover_slip_loc.estimation.measurement_stream import ESTIMATOR_DEFAULTS as DEFAULTS
 from rover_slip_loc.estimation.measurement_stream import (
     DR_ODOM_TOPIC,
     IMU_TOPIC,
     JOINT_TOPIC,
     SLIP_ODOM_TOPIC,
-    SOIL_VALUE_PARAMS,
     Event,
     MeasurementStream,
-    soil_from_parameters,
 )
-from rover_slip_loc.ros.run import run_node
-from rover_slip_loc.ros.conversions import odometry_from_estimate, slip_message
+from rover_slip_loc.estimation.parameters import NODE_NAME, SCHEMA, ParameterSpec, validate
+from rover_slip_loc.ros.conversions import odometry_from_estimate, quaternion_from_euler, slip_message, time_from_seconds
+from rover_slip_loc.ros.run import parameter_values_from_args, run_node
 
-NODE_NAME = "slip_estimator"
 SLIP_TOPIC = "wheel_slip"
 DIAGNOSTICS_TOPIC = "/diagnostics"
-
-INPUT_QOS = OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def _float_descriptor(description: str, low: float, high: float) -> ParameterDescriptor:
-    return ParameterDescriptor(
-        description=description,
-        floating_point_range=[FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)],
-    )
+RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
+_ROS_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+              float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
 
 
-def _int_descriptor(description: str, low: int, high: int) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, integer_range=[IntegerRange(from_value=low, to_value=high, step=1)])
+def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
+    """The ROS parameter descriptor of a schema row: type, description, range, read-only."""
+    d = ParameterDescriptor(name=spec.name, type=_ROS_TYPES[spec.type], description=spec.description,
+                            additional_constraints=f"allowed: {spec.allowed}", read_only=spec.read_only)
+    if spec.type is float and spec.low is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+    elif spec.type is int and spec.low is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
+    return d
+
+
+def tf2_broadcaster(node: Node) -> Any | None:
+    """A ``tf2_ros.TransformBroadcaster`` of ``node``, or None where tf2_ros is not installed."""
+    try:
+        from tf2_ros import TransformBroadcaster
+    except ImportError:
+        return None
+    return TransformBroadcaster(node)
+
+
+def _override_values(kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """The values given to the node in-process (``parameter_overrides``, ``cli_args``)."""
+    values = {p.name: p.value for p in kwargs.get("parameter_overrides") or ()}
+    values.update(parameter_values_from_args(kwargs.get("cli_args") or (), NODE_NAME))
+    return values
 
 
 class SlipEstimatorNode(Node):
-    """The ``slip_estimator`` node (see the module docstring). Raises ConfigError at
-    construction for an unknown soil or an incomplete soil-by-value."""
+    """The ``slip_estimator`` node (see the module docstring).
 
-    def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
+    ``ros_args``: the process's ROS arguments (``main`` passes them) whose params files and
+    ``-p`` values are validated before the node starts; ``tf_broadcaster``: anything with
+    ``sendTransform(TransformStamped)`` instead of tf2_ros's. Raises ConfigError (one line:
+    key, value, what is allowed) for a bad parameter value."""
+
+    def __init__(self, node_name: str = NODE_NAME, *, ros_args: Sequence[str] = (), tf_broadcaster: Any = None, **kwargs) -> None:
+        given = parameter_values_from_args(ros_args, node_name)
+        given.update(_override_values(kwargs))
+        _, warnings = validate(given)  # before rclpy applies them: our one-line errors
         super().__init__(node_name, **kwargs)
-        self._declare_parameters()
-        p = self.get_parameter
-        self.soil = self._assumed_soil()
-        self.odom_frame = str(p("odom_frame").value)
-        self.base_frame = str(p("base_frame").value)
-        self.warn_throttle_s = float(p("warn_throttle_s").value)
-        self.initial_pose = (
-            float(p("initial_x_m").value),
-            float(p("initial_y_m").value),
-            math.radians(float(p("initial_heading_deg").value)),
-        )
-        self.stream = MeasurementStream(
-            load_rover(), self.soil, self.initial_pose,
-            loop_reset_threshold_s=float(p("loop_reset_threshold_s").value), max_pending=int(p("max_pending").value),
-            on_event=self._on_event,
-        )
+        for warning in warnings:
+            self.get_logger().warning(warning)
+        params = {spec.name: self._declare(spec) for spec in SCHEMA}
+        self.params, _ = validate(params)
+        p = self.params
+        self.odom_frame, self.base_frame = p["odom_frame"], p["base_frame"]
+        self.warn_throttle_s = p["warn_throttle_s"]
+        self.stream = MeasurementStream.from_parameters(p, on_event=self._on_event)
+        self.soil = self.stream.soil
+        self.initial_pose = self.stream.initial_pose
 
-        self.slip_odom_pub = self.create_publisher(Odometry, SLIP_ODOM_TOPIC, OUTPUT_QOS)
-        self.dr_odom_pub = self.create_publisher(Odometry, DR_ODOM_TOPIC, OUTPUT_QOS)
-        self.slip_pub = self.create_publisher(JointState, SLIP_TOPIC, OUTPUT_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, OUTPUT_QOS)
-        self.create_subscription(JointState, JOINT_TOPIC, self._on_joint_state, INPUT_QOS)
-        self.create_subscription(Imu, IMU_TOPIC, self._on_imu, INPUT_QOS)
+        input_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p["input_depth"], reliability=RELIABILITY[p["input_qos"]])
+        output_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p["input_depth"], reliability=ReliabilityPolicy.RELIABLE)
+        self.slip_odom_pub = self.create_publisher(Odometry, SLIP_ODOM_TOPIC, output_qos)
+        self.dr_odom_pub = self.create_publisher(Odometry, DR_ODOM_TOPIC, output_qos)
+        self.slip_pub = self.create_publisher(JointState, SLIP_TOPIC, output_qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, output_qos)
+        self.tf_broadcaster = None
+        if p["publish_tf"]:
+            self.tf_broadcaster = tf_broadcaster if tf_broadcaster is not None else tf2_broadcaster(self)
+            if self.tf_broadcaster is None:
+                self.get_logger().info(
+                    f"publish_tf: tf2_ros is not importable here (the PyPI ROS wheels have no tf2), so "
+                    f"{self.odom_frame} -> {self.base_frame} is not broadcast; the odometry topics carry the same pose")
+        self.create_subscription(JointState, JOINT_TOPIC, self._on_joint_state, input_qos)
+        self.create_subscription(Imu, IMU_TOPIC, self._on_imu, input_qos)
         self.get_logger().info(
             f"assumed soil {self.soil.name} (c {self.soil.c:.1f} Pa, phi {math.degrees(self.soil.phi):.2f} deg, "
             f"rho {self.soil.rho:.0f} kg/m^3); initial pose ({self.initial_pose[0]:g} m, {self.initial_pose[1]:g} m, "
-            f"{math.degrees(self.initial_pose[2]):g} deg); frames {self.odom_frame} -> {self.base_frame}"
-        )
+            f"{math.degrees(self.initial_pose[2]):g} deg); frames {self.odom_frame} -> {self.base_frame}; "
+            f"inputs {p['input_qos']}, depth {p['input_depth']}")
+
+    def _declare(self, spec: ParameterSpec) -> Any:
+        try:
+            return self.declare_parameter(spec.name, spec.default, descriptor(spec)).value
+        except ParameterException as exc:  # a value our validation let through but rclpy refused
+            raise ConfigError(f"{NODE_NAME}: {spec.name}: {exc.args[0]}; allowed is {spec.allowed}") from None
 
     @property
     def counts(self) -> dict[str, int]:
         """The stream's input counters (:attr:`MeasurementStream.counts`, updated in place)."""
         return self.stream.counts
-
-    # -- parameters ---------------------------------------------------------------------------
-
-    def _declare_parameters(self) -> None:
-        d = self.declare_parameter
-        d("soil", DEFAULTS["soil"], ParameterDescriptor(description="assumed soil: a name of config/soils.yaml (ignored when the soil is given by value)"))
-        d("soil_error", DEFAULTS["soil_error"], _float_descriptor("relative soil mis-modelling (Soil.scaled): c*(1+e), phi*(1-e), rho*(1-e); 0 = the soil as named", -0.9, 0.9))
-        for name, (_, _, description, (low, high)) in SOIL_VALUE_PARAMS.items():
-            d(name, Parameter.Type.DOUBLE, _float_descriptor(f"soil by value (all soil_* or none): {description}", low, high))
-        d("initial_x_m", DEFAULTS["initial_x_m"], _float_descriptor("known initial east position [m]", -1e7, 1e7))
-        d("initial_y_m", DEFAULTS["initial_y_m"], _float_descriptor("known initial north position [m]", -1e7, 1e7))
-        d("initial_heading_deg", DEFAULTS["initial_heading_deg"], _float_descriptor("known initial heading from east, counter-clockwise [deg]", -360.0, 360.0))
-        d("odom_frame", "odom", ParameterDescriptor(description="frame_id of the published odometry"))
-        d("base_frame", "base_link", ParameterDescriptor(description="child_frame_id of the published odometry"))
-        d("warn_throttle_s", 10.0, _float_descriptor("at most one warning per this many seconds (wall time) per kind", 0.0, 3600.0))
-        d("loop_reset_threshold_s", DEFAULTS["loop_reset_threshold_s"], _float_descriptor("a backward stamp jump larger than this [s] resets the estimators (a looping bag); smaller ones are rejected as out of order", 0.0, 1e9))
-        d("max_pending", DEFAULTS["max_pending"], _int_descriptor("messages per topic waiting for their partner of the same stamp", 1, 1000))
-
-    def _assumed_soil(self) -> Soil:
-        declared = {name: self.get_parameter_or(name, None) for name in SOIL_VALUE_PARAMS}
-        params = {name: None if par is None else par.value for name, par in declared.items()}
-        params.update(soil=self.get_parameter("soil").value, soil_error=self.get_parameter("soil_error").value)
-        return soil_from_parameters(params)
 
     # -- input --------------------------------------------------------------------------------
 
@@ -152,8 +158,11 @@ class SlipEstimatorNode(Node):
             self.get_logger().warning(f"estimators reset to the initial pose: {event.text}")
             if event.reason != "non_finite_estimate":
                 return  # the message goes on: its outcome is reported
-        else:
+        elif event.kind == "rejected":
             self._warn(event.reason, f"skipped: {event.text}")
+        else:  # lost epochs, a held gap: the measurement's own output carries the WARN
+            self._warn(event.reason, event.text)
+            return
         self._publish_diagnostics()
 
     def _on_joint_state(self, msg: JointState) -> None:
@@ -189,7 +198,20 @@ class SlipEstimatorNode(Node):
             pub.publish(odometry_from_estimate(
                 estimate, None, self.odom_frame, self.base_frame, twist_variances=self.twist_variances(estimate, sigma)))
         self.slip_pub.publish(slip_message(slip))
+        if self.tf_broadcaster is not None:
+            self.tf_broadcaster.sendTransform(self.transform(slip))
         self._publish_diagnostics()
+
+    def transform(self, estimate: Estimate) -> TransformStamped:
+        """``odom_frame -> base_frame`` of an estimate, stamped with its stamp (REP 105)."""
+        t = TransformStamped()
+        t.header.stamp = time_from_seconds(estimate.stamp)
+        t.header.frame_id = self.odom_frame
+        t.child_frame_id = self.base_frame
+        t.transform.translation.x = float(estimate.x)
+        t.transform.translation.y = float(estimate.y)
+        t.transform.rotation = quaternion_from_euler(0.0, 0.0, float(estimate.psi))
+        return t
 
     def _publish_diagnostics(self) -> None:
         status = DiagnosticStatus()
@@ -198,13 +220,15 @@ class SlipEstimatorNode(Node):
         stream = self.stream
         mean_slip = float(np.mean(stream.last_estimate.slip)) if stream.last_estimate is not None else 0.0
         status.level = DiagnosticStatus.OK if stream.ok else DiagnosticStatus.WARN
-        status.message = stream.last_event if stream.ok else stream.last_event[:200]
-        values = dict(stream.counts)
+        status.message = stream.last_event[:200]
+        values: dict[str, Any] = dict(stream.counts)
+        values["pending"] = stream.pending
         values["rejected_total"] = sum(stream.rejected.values())
         values.update({f"rejected_{reason}": n for reason, n in stream.rejected.items()})
         values["mean_slip"] = f"{mean_slip:.6f}"
         values["last_stamp_s"] = "none" if stream.last_used is None else f"{stream.last_used:.3f}"
         values["assumed_soil"] = self.soil.name
+        values["input_qos"] = self.params["input_qos"]
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
@@ -212,9 +236,25 @@ class SlipEstimatorNode(Node):
         self.diag_pub.publish(array)
 
 
+def help_text() -> str:
+    """``slip_estimator --help``: usage and every parameter, from the schema."""
+    lines = [
+        f"usage: {NODE_NAME} [--ros-args [--params-file FILE] [-p NAME:=VALUE ...]]",
+        "",
+        "Wheel odometry + IMU localization with model-based slip correction: subscribes",
+        f"{JOINT_TOPIC}, {IMU_TOPIC}; publishes {SLIP_ODOM_TOPIC}, {DR_ODOM_TOPIC}, {SLIP_TOPIC}, {DIAGNOSTICS_TOPIC} (and TF).",
+        "Parameters (all read-only; config/slip_estimator.yaml documents each):",
+    ]
+    for spec in SCHEMA:
+        lines.append(f"  {spec.name:<26} default {spec.default!r}; {spec.allowed}")
+    return "\n".join(lines) + "\n"
+
+
 def main(args: list[str] | None = None) -> int:
-    """Run ``slip_estimator`` until SIGINT / shutdown (exit code 2 on a config error)."""
-    return run_node(NODE_NAME, SlipEstimatorNode, args, errors=(ConfigError,))
+    """Run ``slip_estimator`` until SIGINT/SIGTERM (exit 0); exit 2 on a bad parameter."""
+    argv = sys.argv if args is None else args
+    return run_node(NODE_NAME, lambda: SlipEstimatorNode(ros_args=argv), args, errors=(ConfigError,),
+                    own_signals=True, help_text=help_text())
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ from rover_slip_loc.bags import BagWriter, jazzy_typestore
 from rover_slip_loc.physics.config import load_rover, load_soil
 from rover_slip_loc.estimation.estimators import DeadReckoning, SlipCorrectedOdometry
 from rover_slip_loc.estimation.inputs import ALL_JOINTS
-from rover_slip_loc.estimation.measurement_stream import soil_from_parameters
+from rover_slip_loc.estimation.parameters import soil_from_parameters
 from rover_sim import evaluate_cli
 from rover_sim.sensors import SensorNoise, sample_measurements
 from rover_sim.traverse import TraverseConfig, run_traverse
@@ -282,7 +282,7 @@ def test_node_parameters_from_params_file(tmp_path) -> None:
     p = tmp_path / "params.yaml"
     p.write_text("slip_estimator:\n  ros__parameters:\n    soil: cloddy\n    soil_error: 0.1\n    max_pending: 3\n")
     params = ev.node_parameters(p)
-    assert params["soil"] == "cloddy" and params["max_pending"] == 3 and params["loop_reset_threshold_s"] == 600.0
+    assert params["soil"] == "cloddy" and params["max_pending"] == 3 and params["sample_period_s"] == 60.0
     soil = soil_from_parameters(params)
     assert soil == load_soil("cloddy").scaled(0.1)
 

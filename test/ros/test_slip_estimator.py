@@ -182,23 +182,26 @@ def test_bad_inputs_skipped_and_counted(harness):
     # repeated and out-of-order stamps
     harness.send(joint_state_from_measurement(ms[1]), expect_odom=False)
     assert harness.diagnostics()["rejected_repeated_stamp"] == "1"
-    harness.send(imu=imu_from_measurement(ms[0]), expect_odom=False)
-    assert harness.diagnostics()["rejected_out_of_order"] == "1"
-    # an IMU without its wheel message: dropped once a later wheel message comes
+    # an older IMU waits: used only if joint_states also jumps back to its stamp (a loop)
+    harness.send(imu=imu_from_measurement(ms[0]), expect_odom=None)
+    # an IMU without its wheel message waits too; both are dropped once a later wheel message comes
     harness.send(imu=imu_from_measurement(m2), expect_odom=None)
     harness.send(joint_state_from_measurement(ms[3]), expect_odom=False)
-    assert harness.diagnostics()["rejected_unmatched_imu"] == "1"
+    d = harness.diagnostics()
+    assert d["rejected_out_of_order"] == "1" and d["rejected_unmatched_imu"] == "1" and d["resets"] == "0"
     harness.send(imu=imu_from_measurement(ms[3]))  # pairs with the buffered wheel message
     d = harness.diagnostics()
     assert d["measurements_used"] == "3" and d["last_stamp_s"] == "180.000" and d["resets"] == "0"
-    assert harness.got["diag"][-1].status[0].level == DiagnosticStatus.OK
+    # epoch 2 never made a measurement: 120 s since the last one is counted as one lost epoch
+    assert d["lost_epochs"] == "1" and d["pending"] == "0"
+    assert harness.got["diag"][-1].status[0].level == DiagnosticStatus.WARN
     assert len(harness.got["slip"]) == 3
     assert_all_finite(harness)
 
 
 def test_backward_jump_resets(harness):
     ms = measurements(14)
-    for m in ms[:3] + ms[12:14]:  # 0, 60, 120, then a gap to 720, 780 (a dropped stretch is bridged)
+    for m in ms[:3] + ms[5:7]:  # 0, 60, 120, then a gap to 300, 360 (3 periods: bridged)
         harness.send_measurement(m)
     assert harness.got["slip"][-1].pose.pose.position.x != pytest.approx(INITIAL[0], abs=1e-3)
     harness.send_measurement(ms[0])  # 780 -> 0: the bag looped
