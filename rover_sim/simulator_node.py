@@ -11,12 +11,16 @@ each stamped with the sim time ``t_k``:
 * ``imu/data`` (sensor_msgs/Imu, covariances from :class:`SensorNoise`);
 * ``ground_truth/odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``, zero covariance).
 
-``real_time_factor`` > 0 paces the epochs (60 / factor wall seconds apart); 0 (default) goes
-as fast as the subscribers take them without loss: publishers are reliable keep-all, and
-publishing starts only once joint_states and imu/data have ``wait_for_subscribers``
-matched subscriptions (and ground_truth/odom one, when that is > 0) (a short pause per epoch keeps subscribers in other processes up).
-At the end the node waits (at most 5 s) for the reliable acknowledgements, then sets
-``finished``: ``main`` exits with ``exit_at_end`` and idles otherwise.
+Pacing (nothing is lost, by default): publishing starts once joint_states and imu/data have
+``wait_for_subscribers`` matched subscriptions (default 1; and ground_truth/odom one); then
+an epoch goes out only while fewer than ``max_in_flight`` (default 10) are unanswered by the
+estimator's ``odometry/slip_corrected`` (:class:`~rover_slip_loc.ros.pacing.InFlightWindow`;
+no estimator running: no window). Publishers are reliable keep-all. ``real_time_factor`` > 0
+also spaces the epochs 60 / factor wall seconds apart; 0 (default) goes as fast as the
+estimator answers. ``max_in_flight: 0`` with ``real_time_factor: 0`` is the explicit "as fast
+as possible" mode (a burst: the estimator's input depth must hold it). At the end the node
+waits (at most 5 s) for the reliable acknowledgements, then sets ``finished``: ``main`` exits
+with ``exit_at_end`` and idles otherwise. SIGINT/SIGTERM end it cleanly (exit 0).
 
 In-process: construct with ``autostart=False`` and call :meth:`publish_next` to step.
 """
@@ -37,6 +41,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from rover_slip_loc.physics.config import load_rover
 from rover_slip_loc.errors import RoverSlipLocError
+from rover_slip_loc.ros.pacing import DEFAULT_ACK_TOPIC, DEFAULT_MAX_IN_FLIGHT, InFlightWindow
 from rover_slip_loc.ros.run import run_node
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, quaternion_from_euler, time_from_seconds
 from rover_sim.sensors import SensorNoise, sample_measurements
@@ -75,9 +80,12 @@ class SimulatorNode(Node):
         d("real_time_factor", 0.0, ParameterDescriptor(
             description="sim seconds per wall second; 0 = as fast as the subscribers take them",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e6, step=0.0)]))
-        d("wait_for_subscribers", 0, ParameterDescriptor(
+        d("wait_for_subscribers", 1, ParameterDescriptor(
             description="publish only once joint_states and imu/data have this many matched subscriptions (and ground_truth/odom one)",
             integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
+        d("max_in_flight", DEFAULT_MAX_IN_FLIGHT, ParameterDescriptor(
+            description=f"at most this many epochs unanswered on {DEFAULT_ACK_TOPIC} (the estimator's output); 0 = as fast as possible",
+            integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)]))
         d("max_epochs", 0, ParameterDescriptor(
             description="publish at most this many epochs (0 = the whole traverse), for short runs",
             integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)]))
@@ -114,6 +122,7 @@ class SimulatorNode(Node):
             f"sensor noise seed {self.seed}, real_time_factor {self.real_time_factor:g}"
         )
 
+        self.window = InFlightWindow(self, int(p("max_in_flight").value))
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", QOS)
         self.joint_pub = self.create_publisher(JointState, "joint_states", QOS)
         self.imu_pub = self.create_publisher(Imu, "imu/data", QOS)
@@ -139,6 +148,8 @@ class SimulatorNode(Node):
             self._tick()
 
     def _tick(self) -> None:
+        if not self.window.open():
+            return  # the estimator has not answered enough of the epochs out
         if not self.publish_next():
             self._timer.cancel()
 
@@ -156,6 +167,7 @@ class SimulatorNode(Node):
         self.joint_pub.publish(js)
         self.imu_pub.publish(imu_from_measurement(m, stamp, self.base_frame, **self._imu_cov))
         self.truth_pub.publish(self.truth(k, stamp))
+        self.window.note_published()
         self.index += 1
         if self.index >= self.epochs:
             self._finish()
@@ -186,9 +198,29 @@ class SimulatorNode(Node):
         self.get_logger().info(f"traverse published: {self.epochs} epochs" + ("" if self.exit_at_end else "; idling"))
 
 
+HELP = f"""usage: simulator [--ros-args -p NAME:=VALUE ...]
+
+Publish a simulated traverse (default config/scenarios/reference_traverse.yaml) as /clock,
+joint_states, imu/data and ground_truth/odom, one epoch per 60 s of sim time, paced so that
+the estimator loses nothing; exits at the end (exit_at_end).
+
+parameters:
+  scenario              traverse scenario file, default '' (the reference traverse)
+  seed                  sensor noise seed, default 1
+  real_time_factor      sim seconds per wall second, 0 = as fast as the estimator answers (default 0.0)
+  wait_for_subscribers  subscriptions on joint_states and imu/data to wait for, default 1
+  max_in_flight         epochs unanswered on {DEFAULT_ACK_TOPIC}, 0 = as fast as possible (default {DEFAULT_MAX_IN_FLIGHT})
+  max_epochs            publish at most this many epochs, 0 = all (default 0)
+  exit_at_end           exit when the traverse is published, default true
+  odom_frame, base_frame  frames of ground_truth/odom and the sensors, default odom, base_link
+"""
+
+
 def main(args: list[str] | None = None) -> int:
-    """Run ``simulator``: publish the traverse, then exit (``exit_at_end``) or idle."""
-    return run_node(NODE_NAME, SimulatorNode, args, until=lambda node: node.finished and node.exit_at_end, errors=(RoverSlipLocError,))
+    """Run ``simulator``: publish the traverse, then exit (``exit_at_end``) or idle; SIGINT and
+    SIGTERM end it with exit code 0."""
+    return run_node(NODE_NAME, SimulatorNode, args, until=lambda node: node.finished and node.exit_at_end,
+                    errors=(RoverSlipLocError,), own_signals=True, help_text=HELP)
 
 
 if __name__ == "__main__":

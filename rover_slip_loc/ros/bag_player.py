@@ -12,9 +12,13 @@ is true: before the messages of each bag timestamp, and, when ``rate > 0``, in b
 
 ``rate`` is a sim-time speed factor: the recorded data has a 60 s (sim-time) sensor cadence,
 so ``rate: 1.0`` replays in real time (one epoch a minute), ``rate: 60.0`` one epoch a second.
-``rate: 0.0`` (the default) replays as fast as possible, one bag timestamp (sensor epoch) per
-executor cycle so that subscribers in the same executor keep up; set
-``wait_for_subscribers`` so that nothing is published before the subscribers are there.
+``rate: 0.0`` (the default) replays as fast as the estimator takes it, one bag timestamp
+(sensor epoch) per executor cycle. Pacing, so that nothing is lost by default: the player
+starts once every played topic has ``wait_for_subscribers`` (default 1) subscriptions, and
+an epoch goes out only while fewer than ``max_in_flight`` (default 10) are unanswered on the
+estimator's ``odometry/slip_corrected`` (:class:`~rover_slip_loc.ros.pacing.InFlightWindow`;
+open where no estimator runs, or where the bag's own ``odometry/slip_corrected`` is played).
+``max_in_flight: 0`` is the explicit "as fast as possible" mode.
 
 At the end of the bag the player waits (at most 5 s) until reliable subscribers acknowledged
 everything, then finishes (the node process exits); with ``loop`` it starts again (``/clock``
@@ -44,6 +48,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from rover_slip_loc.bags import TopicInfo, read_raw_messages, select_topics, topic_infos
 from rover_slip_loc.errors import BagError
+from rover_slip_loc.ros.pacing import DEFAULT_ACK_TOPIC, DEFAULT_MAX_IN_FLIGHT, InFlightWindow
 from rover_slip_loc.ros.run import declare_read_only, run_node
 from rover_slip_loc.ros.bag_recorder import message_class
 
@@ -103,6 +108,7 @@ class BagPlayer:
         publish_clock: publish ``/clock`` from the bag timestamps.
         wait_for_subscribers: before starting, wait until every replayed topic has at least
             this many matched subscriptions.
+        max_in_flight: at most this many epochs unanswered by the estimator (0: no window).
         on_finished: called once when the player finishes.
     """
 
@@ -116,6 +122,7 @@ class BagPlayer:
         loop: bool = False,
         publish_clock: bool = True,
         wait_for_subscribers: int = 0,
+        max_in_flight: int = DEFAULT_MAX_IN_FLIGHT,
         on_finished: Callable[[], None] | None = None,
     ) -> None:
         """Read the bag's topics, create the publishers and start the timer."""
@@ -144,6 +151,10 @@ class BagPlayer:
         self._clock_publisher = (
             node.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS) if publish_clock else None
         )
+        if "/" + DEFAULT_ACK_TOPIC in selected and max_in_flight:
+            self._logger.info(f"/{DEFAULT_ACK_TOPIC} is played from the bag: not paced by the estimator's answers")
+            max_in_flight = 0
+        self.window = InFlightWindow(node, max_in_flight)
         self._counts = dict.fromkeys(selected, 0)
         self._clock_count = 0
         self._messages: Iterator[Record] | None = None
@@ -246,17 +257,19 @@ class BagPlayer:
             self._publishers[topic].publish(data)
             self._counts[topic] += 1
             self._next = next(self._messages, None)
+        self.window.note_published()
 
     def _play_one_epoch(self) -> None:
         if self._next is None:
             self._end_of_bag()
             return
-        self._publish_epoch()
+        if self.window.open():
+            self._publish_epoch()
 
     def _play_due(self) -> None:
         now = time.monotonic()
         bag_now = self._start_stamp + int((now - self._start_wall) * self._rate * 1e9)
-        while self._next is not None and self._next[1] <= bag_now:
+        while self._next is not None and self._next[1] <= bag_now and self.window.open():
             self._publish_epoch()
         if self._next is None:
             self._end_of_bag()
@@ -299,7 +312,7 @@ class BagPlayerNode(Node):
     """The ``bag_player`` node: a :class:`BagPlayer` configured by parameters.
 
     Parameters: ``bag``, ``rate``, ``topics``, ``loop``, ``publish_clock``,
-    ``wait_for_subscribers``. Destroying the node stops the player.
+    ``wait_for_subscribers``, ``max_in_flight``. Destroying the node stops the player.
     """
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
@@ -330,15 +343,21 @@ class BagPlayerNode(Node):
             type=ParameterType.PARAMETER_BOOL,
         )
         wait_for = declare_read_only(
-            self, "wait_for_subscribers", 0,
+            self, "wait_for_subscribers", 1,
             "Before playing, wait until every played topic has this many subscriptions.",
             type=ParameterType.PARAMETER_INTEGER,
             integer_range=[IntegerRange(from_value=0, to_value=1000, step=1)],
         )
+        max_in_flight = declare_read_only(
+            self, "max_in_flight", DEFAULT_MAX_IN_FLIGHT,
+            f"At most this many epochs unanswered on {DEFAULT_ACK_TOPIC}; 0 = as fast as possible.",
+            type=ParameterType.PARAMETER_INTEGER,
+            integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)],
+        )
         try:
             self.player = BagPlayer(
                 self, bag, rate=rate, topics=[name for name in topics or () if name], loop=loop,
-                publish_clock=publish_clock, wait_for_subscribers=wait_for,
+                publish_clock=publish_clock, wait_for_subscribers=wait_for, max_in_flight=max_in_flight,
             )
         except BagError:
             super().destroy_node()
@@ -366,7 +385,8 @@ parameters:
   topics                topics to play, default all
   loop                  start again at the end, default false
   publish_clock         publish /clock from the bag timestamps, default true
-  wait_for_subscribers  subscriptions per topic to wait for before playing, default 0
+  wait_for_subscribers  subscriptions per topic to wait for before playing, default 1
+  max_in_flight         epochs unanswered by the estimator, 0 = as fast as possible (default {DEFAULT_MAX_IN_FLIGHT})
 """
 
 

@@ -278,9 +278,10 @@ def test_recorder_process_closes_the_bag_on_signal(
 
 
 def test_player_process_exits_at_the_end(tmp_path: Path) -> None:
-    """`bag_player` as a process plays the whole bag and exits cleanly."""
+    """`bag_player` as a process plays the whole bag and exits cleanly (told not to wait for
+    subscribers: by default it waits for one)."""
     write_joint_state_bag(tmp_path / "bag", 3)
-    process = run_node("rover_slip_loc.ros.bag_player", f"bag:={tmp_path / 'bag'}")
+    process = run_node("rover_slip_loc.ros.bag_player", f"bag:={tmp_path / 'bag'}", "wait_for_subscribers:=0")
     err = finish(process)
     assert process.returncode == 0, err
     assert "finished" in err and "3 messages, 3 clock" in err, err
