@@ -11,15 +11,17 @@ Every message is used, rejected and counted, or (at most ``max_pending`` per top
   plausibility bounds (:class:`~rover_slip_loc.estimation.limits.InputLimits`:
   ``implausible_value``). A negative stamp (or nanosec >= 1e9) is ``bad_stamp``.
 * Order: the stamps of a topic are compared with the last measurement used, never with a lone
-  message of one topic, so that one bad stamp cannot poison the next good one. A message
+  message of one topic, so that one bad stamp (0 from an uninitialised header, far in the
+  future or the past) cannot poison the next good one and never resets. A message
   stamped like the last measurement used, or like one already waiting, is ``repeated_stamp``.
   An older one waits like any other; it is used only if the other topic delivers the same
   stamp, i.e. both inputs jumped back together (a looping bag, of any length): then both
   estimators are reset to the initial pose and the pair starts the new run. A lone older
-  message is dropped (``out_of_order``) once the other topic delivers a later stamp.
+  message is dropped (``out_of_order``) once a later pair is complete.
 * Pairing: a message waits for its partner of the same stamp; a waiting message is dropped
-  (``unmatched_imu`` / ``unmatched_joint_states``) once the other topic delivers a later
-  stamp, or when the buffer is full (oldest first).
+  (``unmatched_imu`` / ``unmatched_joint_states``) once a pair with a later stamp is complete,
+  when the buffer is full (an older message first, else the newest stamp), or when ``max_pending`` measurements were
+  used while it waited (a lone stamp far in the future).
 * Cadence: consecutive measurements more than 1.5 ``sample_period_s`` apart mean lost epochs
   (counted ``lost_epochs``, the number of periods missing); a gap of more than
   ``max_bridged_gap_periods`` periods is not bridged with the stale rates: the estimators hold
@@ -99,6 +101,7 @@ class Step:
 class _Waiting:
     inputs: tuple
     backward: bool  # older than the last measurement used when it arrived
+    used_before: int  # measurements used before it arrived
 
 
 class MeasurementStream:
@@ -230,26 +233,35 @@ class MeasurementStream:
             self.reject("repeated_stamp", f"{topic} stamped {stamp:.3f} s repeats a stamp already received")
             return None
         backward = self.last_used is not None and stamp < self.last_used
-        # The other topic's messages older than this one can no longer be matched (each topic
-        # is in order); a message from before a jump back does not clear the newer ones.
-        for old in [k for k, w in other.items() if k < key and (w.backward or not backward)]:
-            self._drop(other_topic, old, other.pop(old), f"had no partner on {topic}")
         partner = other.pop(key, None)
         if partner is None:
-            mine[key] = _Waiting(inputs, backward)
+            mine[key] = _Waiting(inputs, backward, self.counts["measurements_used"])
             while len(mine) > self.max_pending:
-                old, waiting = mine.popitem(last=False)
-                self._drop(topic, old, waiting, f"dropped: buffer full ({self.max_pending}) before its partner came")
+                # The least likely to be matched soon goes first: a message from before the last
+                # measurement (the oldest), else the newest stamp.
+                older = [k for k, w in mine.items() if w.backward]
+                victim = min(older) if older else max(mine)
+                self._drop(topic, victim, mine.pop(victim), f"dropped: buffer full ({self.max_pending}) before its partner came")
             return None
         wheel, inertial = (inputs, partner.inputs) if is_joint else (partner.inputs, inputs)
         if backward:
             self._jump_back(stamp, key)
+        else:
+            self._drop_older(key)
         try:
             m = measurement_from_inputs(wheel, inertial)
         except InputError as exc:
             self.reject(exc.reason, str(exc))
             return None
         return self._use(m)
+
+    def _drop_older(self, key: tuple[int, int]) -> None:
+        """A pair is complete at ``key``: the messages waiting with older stamps can no longer
+        be matched (each topic is in order). Decided on a complete pair, never on a lone
+        message, so that a lone stamp far in the future drops nothing."""
+        for topic, pending in self._pending.items():
+            for k in [k for k in pending if k < key]:
+                self._drop(topic, k, pending.pop(k), "had no partner before a later measurement")
 
     def _jump_back(self, stamp: float, key: tuple[int, int]) -> None:
         """Both inputs delivered a stamp older than the last measurement used: a new run
@@ -261,6 +273,15 @@ class MeasurementStream:
                     self._drop(topic, k, pending.pop(k), "was from before the jump back")
                 else:
                     waiting.backward = False  # of the new run
+
+    def _age_out(self) -> None:
+        """Drop the messages that waited through more than ``max_pending`` measurements: their
+        partner is not coming (e.g. a lone stamp far in the future)."""
+        used = self.counts["measurements_used"]
+        for topic, pending in self._pending.items():
+            for k, waiting in list(pending.items()):
+                if used - waiting.used_before > self.max_pending:
+                    self._drop(topic, k, pending.pop(k), f"waited through {self.max_pending} measurements without its partner")
 
     def _use(self, m: Measurement) -> tuple[Estimate, Estimate] | None:
         gap = None if self.last_used is None else m.stamp - self.last_used
@@ -287,6 +308,7 @@ class MeasurementStream:
             self.reset(f"non-finite estimate at {m.stamp:.3f} s (not published)", "non_finite_estimate")
             return None
         self.counts["measurements_used"] += 1
+        self._age_out()
         self.last_estimate = slip
         self.last_event = f"measurement at {m.stamp:.3f} s used"
         self.ok = True

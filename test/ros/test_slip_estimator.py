@@ -184,13 +184,13 @@ def test_bad_inputs_skipped_and_counted(harness):
     assert harness.diagnostics()["rejected_repeated_stamp"] == "1"
     # an older IMU waits: used only if joint_states also jumps back to its stamp (a loop)
     harness.send(imu=imu_from_measurement(ms[0]), expect_odom=None)
-    # an IMU without its wheel message waits too; both are dropped once a later wheel message comes
+    # an IMU without its wheel message waits too; both are dropped once a later pair is complete
     harness.send(imu=imu_from_measurement(m2), expect_odom=None)
-    harness.send(joint_state_from_measurement(ms[3]), expect_odom=False)
-    d = harness.diagnostics()
-    assert d["rejected_out_of_order"] == "1" and d["rejected_unmatched_imu"] == "1" and d["resets"] == "0"
+    harness.send(joint_state_from_measurement(ms[3]), expect_odom=None)
+    assert harness.diagnostics()["pending"] == "0"  # (the last diagnostics came before the three)
     harness.send(imu=imu_from_measurement(ms[3]))  # pairs with the buffered wheel message
     d = harness.diagnostics()
+    assert d["rejected_out_of_order"] == "1" and d["rejected_unmatched_imu"] == "1"
     assert d["measurements_used"] == "3" and d["last_stamp_s"] == "180.000" and d["resets"] == "0"
     # epoch 2 never made a measurement: 120 s since the last one is counted as one lost epoch
     assert d["lost_epochs"] == "1" and d["pending"] == "0"
