@@ -39,7 +39,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
 from rover_slip_loc.errors import ConfigError
@@ -115,7 +115,10 @@ class SlipEstimatorNode(Node):
         self.initial_pose = self.stream.initial_pose
 
         input_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p["input_depth"], reliability=RELIABILITY[p["input_qos"]])
-        output_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p["input_depth"], reliability=ReliabilityPolicy.RELIABLE)
+        # Outputs: reliable, transient-local (a recorder or a late subscriber that joins after the
+        # first measurements still gets them), as deep as the inputs.
+        output_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p["input_depth"], reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.slip_odom_pub = self.create_publisher(Odometry, SLIP_ODOM_TOPIC, output_qos)
         self.dr_odom_pub = self.create_publisher(Odometry, DR_ODOM_TOPIC, output_qos)
         self.slip_pub = self.create_publisher(JointState, SLIP_TOPIC, output_qos)
