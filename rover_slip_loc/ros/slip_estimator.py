@@ -103,6 +103,8 @@ class SlipEstimatorNode(Node):
         given.update(_override_values(kwargs))
         _, warnings = validate(given)  # before rclpy applies them: our one-line errors
         super().__init__(node_name, **kwargs)
+        self.startup_warnings = warnings  # also logged; and notes logged once at start-up
+        self.startup_notes: list[str] = []
         for warning in warnings:
             self.get_logger().warning(warning)
         params = {spec.name: self._declare(spec) for spec in SCHEMA}
@@ -127,9 +129,10 @@ class SlipEstimatorNode(Node):
         if p["publish_tf"]:
             self.tf_broadcaster = tf_broadcaster if tf_broadcaster is not None else tf2_broadcaster(self)
             if self.tf_broadcaster is None:
-                self.get_logger().info(
+                self.startup_notes.append(
                     f"publish_tf: tf2_ros is not importable here (the PyPI ROS wheels have no tf2), so "
                     f"{self.odom_frame} -> {self.base_frame} is not broadcast; the odometry topics carry the same pose")
+                self.get_logger().info(self.startup_notes[-1])
         self.create_subscription(JointState, JOINT_TOPIC, self._on_joint_state, input_qos)
         self.create_subscription(Imu, IMU_TOPIC, self._on_imu, input_qos)
         self.get_logger().info(

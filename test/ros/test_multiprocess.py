@@ -119,7 +119,13 @@ def launched(tmp_path_factory) -> dict:
             "wall_s": time.monotonic() - started}
 
 
-def test_launch_arrangement(launched):
+@pytest.fixture(scope="module")
+def reference(launched) -> dict:
+    """``evaluate --rerun`` of the launch bag (the offline estimates)."""
+    return rerun(launched["bag"], soil_error=SOIL_ERROR)
+
+
+def test_launch_arrangement(launched, reference):
     out = launched["bag"]
     published = int(launched["simulator"].split("traverse published: ")[1].split()[0])
     assert published == 689
@@ -127,10 +133,9 @@ def test_launch_arrangement(launched):
     for topic in SENSOR_TOPICS + OUTPUT_TOPICS:
         assert counts[topic] == published, (topic, counts)
     assert counts["/diagnostics"] == published  # one per measurement, no rejection
-    reruns = rerun(out, soil_error=SOIL_ERROR)
     for topic in OUTPUT_TOPICS[:2]:
         recorded = rows(m for _, _, m in bags.read_messages(out, [topic]))
-        assert max_diff(reruns[topic.lstrip("/")], recorded) < 1e-9, topic
+        assert max_diff(reference[topic.lstrip("/")], recorded) < 1e-9, topic
 
 
 def _launch_nodes() -> dict[str, set[str]]:
@@ -183,9 +188,9 @@ class Listener:
     {},  # the default: paced by the estimator's answers
     {"rate": 100000.0},  # 1667 epochs per wall second
 ], ids=["burst", "paced", "rate"])
-def test_bag_player_into_a_separate_estimator(launched, ros_context, player_params):
+def test_bag_player_into_a_separate_estimator(launched, reference, ros_context, player_params):
     bag = launched["bag"]
-    reference = rerun(bag, soil_error=SOIL_ERROR)["odometry/slip_corrected"]
+    reference = reference["odometry/slip_corrected"]
     listener = Listener(ros_context)
     estimator = start("rover_slip_loc.ros.slip_estimator", {"soil_error": SOIL_ERROR})
     player = None

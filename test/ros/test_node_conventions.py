@@ -1,0 +1,185 @@
+"""ROS conventions of the nodes: parameters as `ros2 param` sees them (describe, set, dump and
+a restart from the dump), one-line errors for bad params files (exit 2), `--help` on every
+executable, and TF."""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import pytest
+import yaml
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from rover_slip_loc.estimation.parameters import DEFAULTS, SCHEMA
+from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement
+from rover_slip_loc.ros.slip_estimator import SlipEstimatorNode
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "estimation"))
+from test_measurement_stream import measurements  # noqa: E402 - the stream tests' deterministic drive
+
+BIN = Path(sys.executable).parent
+EXECUTABLES = ("slip_estimator", "simulator", "bag_recorder", "bag_player", "demo", "evaluate", "reproduce",
+               "localization_study", "model_demo", "wheel_forces")
+TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+         float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+
+
+def call(executor, client, request, spin_until):
+    spin_until(executor, client.service_is_ready, what=f"service {client.srv_name}")
+    future = client.call_async(request)
+    spin_until(executor, future.done, what=f"{client.srv_name} reply")
+    return future.result()
+
+
+def value_of(v: ParameterValue):
+    return {ParameterType.PARAMETER_BOOL: v.bool_value, ParameterType.PARAMETER_INTEGER: v.integer_value,
+            ParameterType.PARAMETER_DOUBLE: v.double_value, ParameterType.PARAMETER_STRING: v.string_value}[v.type]
+
+
+def dump(executor, peer, node_name, spin_until) -> dict:
+    """What `ros2 param dump /node` prints: list_parameters + get_parameters, as YAML data."""
+    names = call(executor, peer.create_client(ListParameters, f"/{node_name}/list_parameters"),
+                 ListParameters.Request(), spin_until).result.names
+    values = call(executor, peer.create_client(GetParameters, f"/{node_name}/get_parameters"),
+                  GetParameters.Request(names=names), spin_until).values
+    return {f"/{node_name}": {"ros__parameters": {n: value_of(v) for n, v in zip(names, values)}}}
+
+
+def test_param_describe_set_dump_and_restart(ros_context, spin_until, tmp_path):
+    node = SlipEstimatorNode(context=ros_context, parameter_overrides=[Parameter("soil_error", value=0.1)])
+    peer = Node("param_peer", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    restarted = None
+    try:
+        # describe: every parameter of the schema with its type, description, range, read-only
+        described = call(executor, peer.create_client(DescribeParameters, "/slip_estimator/describe_parameters"),
+                         DescribeParameters.Request(names=[s.name for s in SCHEMA]), spin_until).descriptors
+        for spec, d in zip(SCHEMA, described):
+            assert (d.name, d.type, d.description, d.read_only) == (spec.name, TYPES[spec.type], spec.description, True)
+            if spec.type is float:
+                assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (spec.low, spec.high)
+            if spec.type is int:
+                assert (d.integer_range[0].from_value, d.integer_range[0].to_value) == (spec.low, spec.high)
+        # set: refused, and the value stays
+        request = SetParameters.Request(parameters=[ParameterMsg(
+            name="soil_error", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=0.3))])
+        result = call(executor, peer.create_client(SetParameters, "/slip_estimator/set_parameters"), request, spin_until).results[0]
+        assert not result.successful and "read-only" in result.reason
+        assert node.get_parameter("soil_error").value == 0.1
+        # dump: every value (nothing left unset), then a node started from the dump is the same
+        dumped = dump(executor, peer, "slip_estimator", spin_until)
+        values = dumped["/slip_estimator"]["ros__parameters"]
+        assert {s.name for s in SCHEMA} <= set(values) and values["soil_error"] == 0.1
+        path = tmp_path / "dump.yaml"
+        path.write_text(yaml.safe_dump(dumped))
+        before, soil = node.params, node.soil
+        executor.remove_node(node)
+        node.destroy_node()
+        node = None
+        restarted = SlipEstimatorNode(context=ros_context, cli_args=["--ros-args", "--params-file", str(path)])
+        assert restarted.startup_warnings == []  # the dump's use_sim_time etc. are known keys
+        assert restarted.params == before == {**DEFAULTS, "soil_error": 0.1}
+        assert restarted.soil == soil and soil.name == "drift+10%"
+    finally:
+        executor.shutdown()
+        for n in (node, peer, restarted):
+            if n is not None:
+                n.destroy_node()
+
+
+@pytest.mark.parametrize("line, expected", [
+    ("soil_error: -5.0", "soil_error = -5.0: allowed is a finite float (with a decimal point) in [-0.9, 0.9]"),
+    ("soil_error: .nan", "soil_error = nan: allowed is a finite float"),
+    ("soil_error: 0", "soil_error = 0: allowed is a finite float (with a decimal point)"),
+    ("max_pending: 0", "max_pending = 0: allowed is an integer in [1, 1000]"),
+])
+def test_bad_params_file_one_line_exit_2(tmp_path, line, expected):
+    path = tmp_path / "bad.yaml"
+    path.write_text(f"slip_estimator:\n  ros__parameters:\n    {line}\n")
+    run = subprocess.run([sys.executable, "-m", "rover_slip_loc.ros.slip_estimator", "--ros-args", "--params-file", str(path)],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2, run.stderr
+    lines = [x for x in run.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and "Traceback" not in run.stderr, run.stderr
+    assert f"[slip_estimator]: {expected}" in lines[0] and "FATAL" in lines[0], lines[0]
+
+
+def test_unknown_key_is_a_warning_and_the_node_starts(ros_context, tmp_path):
+    path = tmp_path / "typo.yaml"
+    path.write_text("slip_estimator:\n  ros__parameters:\n    soil_eror: 0.1\n")
+    warned = []
+    node = SlipEstimatorNode(context=ros_context, ros_args=["slip_estimator", "--ros-args", "--params-file", str(path)])
+    try:
+        warned = [w for w in node.startup_warnings if "'soil_eror'" in w]
+        assert len(warned) == 1 and node.params["soil_error"] == 0.0
+    finally:
+        node.destroy_node()
+
+
+def test_every_executable_has_help():
+    """`--help` prints usage and exits 0 without starting anything (no ROS log line)."""
+    runs = {name: subprocess.Popen([str(BIN / name), "--help"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for name in EXECUTABLES}
+    for name, process in runs.items():
+        out, err = process.communicate(timeout=120)
+        assert process.returncode == 0, (name, err)
+        assert out.startswith("usage:") and name in out.splitlines()[0], (name, out[:200])
+        assert "[INFO]" not in err and "[WARN]" not in err, (name, err)
+
+
+# -- TF ------------------------------------------------------------------------------------------
+
+
+class RecordingBroadcaster:
+    def __init__(self, node=None):
+        self.sent = []
+
+    def sendTransform(self, transform):  # noqa: N802 - tf2_ros's name
+        self.sent.append(transform)
+
+
+def test_tf_odom_to_base_link_from_the_slip_corrected_estimate(ros_context):
+
+    broadcaster = RecordingBroadcaster()
+    node = SlipEstimatorNode(context=ros_context, tf_broadcaster=broadcaster)
+    try:
+        outputs = []
+        for m in measurements(4):
+            step = node.stream.add_joint_state(joint_state_from_measurement(m))
+            step = node.stream.add_imu(imu_from_measurement(m))
+            node._publish(step.estimates)  # the subscription callback's path
+            outputs.append(step.estimates[0])
+        assert len(broadcaster.sent) == 4
+        for t, e in zip(broadcaster.sent, outputs):
+            assert (t.header.frame_id, t.child_frame_id) == ("odom", "base_link")
+            assert t.header.stamp.sec == int(e.stamp) and (t.transform.translation.x, t.transform.translation.y) == (e.x, e.y)
+            q = t.transform.rotation
+            assert math.atan2(2 * q.w * q.z, 1 - 2 * q.z * q.z) == pytest.approx(math.atan2(math.sin(e.psi), math.cos(e.psi)))
+    finally:
+        node.destroy_node()
+
+
+def test_tf_broadcaster_where_tf2_ros_is_and_is_not(ros_context, monkeypatch):
+    fake = types.ModuleType("tf2_ros")
+    fake.TransformBroadcaster = RecordingBroadcaster
+    monkeypatch.setitem(sys.modules, "tf2_ros", fake)
+    node = SlipEstimatorNode(context=ros_context)
+    assert isinstance(node.tf_broadcaster, RecordingBroadcaster)
+    node.destroy_node()
+    monkeypatch.setitem(sys.modules, "tf2_ros", None)  # not installed: import fails
+    node = SlipEstimatorNode(context=ros_context)
+    assert node.tf_broadcaster is None and any("tf2_ros is not importable" in n for n in node.startup_notes)
+    node.destroy_node()
+    node = SlipEstimatorNode(context=ros_context, parameter_overrides=[Parameter("publish_tf", value=False)])
+    assert node.tf_broadcaster is None and node.startup_notes == []
+    node.destroy_node()
