@@ -4,8 +4,12 @@
 
 Then evaluate the bag offline: ``ros2 run rover_slip_loc evaluate bags/demo --rerun``.
 The simulator waits for two subscriptions on joint_states and imu/data (the estimator and the
-recorder) before it publishes, and exits at the end of the traverse, which ends the launch.
-(The single-process ``demo`` executable does the same without launch.)
+recorder) before it publishes, keeps at most 10 epochs unanswered by the estimator (nothing is
+lost: docs/pipeline.md), and exits at the end of the traverse, which ends the launch; every
+node then exits 0 on the launch's SIGINT. (The single-process ``demo`` executable does the
+same without launch.) test/ros/test_multiprocess.py runs this arrangement as processes and
+checks that this file starts the same executables with the same parameter names: keep them
+in step.
 """
 from __future__ import annotations
 
