@@ -4,8 +4,12 @@ executable, and TF."""
 from __future__ import annotations
 
 import math
+import os
+import select
+import signal
 import subprocess
 import sys
+import time
 import types
 from pathlib import Path
 
@@ -23,6 +27,7 @@ from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_fro
 from rover_slip_loc.ros.slip_estimator import SlipEstimatorNode
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "estimation"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_measurement_stream import measurements  # noqa: E402 - the stream tests' deterministic drive
 
 BIN = Path(sys.executable).parent
@@ -183,3 +188,84 @@ def test_tf_broadcaster_where_tf2_ros_is_and_is_not(ros_context, monkeypatch):
     node = SlipEstimatorNode(context=ros_context, parameter_overrides=[Parameter("publish_tf", value=False)])
     assert node.tf_broadcaster is None and node.startup_notes == []
     node.destroy_node()
+
+
+# -- signals -------------------------------------------------------------------------------------
+
+
+def _wait_for_line(process: subprocess.Popen, text: str, timeout_s: float = 60.0) -> str:
+    """Read the process's stderr until a line holds ``text`` (the node is up)."""
+    seen = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([process.stderr], [], [], 0.5)
+        if ready:
+            line = process.stderr.readline()
+            if not line and process.poll() is not None:
+                break
+            seen.append(line)
+            if text in line:
+                return "".join(seen)
+    process.kill()
+    pytest.fail(f"no {text!r} from {process.args}: {''.join(seen)[-2000:]}")
+
+
+@pytest.mark.parametrize("module, up, signum", [
+    ("rover_sim.simulator_node", "epochs over", signal.SIGINT),
+    ("rover_sim.simulator_node", "epochs over", signal.SIGTERM),
+    ("rover_slip_loc.ros.slip_estimator", "assumed soil", signal.SIGINT),
+    ("rover_slip_loc.ros.bag_player", "playing", signal.SIGTERM),
+], ids=["simulator-SIGINT", "simulator-SIGTERM", "slip_estimator-SIGINT", "bag_player-SIGTERM"])
+def test_signals_end_a_node_with_exit_0(tmp_path, module, up, signum):
+    args = [sys.executable, "-m", module, "--ros-args"]
+    if module.endswith("bag_player"):
+        from test_bag_nodes import write_joint_state_bag  # noqa: PLC0415 - the bag tests' helper
+
+        write_joint_state_bag(tmp_path / "bag", 3)
+        args += ["-p", f"bag:={tmp_path / 'bag'}"]  # waits for a subscriber (the default)
+    process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    seen = _wait_for_line(process, up)
+    process.send_signal(signum)
+    _, err = process.communicate(timeout=30)
+    assert process.returncode == 0, seen + err
+    assert "Traceback" not in err and "Error" not in err, err
+
+
+# -- pacing --------------------------------------------------------------------------------------
+
+
+def test_simulator_keeps_at_most_max_in_flight_epochs_unanswered(ros_context, spin_until):
+    """A stand-in estimator that answers only when told: the simulator stops at the window."""
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Imu, JointState
+
+    from rover_sim.simulator_node import SimulatorNode
+
+    sim = SimulatorNode(context=ros_context, parameter_overrides=[Parameter("max_in_flight", value=4)])
+    peer = Node("stand_in_estimator", context=ros_context)
+    received = []
+    peer.create_subscription(JointState, "joint_states", received.append, 1000)
+    peer.create_subscription(Imu, "imu/data", lambda _m: None, 1000)
+    peer.create_subscription(Odometry, "ground_truth/odom", lambda _m: None, 1000)
+    answers = peer.create_publisher(Odometry, "odometry/slip_corrected", 1000)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(sim)
+    executor.add_node(peer)
+    try:
+        spin_until(executor, lambda: len(received) >= 4, what="the first window")
+        deadline = time.monotonic() + 0.5
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        assert sim.index == 4 and len(received) == 4  # nothing answered: nothing more
+        for _ in range(3):
+            answers.publish(Odometry())
+        spin_until(executor, lambda: len(received) >= 7, what="three more epochs")
+        deadline = time.monotonic() + 0.5
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        assert sim.index == 7
+    finally:
+        executor.shutdown()
+        sim.destroy_node()
+        peer.destroy_node()
