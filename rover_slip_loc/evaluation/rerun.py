@@ -5,12 +5,11 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Iterable, Mapping
-from pathlib import Path
 from typing import Any
 
 
 from rover_slip_loc.bags import read_messages, topic_infos
-from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil, load_yaml
+from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.errors import ConfigError, EvaluationError
 from rover_slip_loc.estimation.estimators import Estimate
 from rover_slip_loc.estimation import measurement_stream as stream
