@@ -7,7 +7,7 @@
   1e-9, and SIGINT ends every node with exit code 0 and no traceback.
 * ``test_bag_player_into_a_separate_estimator``: that bag (the whole traverse) replayed by a
   ``bag_player`` process into a ``slip_estimator`` process, as one burst (``max_in_flight
-  0``), paced (the default) and at a high rate: outputs == inputs, equal to the rerun to 1e-9.
+  0``) and at a high rate, paced (the default): outputs == inputs, equal to the rerun to 1e-9.
 * ``test_best_effort_imu``: an IMU published best-effort (SensorDataQoS) reaches an estimator
   started with ``input_qos:=best_effort``; SIGTERM ends it with exit code 0.
 """
@@ -185,9 +185,8 @@ class Listener:
 
 @pytest.mark.parametrize("player_params", [
     {"max_in_flight": 0},  # as fast as possible: the whole traverse in one burst
-    {},  # the default: paced by the estimator's answers
-    {"rate": 100000.0},  # 1667 epochs per wall second
-], ids=["burst", "paced", "rate"])
+    {"rate": 100000.0},  # 1667 epochs per wall second, and paced by the estimator's answers (default)
+], ids=["burst", "rate_and_paced"])
 def test_bag_player_into_a_separate_estimator(launched, reference, ros_context, player_params):
     bag = launched["bag"]
     reference = reference["odometry/slip_corrected"]

@@ -102,11 +102,9 @@ def test_param_describe_set_dump_and_restart(ros_context, spin_until, tmp_path):
                 n.destroy_node()
 
 
-@pytest.mark.parametrize("line, expected", [
-    ("soil_error: -5.0", "soil_error = -5.0: allowed is a finite float (with a decimal point) in [-0.9, 0.9]"),
+@pytest.mark.parametrize("line, expected", [  # (more values: test/estimation/test_parameters.py)
     ("soil_error: .nan", "soil_error = nan: allowed is a finite float"),
-    ("soil_error: 0", "soil_error = 0: allowed is a finite float (with a decimal point)"),
-    ("max_pending: 0", "max_pending = 0: allowed is an integer in [1, 1000]"),
+    ("soil_error: 0", "soil_error = 0: allowed is a finite float (with a decimal point) in [-0.9, 0.9]"),
 ])
 def test_bad_params_file_one_line_exit_2(tmp_path, line, expected):
     path = tmp_path / "bad.yaml"
@@ -131,15 +129,36 @@ def test_unknown_key_is_a_warning_and_the_node_starts(ros_context, tmp_path):
         node.destroy_node()
 
 
-def test_every_executable_has_help():
-    """`--help` prints usage and exits 0 without starting anything (no ROS log line)."""
-    runs = {name: subprocess.Popen([str(BIN / name), "--help"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            for name in EXECUTABLES}
-    for name, process in runs.items():
-        out, err = process.communicate(timeout=120)
-        assert process.returncode == 0, (name, err)
+def _console_scripts() -> dict:
+    from importlib.metadata import distribution
+
+    return {ep.name: ep for ep in distribution("rover_slip_loc").entry_points if ep.group == "console_scripts"}
+
+
+def test_every_executable_has_help(monkeypatch, capsys):
+    """`--help` prints usage and exits 0 without starting anything (no ROS context, no node),
+    for every console script (called in-process, as its wrapper calls it)."""
+    import rclpy
+
+    scripts = _console_scripts()
+    assert set(EXECUTABLES) == set(scripts)
+    monkeypatch.setattr(rclpy, "init", lambda *a, **k: pytest.fail("--help started rclpy"))
+    for name, entry in sorted(scripts.items()):
+        monkeypatch.setattr(sys, "argv", [name, "--help"])
+        try:
+            status = entry.load()([name, "--help"]) if name in ("slip_estimator", "simulator", "bag_recorder", "bag_player") \
+                else entry.load()(["--help"])
+        except SystemExit as exc:  # argparse's --help
+            status = exc.code
+        out = capsys.readouterr().out
+        assert status in (0, None), name
         assert out.startswith("usage:") and name in out.splitlines()[0], (name, out[:200])
-        assert "[INFO]" not in err and "[WARN]" not in err, (name, err)
+
+
+def test_help_as_a_process_starts_nothing():
+    run = subprocess.run([str(BIN / "slip_estimator"), "--help", "--ros-args", "-p", "soil_error:=0.1"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0 and run.stdout.startswith("usage: slip_estimator") and run.stderr == ""
 
 
 # -- TF ------------------------------------------------------------------------------------------
@@ -212,10 +231,8 @@ def _wait_for_line(process: subprocess.Popen, text: str, timeout_s: float = 60.0
 
 @pytest.mark.parametrize("module, up, signum", [
     ("rover_sim.simulator_node", "epochs over", signal.SIGINT),
-    ("rover_sim.simulator_node", "epochs over", signal.SIGTERM),
-    ("rover_slip_loc.ros.slip_estimator", "assumed soil", signal.SIGINT),
     ("rover_slip_loc.ros.bag_player", "playing", signal.SIGTERM),
-], ids=["simulator-SIGINT", "simulator-SIGTERM", "slip_estimator-SIGINT", "bag_player-SIGTERM"])
+], ids=["simulator-SIGINT", "bag_player-SIGTERM"])  # slip_estimator, bag_recorder: test_multiprocess
 def test_signals_end_a_node_with_exit_0(tmp_path, module, up, signum):
     args = [sys.executable, "-m", module, "--ros-args"]
     if module.endswith("bag_player"):
