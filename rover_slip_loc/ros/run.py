@@ -83,8 +83,8 @@ def run_node(
     as fatal or, ``fatal=False``, as an error).
 
     ``own_signals``: rclpy installs no signal handlers; SIGINT and SIGTERM end the spin instead
-    (the previous handlers are restored at the end), so that the node's ``destroy_node`` runs
-    on both.
+    (the previous handlers are restored at the end; after a stop request, both are ignored
+    from then on), so that the node's ``destroy_node`` runs on both and exit code is 0.
 
     ``help_text``: printed instead (exit code 0) when the non-ROS arguments hold ``-h`` or
     ``--help``."""
@@ -122,5 +122,8 @@ def run_node(
             node.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            # After a stop request, a second one is redundant: Ctrl-C under `ros2 launch` sends
+            # SIGINT twice (the terminal's, then launch's); restoring Python's handler here
+            # would turn the second into a KeyboardInterrupt or a kill while exiting.
+            signal.signal(sig, signal.SIG_IGN if stop.is_set() else handler)
     return status
