@@ -178,6 +178,11 @@ class Listener:
                 pytest.fail(f"timed out waiting for {what}; {len(self.got)} outputs; {errs}")
             self.executor.spin_once(timeout_sec=0.05)
 
+    def spin_for(self, seconds: float):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+
     def close(self):
         self.executor.shutdown()
         self.node.destroy_node()
@@ -226,7 +231,18 @@ def test_best_effort_imu(ros_context):
         listener.spin_until(lambda: imu_pub.get_subscription_count() > 0 and js_pub.get_subscription_count() > 0,
                             30.0, "the estimator's subscriptions", [estimator])
         ms = measurements(20, start=60.0)
-        for k, m in enumerate(ms):
+        # Discovery is matched on the publisher's side before the estimator's reader has matched
+        # the writer, and a best-effort sample sent in between is gone (as the QoS allows). So the
+        # first pair is re-sent until it is answered (a repeat of a used stamp is only counted);
+        # after that every pair must be answered at the first try.
+        first_js, first_imu = joint_state_from_measurement(ms[0]), imu_from_measurement(ms[0])
+        deadline = time.monotonic() + 20.0
+        while not listener.got:
+            assert time.monotonic() < deadline, "the estimator never answered the first best-effort pair"
+            js_pub.publish(first_js)
+            imu_pub.publish(first_imu)
+            listener.spin_for(0.5)
+        for k, m in enumerate(ms[1:], start=1):
             js_pub.publish(joint_state_from_measurement(m))
             imu_pub.publish(imu_from_measurement(m))
             listener.spin_until(lambda: len(listener.got) > k, 10.0, f"output {k}", [estimator])
