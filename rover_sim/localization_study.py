@@ -1,8 +1,11 @@
-"""`localization_study`: dead reckoning against the model-based slip correction over many seeds
-(paper §4, METHOD §6 item 4 and §7).
+"""`localization_study`: gyro dead reckoning and steering odometry against the model-based slip
+correction over many seeds (paper §4, METHOD §6 item 4 and §7).
 
 The reference traverse is simulated once (the ground truth); each seed draws its own sensor
-noise and runs both estimators over it. Seeds run in a process pool by default; any
+noise (the sensor set of ``--sensors``, default ``paper``: no heading sensor) and runs the
+three estimators over it, one measurement at a time. Besides the errors, the study measures
+whether each estimator's covariance is honest: the mean NEES over the seeds at 25/50/75/100 %
+of the traverse against the 95 % band of a mean of N chi-square variables. Seeds run in a process pool by default; any
 ``concurrent.futures.Executor`` can be passed to :func:`run_study` instead — a Dask
 distributed ``Client`` offers one through ``client.get_executor()``, which runs a large
 campaign on a cluster (see docs/localization.md).
@@ -15,56 +18,89 @@ import math
 import sys
 import time
 from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
+from scipy.stats import chi2
+
 from rover_slip_loc.errors import ConfigError
-from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, SlipCorrectedOdometry
+from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, SlipCorrectedOdometry, SteeringOdometry
+from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.physics.rover_model import wrap_angle
-from rover_sim.sensors import SensorNoise, sample_measurements
+from rover_sim.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.traverse import TraverseRun, run_traverse
 
-METHODS = ("dead_reckoning", "slip_corrected")
+METHODS = ("dead_reckoning", "steering_odometry", "slip_corrected")
+NEES_POINTS = (0.25, 0.5, 0.75, 1.0)  # fractions of the traverse (by sample) where NEES is reported
+PAPER_SIGNS = (1.0, -1.0, -1.0)  # METHOD §7's mismodel: c up, phi and rho down
+TRUTH_MODEL = "per_wheel"  # the vehicle model of the simulated truth (issue 9 makes it selectable)
 
 
 @dataclass(frozen=True)
 class Mismodel:
-    """What the slip-corrected estimator assumes (METHOD §7 default: drift soil 10% off)."""
+    """What the slip-corrected estimator assumes (METHOD §7 default: drift soil 10 % off).
+
+    ``draw``: each seed's soil error gets random signs per parameter (c, phi, rho), the same
+    magnitude ``soil_error``; otherwise every seed uses METHOD §7's fixed mismodel (c up, phi
+    and rho down). The signs come from ``numpy.random.default_rng([seed, 7])``."""
 
     assumed_soil: str = "drift"
-    soil_error: float = 0.1  # relative: c up, phi and rho down by this fraction
+    soil_error: float = 0.1  # relative
+    draw: bool = False
 
-    def soil(self) -> Soil:
-        return load_soil(self.assumed_soil).scaled(self.soil_error)
+    def signs(self, seed: int) -> tuple[float, float, float]:
+        if not self.draw:
+            return PAPER_SIGNS
+        return tuple(float(s) for s in np.random.default_rng([seed, 7]).choice([-1.0, 1.0], size=3))
+
+    def soil(self, seed: int = 0) -> Soil:
+        base = load_soil(self.assumed_soil)
+        sc, sp, sr = self.signs(seed)
+        e = self.soil_error
+        return replace(base, name=f"{base.name}({sc * e:+.0%} c, {sp * e:+.0%} phi, {sr * e:+.0%} rho)",
+                       c=base.c * (1.0 + sc * e), phi=base.phi * (1.0 + sp * e), rho=base.rho * (1.0 + sr * e))
 
 
 @dataclass
 class SeedRun:
-    """Both estimators' tracks for one noise seed: arrays (n, 5) of t, x, y, psi, speed."""
+    """Every estimator's track for one noise seed: arrays (n, 5) of t, x, y, psi, speed; yaw
+    rates (n,); pose covariances (n, 3, 3); the measured yaw rates and WO speeds (n,)."""
 
     seed: int
     tracks: dict[str, np.ndarray]
     yaw_rates: dict[str, np.ndarray]
+    covariances: dict[str, np.ndarray]
+    gyro: np.ndarray
+    wheel_speed: np.ndarray
+    soil_signs: tuple[float, float, float]
+
+
+def make_estimators(rover: Rover, pose, noise: SensorNoise, assumed_soil: Soil) -> dict:
+    """The three estimators, each assuming the sensor set's specification."""
+    fn = noise.filter_noise()
+    return {
+        "dead_reckoning": DeadReckoning(rover, pose, noise=fn),
+        "steering_odometry": SteeringOdometry(rover, pose, noise=fn),
+        "slip_corrected": SlipCorrectedOdometry(rover, assumed_soil, pose, noise=fn),
+    }
 
 
 def run_seed(truth: TraverseRun, rover: Rover, seed: int, noise: SensorNoise, mismodel: Mismodel) -> SeedRun:
-    """Sample the sensors with ``seed`` and run both estimators one measurement at a time."""
+    """Sample the sensors with ``seed`` and run every estimator one measurement at a time."""
     trajectory = truth.trajectory
     measurements = sample_measurements(trajectory, noise, seed, rover.wheel_radius, rover.gravity)
     pose = (float(trajectory.x[0]), float(trajectory.y[0]), float(trajectory.psi[0]))
-    estimators = {
-        "dead_reckoning": DeadReckoning(rover, pose),
-        "slip_corrected": SlipCorrectedOdometry(rover, mismodel.soil(), pose),
-    }
-    tracks, yaw_rates = {}, {}
-    for name, estimator in estimators.items():
+    tracks, yaw_rates, covariances = {}, {}, {}
+    for name, estimator in make_estimators(rover, pose, noise, mismodel.soil(seed)).items():
         rows: list[Estimate] = [estimator.step(m) for m in measurements]
         tracks[name] = np.array([(e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v)) for e in rows])
         yaw_rates[name] = np.array([e.yaw_rate for e in rows])
-    return SeedRun(seed, tracks, yaw_rates)
+        covariances[name] = np.array([e.covariance for e in rows])
+    gyro = np.array([m.yaw_rate for m in measurements])
+    wheel_speed = np.array([rover.wheel_radius * float(np.mean(m.wheel_rates)) for m in measurements])
+    return SeedRun(seed, tracks, yaw_rates, covariances, gyro, wheel_speed, mismodel.signs(seed))
 
 
 def errors(truth: TraverseRun, track: np.ndarray) -> dict[str, float]:
@@ -79,22 +115,60 @@ def errors(truth: TraverseRun, track: np.ndarray) -> dict[str, float]:
     }
 
 
-def summarise(truth: TraverseRun, runs: list[SeedRun]) -> dict:
-    """The ``results.json`` structure of the issue (see the module's CLI help)."""
+def nees_indices(n: int) -> list[int]:
+    """Sample indices at :data:`NEES_POINTS` of a run of ``n`` samples."""
+    return [int(round(q * (n - 1))) for q in NEES_POINTS]
+
+
+def nees(truth: TraverseRun, track: np.ndarray, covariances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position NEES ``e^T P^-1 e`` (2 dof) and heading NEES (1 dof) at :func:`nees_indices`."""
+    tr = truth.trajectory
+    position, heading = [], []
+    for k in nees_indices(len(tr.t)):
+        e = np.array([track[k, 1] - tr.x[k], track[k, 2] - tr.y[k]])
+        position.append(float(e @ np.linalg.solve(covariances[k, :2, :2], e)))
+        heading.append(wrap_angle(track[k, 3] - tr.psi[k]) ** 2 / float(covariances[k, 2, 2]))
+    return np.array(position), np.array(heading)
+
+
+def nees_band(seeds: int, dof: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Two-sided band of the mean of ``seeds`` chi-square(``dof``) variables (the sum is
+    chi-square with ``seeds * dof`` dof): N = 20 gives [1.22, 2.97] (2 dof), [0.48, 1.71] (1 dof)."""
+    tail = 0.5 * (1.0 - confidence)
+    n = seeds * dof
+    return float(chi2.ppf(tail, n) / seeds), float(chi2.ppf(1.0 - tail, n) / seeds)
+
+
+def summarise(truth: TraverseRun, runs: list[SeedRun], *, sensor_set: str = DEFAULT_SENSOR_SET, truth_model: str = "paper", mismodel: Mismodel | None = None) -> dict:
+    """The ``results.json`` structure (see the module's CLI help and docs/localization.md)."""
     distance = truth.trajectory.distance
     per_run = [{"seed": r.seed, **{m: errors(truth, r.tracks[m]) for m in METHODS}} for r in runs]
+    pos_band, head_band = nees_band(len(runs), 2), nees_band(len(runs), 1)
     summary: dict = {}
     for method in METHODS:
         finals = np.array([r[method]["final_error_m"] for r in per_run])
+        headings = np.array([r[method]["final_heading_error_deg"] for r in per_run])
+        pos, head = zip(*(nees(truth, r.tracks[method], r.covariances[method]) for r in runs))
+        mean_pos, mean_head = np.mean(pos, axis=0), np.mean(head, axis=0)
         summary[method] = {
             "final_error_m": {"median": float(np.median(finals)), "p95": float(np.percentile(finals, 95))},
             "final_error_pct_of_distance": {"median": float(100.0 * np.median(finals) / distance)},
+            "final_heading_error_deg": {"median": float(np.median(headings)), "p95": float(np.percentile(headings, 95))},
+            "nees_position": {f"{int(100 * q)}%": float(v) for q, v in zip(NEES_POINTS, mean_pos)},
+            "nees_heading": {f"{int(100 * q)}%": float(v) for q, v in zip(NEES_POINTS, mean_head)},
+            "nees_position_in_band": bool(np.all((mean_pos >= pos_band[0]) & (mean_pos <= pos_band[1]))),
+            "nees_heading_in_band": bool(np.all((mean_head >= head_band[0]) & (mean_head <= head_band[1]))),
         }
-    summary["improvement_ratio_median"] = float(
-        summary["dead_reckoning"]["final_error_m"]["median"] / max(summary["slip_corrected"]["final_error_m"]["median"], 1e-12)
-    )
+    corrected = max(summary["slip_corrected"]["final_error_m"]["median"], 1e-12)
+    summary["improvement_ratio_median"] = float(summary["dead_reckoning"]["final_error_m"]["median"] / corrected)
+    summary["improvement_ratio_vs_steering_median"] = float(summary["steering_odometry"]["final_error_m"]["median"] / corrected)
+    summary["nees_band_95"] = {"position_2dof": list(pos_band), "heading_1dof": list(head_band), "seeds": len(runs)}
     tr = truth.trajectory
+    mismodel = mismodel or Mismodel()
     return {
+        "sensor_set": sensor_set,
+        "truth_model": truth_model,
+        "mismodel": {"assumed_soil": mismodel.assumed_soil, "soil_error": mismodel.soil_error, "soil_error_draw": mismodel.draw},
         "traverse": {
             "length_m": float(distance),
             "duration_h": float(tr.t[-1] / 3600.0),
@@ -124,15 +198,17 @@ def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, execu
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="localization_study",
-        description="Wheel-odometry/IMU dead reckoning against the model-based slip correction on the reference traverse, over many noise seeds.",
+        description="Gyro dead reckoning and steering odometry against the model-based slip correction on the reference traverse, over many noise seeds.",
     )
     parser.add_argument("--seeds", type=int, default=20, help="number of noise seeds (default 20)")
     parser.add_argument("--first-seed", type=int, default=1000, help="seeds are first-seed .. first-seed+N-1 (default 1000; seeds < 1000 are kept for tuning)")
     parser.add_argument("--out", type=Path, default=Path("out/localization"), help="output directory (default out/localization)")
+    parser.add_argument("--sensors", default=DEFAULT_SENSOR_SET, help=f"sensor set of config/sensor_sets.yaml (default {DEFAULT_SENSOR_SET}: no heading sensor)")
     parser.add_argument("--assumed-soil", default="drift", help="soil the slip-corrected estimator assumes (default drift)")
     parser.add_argument("--soil-error", type=float, default=0.1, help="relative mis-modelling of the assumed soil: c up, phi and rho down (default 0.1)")
-    parser.add_argument("--slope-noise-deg", type=float, default=0.1, help="white noise of the slope the accelerometer sees [deg] (default 0.1)")
-    parser.add_argument("--slope-drift-deg", type=float, default=0.1, help="amplitude of its slow drift [deg] (default 0.1)")
+    parser.add_argument("--soil-error-draw", action="store_true", help="draw each seed's soil error signs (c, phi, rho) at random, same magnitude")
+    parser.add_argument("--slope-noise-deg", type=float, default=None, help="white noise of the slope the accelerometer sees [deg] (default: the sensor set's)")
+    parser.add_argument("--slope-drift-deg", type=float, default=None, help="amplitude of its slow drift [deg] (default: the sensor set's)")
     parser.add_argument("--workers", type=int, default=None, help="processes in the pool (default: the CPU count)")
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     args = parser.parse_args(argv)
@@ -141,12 +217,17 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     if not -0.9 <= args.soil_error <= 0.9:
         parser.error(f"--soil-error {args.soil_error}: allowed range is [-0.9, 0.9]")
     for name in ("slope_noise_deg", "slope_drift_deg"):
-        if not 0.0 <= getattr(args, name) <= 10.0:
-            parser.error(f"--{name.replace('_', '-')} {getattr(args, name)}: allowed range is [0, 10]")
+        value = getattr(args, name)
+        if value is not None and not 0.0 <= value <= 10.0:
+            parser.error(f"--{name.replace('_', '-')} {value}: allowed range is [0, 10]")
     try:
         load_soil(args.assumed_soil)
     except ConfigError as exc:
         parser.error(f"--assumed-soil: {exc}")
+    try:
+        args.sensor_set = load_sensor_set(args.sensors)
+    except ConfigError as exc:
+        parser.error(f"--sensors: {exc}")
     if args.workers is not None and args.workers < 1:
         parser.error(f"--workers {args.workers}: must be at least 1")
     return args
@@ -154,18 +235,24 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    noise = replace(SensorNoise(), tilt_noise_deg=args.slope_noise_deg, tilt_drift_deg=args.slope_drift_deg)
-    mismodel = Mismodel(args.assumed_soil, args.soil_error)
+    noise = args.sensor_set
+    if args.slope_noise_deg is not None:
+        noise = replace(noise, tilt_noise_deg=args.slope_noise_deg)
+    if args.slope_drift_deg is not None:
+        noise = replace(noise, tilt_drift_deg=args.slope_drift_deg)
+    mismodel = Mismodel(args.assumed_soil, args.soil_error, args.soil_error_draw)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         truth, runs = run_study(seeds, noise, mismodel, executor=pool)
-    results = summarise(truth, runs)
+    truth_model = TRUTH_MODEL
+    results = summarise(truth, runs, sensor_set=noise.name, truth_model=truth_model, mismodel=mismodel)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     (args.out / "study_config.json").write_text(json.dumps({
-        "seeds": seeds, "hazard_seed": truth.hazards.seed, "sensor_noise": noise.__dict__,
-        "assumed_soil": args.assumed_soil, "soil_error": args.soil_error,
+        "seeds": seeds, "hazard_seed": truth.hazards.seed, "sensor_set": noise.name, "sensor_noise": asdict(noise),
+        "truth_model": truth_model, "assumed_soil": args.assumed_soil, "soil_error": args.soil_error,
+        "soil_error_draw": args.soil_error_draw, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
     }, indent=2) + "\n")
     if not args.no_figures:
         from rover_sim.localization_figures import write_figures
@@ -173,12 +260,19 @@ def main(argv: list[str] | None = None) -> int:
         write_figures(args.out, truth, runs, mismodel, noise)
     s = results["summary"]
     distance = results["traverse"]["length_m"]
-    print(f"traverse: {distance:.1f} m in {results['traverse']['duration_h']:.2f} h, target reached: {results['traverse']['target_reached']}")
-    print(f"{'method':<16} {'median final error [m]':>24} {'p95 [m]':>9} {'% of distance':>14}")
+    print(f"traverse: {distance:.1f} m in {results['traverse']['duration_h']:.2f} h, target reached: {results['traverse']['target_reached']}; "
+          f"sensors {noise.name}, truth model {truth_model}, soil error {'drawn' if args.soil_error_draw else 'fixed'} {args.soil_error:g}")
+    lo, hi = s["nees_band_95"]["position_2dof"]
+    hlo, hhi = s["nees_band_95"]["heading_1dof"]
+    print(f"{'method':<18} {'median final [m]':>16} {'p95 [m]':>8} {'% dist':>7} {'heading med/p95 [deg]':>22}   NEES pos at 25/50/75/100 % [{lo:.2f}, {hi:.2f}]   heading [{hlo:.2f}, {hhi:.2f}]")
     for method in METHODS:
         e = s[method]
-        print(f"{method:<16} {e['final_error_m']['median']:>24.2f} {e['final_error_m']['p95']:>9.2f} {e['final_error_pct_of_distance']['median']:>14.2f}")
-    print(f"improvement ratio (median): {s['improvement_ratio_median']:.2f}  ({len(seeds)} seeds, {time.perf_counter() - started:.1f} s)")
+        pos = " ".join(f"{v:6.2f}" for v in e["nees_position"].values())
+        head = " ".join(f"{v:6.2f}" for v in e["nees_heading"].values())
+        print(f"{method:<18} {e['final_error_m']['median']:>16.2f} {e['final_error_m']['p95']:>8.2f} {e['final_error_pct_of_distance']['median']:>7.2f} "
+              f"{e['final_heading_error_deg']['median']:>10.2f} / {e['final_heading_error_deg']['p95']:<9.2f}   {pos}   {head}")
+    print(f"improvement ratio (median): {s['improvement_ratio_median']:.2f} over dead reckoning, {s['improvement_ratio_vs_steering_median']:.2f} over steering odometry "
+          f"({len(seeds)} seeds, {time.perf_counter() - started:.1f} s)")
     print(f"results: {args.out / 'results.json'}")
     return 0
 

@@ -1,32 +1,41 @@
-"""Wheel-odometry/IMU localization: dead reckoning and the model-based slip correction (METHOD §7).
+"""Wheel-odometry/IMU localization: two baselines and the model-based slip correction (METHOD §7).
 
-Both estimators share one interface, ``step(measurement) -> Estimate``, take one measurement at
-a time and never look ahead, so a ROS node can drive them. A :class:`Measurement` stamped
+Every estimator has one interface, ``step(measurement) -> Estimate``, takes one measurement at
+a time and never looks ahead, so a ROS node can drive it. A :class:`Measurement` stamped
 ``t_k`` describes the sample period ``(t_{k-1}, t_k]`` that it closes: the wheel rates and
-steering angles held over it, the yaw rate averaged over it, and the heading and specific force
-at ``t_k``. The first measurement only initialises (there is no period before it).
+steering angles held over it, the yaw rate averaged over it, the specific force at ``t_k`` and,
+only where an absolute heading sensor exists, the heading at ``t_k``. The first measurement
+only initialises (there is no period before it).
 
-* :class:`DeadReckoning` — kinematic integration of the wheel speeds (no slip, no sideslip:
-  :func:`kinematic_velocity`) along the IMU heading.
-* :class:`SlipCorrectedOdometry` — the paper's method: the rover model with an *assumed* soil
-  and the slope seen by the accelerometer predicts the slipping body velocity for the measured
-  wheel rates and steering (quasi-static form of Eqs. 10–11), and that velocity is integrated
-  instead of ``Omega R``.
+All three are the same extended Kalman filter (:class:`PlanarKalmanFilter`) with a different
+model of the period's body velocity ``w = (u, v, r)`` (docs/localization.md has the equations):
 
-Heading: both use the same 1-D Kalman filter — the averaged yaw rate predicts, the heading
-measurement corrects — so that the comparison isolates the slip correction.
+* :class:`DeadReckoning` — WO kinematic speed, yaw rate = the gyro (robot_localization-style
+  wheel twist + gyro); it knows nothing of slip.
+* :class:`SteeringOdometry` — WO speed and the yaw rate of the steering geometry, no slip and no
+  gyro (what ros2_controllers' steering odometry computes).
+* :class:`SlipCorrectedOdometry` — the paper's method: the rover model on the *assumed* soil and
+  the slope the accelerometer sees predicts ``(u, v, r)`` for the measured wheel rates and
+  steering (quasi-static form of Eqs. 10–11); the gyro measures the same ``r`` and the two are
+  fused by their variances. The variances are derived from what the model is uncertain about
+  (wheel-rate noise, tilt noise, soil error, tilt drift) through the balance's sensitivities.
+
+The state is ``[X, Y, psi, b_1 .. b_m]``: the pose at ``t_k`` and biases that stay (nearly)
+fixed over a traverse — the soil error, the accelerometer's tilt drift, the gyro bias, the
+baselines' unmodelled slip — so that the published covariance grows the way such errors do
+(linearly in time, not as a random walk).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from rover_slip_loc.physics.config import Rover, Soil
 from rover_slip_loc.errors import MeasurementError, StaleMeasurementError
+from rover_slip_loc.physics.config import Rover, Soil
 from rover_slip_loc.physics.quasi_static import QuasiStaticSolver, kinematic_velocity, rigid_wheel_rates
-from rover_slip_loc.physics.rover_model import RoverModel, world_velocity, wrap_angle
+from rover_slip_loc.physics.rover_model import RoverModel, wrap_angle
 from rover_slip_loc.physics.terramechanics import ContactOptions
 
 
@@ -37,8 +46,8 @@ class Measurement:
     stamp: float  # t_k [s]
     wheel_rates: np.ndarray  # (6,) [rad/s] mean over (t_{k-1}, t_k], wheels 1L, 1R, 2L, 2R, 3L, 3R
     steer: np.ndarray  # (6,) [rad] steering angles over the period
-    yaw_rate: float  # [rad/s] mean over the period
-    heading: float  # [rad] at t_k, from +X (east), counter-clockwise
+    yaw_rate: float  # [rad/s] gyro, mean over the period
+    heading: float | None  # [rad] absolute heading at t_k from +X (east), CCW; None: no heading sensor
     specific_force: np.ndarray  # (3,) [m/s^2] accelerometer at t_k, body frame (at rest: -gravity)
 
     def validate(self) -> None:
@@ -53,9 +62,11 @@ class Measurement:
                 raise MeasurementError(f"{name} has shape {array.shape}; expected {shape}")
             if not np.all(np.isfinite(array)):
                 raise MeasurementError(f"{name} holds a non-finite value: {array.tolist()}")
-        for name in ("stamp", "yaw_rate", "heading"):
+        for name in ("stamp", "yaw_rate"):
             if not math.isfinite(getattr(self, name)):
                 raise MeasurementError(f"{name} = {getattr(self, name)!r} is not finite")
+        if self.heading is not None and not math.isfinite(self.heading):
+            raise MeasurementError(f"heading = {self.heading!r} is not finite (use None when there is no heading)")
         if not np.asarray(self.specific_force)[2] > 0.0:
             raise MeasurementError(
                 f"specific_force z = {np.asarray(self.specific_force)[2]!r}: must be > 0 (the rover stands on the ground)"
@@ -64,75 +75,156 @@ class Measurement:
 
 @dataclass(frozen=True)
 class Estimate:
-    """Pose and velocity estimate at ``stamp``."""
+    """Pose and body-velocity estimate at ``stamp`` with their covariances."""
 
     stamp: float  # [s]
     x: float  # east [m]
     y: float  # north [m]
     psi: float  # heading [rad], unwrapped
-    u: float  # forward speed [m/s]
-    v: float  # lateral speed [m/s]
-    yaw_rate: float  # [rad/s]
+    u: float  # forward speed over the period [m/s]
+    v: float  # lateral speed over the period [m/s]
+    yaw_rate: float  # r over the period [rad/s]
     covariance: np.ndarray  # (3, 3) of (x, y, psi) [m^2, m^2 rad, rad^2]
     slip: np.ndarray = field(default_factory=lambda: np.zeros(6))  # (6,) estimated wheel slip [-]
+    twist_covariance: np.ndarray = field(default_factory=lambda: np.diag([1e6, 1e6, 1e6]))  # (3, 3) of (u, v, r)
 
 
 @dataclass(frozen=True)
-class ImuNoise:
-    """Standard deviations the heading filter assumes (METHOD §7; heading: our choice)."""
+class FilterNoise:
+    """The sensor noise the filters assume (the sensor set's specification, METHOD §7).
 
-    yaw_rate_sigma: float = math.radians(0.013)  # [rad/s]
-    heading_sigma: float = math.radians(0.1)  # [rad]
-
-
-@dataclass(frozen=True)
-class OdometryUncertainty:
-    """Growth of the position covariance per metre driven.
-
-    Along track: ``sigma = speed_sigma_fraction`` (wheel-rate noise) plus the relative slip
-    uncertainty times the slip; across track it follows the heading variance.
+    wheel_rim_sigma: sigma of each wheel's rate as rim speed [m/s] at ``nominal_wheel_rate``
+        [rad/s], proportional to the rate.
+    gyro_sigma: white noise of the period-mean yaw rate [rad/s].
+    tilt_sigma: white noise of the tilt the accelerometer sees [rad], per axis.
+    tilt_drift_sigma, tilt_drift_time: the tilt's slow drift as a first-order Gauss–Markov
+        process per axis: standard deviation [rad] and correlation time [s].
+    heading_sigma: absolute heading noise [rad]; ``None`` = no heading is fused, whatever the
+        measurements carry (the paper's rover has no heading sensor).
+    gyro_bias_sigma: prior sigma of a constant gyro bias [rad/s]; ``None`` = no bias state.
+    gyro_bias_walk: its random-walk density [rad/s/sqrt(s)].
     """
 
-    speed_sigma_fraction: float = 0.1  # per-sample relative speed noise of one wheel / sqrt(6)
-    slip_sigma: float = 0.05  # dead reckoning: unmodelled slip, fraction of distance
-    slip_relative_sigma: float = 0.15  # slip correction: relative error of the predicted slip
-    slip_floor: float = 0.005  # slip correction: a floor on the slip error, fraction of distance
+    wheel_rim_sigma: float = 0.0025
+    nominal_wheel_rate: float = 0.0779
+    gyro_sigma: float = math.radians(0.013)
+    tilt_sigma: float = math.radians(0.1)
+    tilt_drift_sigma: float = math.radians(0.1) / math.sqrt(2.0)
+    tilt_drift_time: float = 6.0 * 3600.0 / (2.0 * math.pi)
+    heading_sigma: float | None = None
+    gyro_bias_sigma: float | None = None
+    gyro_bias_walk: float = 0.0
+
+    def wheel_rate_sigma(self, rates: np.ndarray, wheel_radius: float) -> np.ndarray:
+        """Sigma [rad/s] of each wheel-rate sample (6,), proportional to the rate."""
+        return (self.wheel_rim_sigma / wheel_radius) * np.abs(rates) / self.nominal_wheel_rate
 
 
-class _PoseIntegrator:
-    """What both estimators share: timing, heading filter, covariance, trapezoidal integration."""
+@dataclass(frozen=True)
+class ModelUncertainty:
+    """What the velocity models are unsure of beyond sensor noise (1-sigma, relative).
+
+    soil_error_tolerance: the slip-corrected filter's soil error, per parameter (c, phi, rho),
+        a constant over the traverse (METHOD §7: 10 %).
+    unmodelled_slip: the baselines' speed-scale error, a constant (slip they do not model).
+    steering_yaw_scale: steering odometry's yaw-rate scale error in turns (the slipping,
+        over-constrained rover turns less than its steering geometry says).
+    """
+
+    soil_error_tolerance: float = 0.1
+    unmodelled_slip: float = 0.05
+    steering_yaw_scale: float = 0.1
+
+
+# Initial pose: known (METHOD §7), a tiny variance keeps the covariance positive definite.
+INITIAL_POSE_SIGMA = (1e-4, 1e-4, 1e-4)  # [m, m, rad]
+
+
+@dataclass(frozen=True)
+class Bias:
+    """One bias state: prior sigma and its dynamics over ``dt``: ``b+ = phi b + n``."""
+
+    name: str
+    sigma: float  # prior (and stationary, for Gauss-Markov) standard deviation
+    time_constant: float = math.inf  # Gauss–Markov correlation time [s]; inf: constant
+    walk: float = 0.0  # random-walk density [unit/sqrt(s)]
+
+    def transition(self, dt: float) -> tuple[float, float]:
+        """(phi, process variance) over ``dt`` [s]."""
+        if math.isfinite(self.time_constant):
+            phi = math.exp(-dt / self.time_constant)
+            return phi, self.sigma**2 * (1.0 - phi * phi) + self.walk**2 * dt
+        return 1.0, self.walk**2 * dt
+
+
+@dataclass(frozen=True)
+class VelocityPrior:
+    """The model's body velocity over one period: mean (3,), white covariance (3, 3), sensitivity to
+    the bias states (3, m), and the wheel slip (6,) it implies."""
+
+    mean: np.ndarray
+    noise: np.ndarray
+    bias_jacobian: np.ndarray
+    slip: np.ndarray
+
+
+class PlanarKalmanFilter:
+    """The EKF shared by the estimators (docs/localization.md, "The filter").
+
+    Subclasses give :attr:`biases` and :meth:`velocity_prior`; ``fuses_gyro`` says whether the
+    gyro is a measurement of the model's yaw rate (else the model may use it as its yaw rate).
+    """
+
+    fuses_gyro = False
 
     def __init__(
         self,
         rover: Rover,
         initial_pose: tuple[float, float, float],
         *,
-        imu: ImuNoise | None = None,
-        uncertainty: OdometryUncertainty | None = None,
+        noise: FilterNoise | None = None,
+        uncertainty: ModelUncertainty | None = None,
     ) -> None:
         self.rover = rover
         self.initial_pose = tuple(float(p) for p in initial_pose)
-        self.imu = imu or ImuNoise()
-        self.uncertainty = uncertainty or OdometryUncertainty()
+        self.noise = noise or FilterNoise()
+        self.uncertainty = uncertainty or ModelUncertainty()
+        self.biases: tuple[Bias, ...] = tuple(self._biases())
+        self._bias_index = {b.name: 3 + i for i, b in enumerate(self.biases)}
         self.reset()
 
+    # -- what subclasses define ---------------------------------------------------------------
+
+    def _biases(self) -> list[Bias]:
+        biases = []
+        if self.noise.gyro_bias_sigma is not None:
+            biases.append(Bias("gyro_bias", self.noise.gyro_bias_sigma, walk=self.noise.gyro_bias_walk))
+        return biases
+
+    def velocity_prior(self, m: Measurement, previous: Measurement, bias: np.ndarray) -> VelocityPrior:
+        """The period's (u, v, r) model at the current bias estimate ``bias`` (m,)."""
+        raise NotImplementedError
+
+    # -- state --------------------------------------------------------------------------------
+
     def reset(self) -> None:
-        """Back to the known initial pose, before any measurement."""
-        x, y, psi = self.initial_pose
+        """Back to the known initial pose and the bias priors, before any measurement."""
+        n = 3 + len(self.biases)
+        self.state = np.zeros(n)
+        self.state[:3] = self.initial_pose
+        self.covariance = np.diag(np.concatenate([np.square(INITIAL_POSE_SIGMA), [b.sigma**2 for b in self.biases]]))
         self._last: Measurement | None = None
-        self._estimate = Estimate(math.nan, x, y, psi, 0.0, 0.0, 0.0, np.diag([1e-8, 1e-8, self.imu.heading_sigma**2]))
-        self._heading_var = self.imu.heading_sigma**2
+        x, y, psi = self.initial_pose
+        self._estimate = Estimate(math.nan, x, y, psi, 0.0, 0.0, 0.0, self.covariance[:3, :3].copy())
 
     @property
     def estimate(self) -> Estimate:
         return self._estimate
 
-    def _body_velocity(self, m: Measurement, previous: Measurement) -> tuple[float, float, np.ndarray]:
-        """Body velocity (u, v) [m/s] over the period closed by ``m``, and the wheel slip (6,)."""
-        raise NotImplementedError
-
-    def _slip_sigma(self, slip: np.ndarray) -> float:
-        raise NotImplementedError
+    def bias(self, name: str) -> tuple[float, float]:
+        """(estimate, sigma) of a bias state by name."""
+        i = self._bias_index[name]
+        return float(self.state[i]), float(math.sqrt(self.covariance[i, i]))
 
     def step(self, m: Measurement) -> Estimate:
         """Fold in one measurement. A repeated stamp returns the current estimate unchanged; an
@@ -141,10 +233,9 @@ class _PoseIntegrator:
         period is simply longer."""
         m.validate()
         if self._last is None:
-            # Initialise: the known pose; the heading is the initial one, not the measured one.
             self._last = m
             e = self._estimate
-            self._estimate = Estimate(m.stamp, e.x, e.y, e.psi, 0.0, 0.0, m.yaw_rate, e.covariance)
+            self._estimate = replace(e, stamp=m.stamp, yaw_rate=m.yaw_rate)
             return self._estimate
         previous = self._last
         dt = m.stamp - previous.stamp
@@ -152,55 +243,143 @@ class _PoseIntegrator:
             return self._estimate
         if dt < 0.0:
             raise StaleMeasurementError(f"measurement stamped {m.stamp:.3f} s is older than the last one ({previous.stamp:.3f} s)")
-        est = self._estimate
-        psi0 = est.psi
-        # Heading: predict with the mean yaw rate, correct with the heading measurement.
-        psi_pred = psi0 + dt * m.yaw_rate
-        var_pred = self._heading_var + (dt * self.imu.yaw_rate_sigma) ** 2
-        gain = var_pred / (var_pred + self.imu.heading_sigma**2)
-        psi1 = psi_pred + gain * wrap_angle(m.heading - psi_pred)
-        self._heading_var = (1.0 - gain) * var_pred
-
-        u, v, slip = self._body_velocity(m, previous)
-        vx0, vy0 = world_velocity(u, v, psi0)
-        vx1, vy1 = world_velocity(u, v, psi1)
-        x = est.x + 0.5 * dt * (vx0 + vx1)  # trapezoidal rule over the heading's change
-        y = est.y + 0.5 * dt * (vy0 + vy1)
-
-        # Covariance: along-track (speed noise, slip uncertainty) and cross-track (heading).
-        step_length = dt * math.hypot(u, v)
-        along_sigma = step_length * math.hypot(self.uncertainty.speed_sigma_fraction, self._slip_sigma(slip))
-        course = 0.5 * (psi0 + psi1)
-        c, s = math.cos(course), math.sin(course)
-        jac = np.array([[1.0, 0.0, -s * step_length], [0.0, 1.0, c * step_length], [0.0, 0.0, 0.0]])
-        cov = jac @ est.covariance @ jac.T
-        cov[:2, :2] += along_sigma**2 * np.outer([c, s], [c, s])
-        cov[2, 2] = self._heading_var
+        n = len(self.state)
+        prior = self.velocity_prior(m, previous, self.state[3:])
+        # 1. Augment the state with the period's velocity w = mean + B (b - b_hat) + white.
+        g = np.zeros((3, n))
+        g[:, 3:] = prior.bias_jacobian
+        z = np.concatenate([self.state, prior.mean])
+        p = np.empty((n + 3, n + 3))
+        p[:n, :n] = self.covariance
+        p[n:, :n] = g @ self.covariance
+        p[:n, n:] = p[n:, :n].T
+        p[n:, n:] = g @ self.covariance @ g.T + prior.noise
+        # 2. The gyro measures the period's yaw rate: z_g = r + b_g + noise.
+        if self.fuses_gyro:
+            h = np.zeros(n + 3)
+            h[n + 2] = 1.0
+            if "gyro_bias" in self._bias_index:
+                h[self._bias_index["gyro_bias"]] = 1.0
+            z, p = _scalar_update(z, p, h, m.yaw_rate - h @ z, self.noise.gyro_sigma**2)
+        # 3. Propagate the pose over the period (Eq. 11, trapezoidal rule) and the biases.
+        u, v, r = z[n:]
+        psi0 = z[2]
+        psi1 = psi0 + r * dt
+        c0, s0, c1, s1 = math.cos(psi0), math.sin(psi0), math.cos(psi1), math.sin(psi1)
+        new = z[:n].copy()
+        new[0] += 0.5 * dt * (u * (c0 + c1) - v * (s0 + s1))
+        new[1] += 0.5 * dt * (u * (s0 + s1) + v * (c0 + c1))
+        new[2] = psi1
+        f = np.zeros((n, n + 3))
+        f[:n, :n] = np.eye(n)
+        f[0, 2] = -0.5 * dt * (u * (s0 + s1) + v * (c0 + c1))
+        f[1, 2] = 0.5 * dt * (u * (c0 + c1) - v * (s0 + s1))
+        f[0, n:] = 0.5 * dt * np.array([c0 + c1, -(s0 + s1), dt * (-u * s1 - v * c1)])
+        f[1, n:] = 0.5 * dt * np.array([s0 + s1, c0 + c1, dt * (u * c1 - v * s1)])
+        f[2, n + 2] = dt
+        q = np.zeros(n)
+        for i, b in enumerate(self.biases):
+            phi, var = b.transition(dt)
+            f[3 + i, 3 + i] = phi
+            new[3 + i] *= phi
+            q[3 + i] = var
+        cov = f @ p @ f.T + np.diag(q)
+        # 4. An absolute heading, only where one is configured and measured.
+        if self.noise.heading_sigma is not None and m.heading is not None:
+            h = np.zeros(n)
+            h[2] = 1.0
+            new, cov = _scalar_update(new, cov, h, wrap_angle(m.heading - new[2]), self.noise.heading_sigma**2)
+        self.state, self.covariance = new, 0.5 * (cov + cov.T)
         self._last = m
-        self._estimate = Estimate(m.stamp, x, y, psi1, u, v, m.yaw_rate, cov, slip)
+        self._estimate = Estimate(
+            m.stamp, float(new[0]), float(new[1]), float(new[2]), float(u), float(v), float(r),
+            self.covariance[:3, :3].copy(), prior.slip, 0.5 * (p[n:, n:] + p[n:, n:].T),
+        )
         return self._estimate
 
 
-class DeadReckoning(_PoseIntegrator):
-    """Kinematic integration of WO speed along the IMU heading: no slip (METHOD §7)."""
-
-    def _body_velocity(self, m, previous):
-        u, v, _ = kinematic_velocity(self.rover, m.wheel_rates, m.steer)
-        return u, v, np.zeros(6)
-
-    def _slip_sigma(self, slip):
-        return self.uncertainty.slip_sigma
+def _scalar_update(x: np.ndarray, p: np.ndarray, h: np.ndarray, innovation: float, variance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman update with one scalar measurement ``h x + noise`` (Joseph form, stays SPD)."""
+    ph = p @ h
+    gain = ph / (h @ ph + variance)
+    i_kh = np.eye(len(x)) - np.outer(gain, h)
+    p = i_kh @ p @ i_kh.T + variance * np.outer(gain, gain)
+    return x + gain * innovation, p
 
 
-class SlipCorrectedOdometry(_PoseIntegrator):
+def _mean_rate_variance(noise: FilterNoise, rates: np.ndarray, wheel_radius: float) -> float:
+    """Relative variance of the mean of the six measured wheel rates (independent noise)."""
+    total = float(np.sum(np.abs(rates)))
+    if total <= 0.0:
+        return 0.0
+    return float(np.sum(noise.wheel_rate_sigma(rates, wheel_radius) ** 2)) / total**2
+
+
+class DeadReckoning(PlanarKalmanFilter):
+    """WO kinematic speed along the integrated gyro yaw rate: no slip (METHOD §7).
+
+    ``(u, v) = (1 + b_speed) * kinematic_velocity``, ``r = z_gyro - b_gyro``; ``b_speed`` is
+    the slip it does not model, never observed (its covariance is conservative by design)."""
+
+    def _biases(self):
+        return [Bias("speed_scale", self.uncertainty.unmodelled_slip), *super()._biases()]
+
+    def velocity_prior(self, m, previous, bias):
+        kin = kinematic_velocity(self.rover, m.wheel_rates, m.steer)
+        scale = 1.0 + bias[0]
+        rel_var = _mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius)
+        mean = np.array([kin[0] * scale, kin[1] * scale, m.yaw_rate])
+        jac = np.zeros((3, len(bias)))
+        jac[:2, 0] = kin[:2]
+        if "gyro_bias" in self._bias_index:
+            mean[2] -= bias[self._bias_index["gyro_bias"] - 3]
+            jac[2, self._bias_index["gyro_bias"] - 3] = -1.0
+        noise = np.zeros((3, 3))
+        noise[:2, :2] = rel_var * np.outer(mean[:2], mean[:2])
+        noise[2, 2] = self.noise.gyro_sigma**2
+        return VelocityPrior(mean, noise, jac, np.zeros(6))
+
+
+class SteeringOdometry(PlanarKalmanFilter):
+    """WO speed with the yaw rate of the steering geometry, no slip and no gyro (the steering
+    odometry of ros2_controllers): ``w = (1 + b_speed) kinematic_velocity``, the yaw rate further
+    scaled by ``(1 + b_yaw)``."""
+
+    def _biases(self):
+        u = self.uncertainty
+        return [Bias("speed_scale", u.unmodelled_slip), Bias("yaw_scale", u.steering_yaw_scale)]
+
+    def velocity_prior(self, m, previous, bias):
+        kin = kinematic_velocity(self.rover, m.wheel_rates, m.steer)
+        scale, yaw_scale = 1.0 + bias[0], 1.0 + bias[1]
+        mean = kin * scale
+        mean[2] *= yaw_scale
+        jac = np.zeros((3, 2))
+        jac[:, 0] = kin * np.array([1.0, 1.0, yaw_scale])
+        jac[2, 1] = kin[2] * scale
+        rel_var = _mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius)
+        return VelocityPrior(mean, rel_var * np.outer(mean, mean), jac, np.zeros(6))
+
+
+SOIL_PARAMETERS = ("c", "phi", "rho")  # the soil error's components (METHOD §7 mis-models these)
+FD_REL = 1e-4  # relative finite-difference step of the soil sensitivities
+FD_VELOCITY = 1e-8  # [m/s, rad/s] finite-difference step of the balance Jacobian
+FD_GRAVITY = 1e-4  # [m/s^2] finite-difference step in the vertical gravity (the wheel loads)
+
+
+class SlipCorrectedOdometry(PlanarKalmanFilter):
     """Model-based slip correction (paper §4, METHOD §7).
 
-    For each period the rover model on ``assumed_soil`` balances the forces for the measured
-    wheel rates and steering under the gravity the accelerometer reads (minus the specific
-    force, averaged over the period's two ends); the predicted body velocity is integrated
-    instead of ``Omega R``. The quasi-static form is used: the velocity transient lasts
-    milliseconds, far below the 60 s sample period (METHOD §4).
+    For each period the rover model on ``assumed_soil`` balances the forces (quasi-static form
+    of Eqs. 10–11: ``du/dt = dv/dt = dr/dt = 0``) for the measured wheel rates and steering
+    under the gravity the accelerometer reads (minus the specific force, mean of the period's
+    two ends, corrected by the tilt-bias estimate). That balance is the velocity prior
+    ``w = (u, v, r)``; the gyro's yaw rate is fused with its ``r``. Its sensitivities to the
+    wheel-rate scale, the tilt and the soil parameters come from the implicit function theorem,
+    ``dw/dp = -A^-1 dF/dp`` with ``A = dF/dw`` at the balance.
     """
+
+    fuses_gyro = True
 
     def __init__(
         self,
@@ -209,27 +388,80 @@ class SlipCorrectedOdometry(_PoseIntegrator):
         initial_pose: tuple[float, float, float],
         *,
         contact_options: ContactOptions | None = None,
-        imu: ImuNoise | None = None,
-        uncertainty: OdometryUncertainty | None = None,
+        noise: FilterNoise | None = None,
+        uncertainty: ModelUncertainty | None = None,
     ) -> None:
         self.model = RoverModel(rover, assumed_soil, contact_options)
         self.solver = QuasiStaticSolver(self.model)
-        super().__init__(rover, initial_pose, imu=imu, uncertainty=uncertainty)
+        # The soil-error sensitivities: the same model with one soil parameter nudged.
+        self._soil_models = [
+            RoverModel(rover, replace(assumed_soil, **{k: getattr(assumed_soil, k) * (1.0 + FD_REL)}), contact_options)
+            for k in SOIL_PARAMETERS
+        ]
+        super().__init__(rover, initial_pose, noise=noise, uncertainty=uncertainty)
+
+    def _biases(self):
+        n, u = self.noise, self.uncertainty
+        soil = [Bias(f"soil_{k}", u.soil_error_tolerance) for k in SOIL_PARAMETERS]
+        tilt = [Bias(f"tilt_{axis}", n.tilt_drift_sigma, n.tilt_drift_time) for axis in ("roll", "pitch")]
+        return [*soil, *tilt, *super()._biases()]
 
     def reset(self) -> None:
         super().reset()
         self.solver.reset()
 
-    def _body_velocity(self, m, previous):
-        # The wheels are driven by an electronic differential, so their true rates belong to one
-        # rigid motion; projecting the noisy rates onto it keeps the noise from making the
-        # model's wheels fight (which would bias the predicted speed low).
-        rates = rigid_wheel_rates(self.rover, m.wheel_rates, m.steer)
-        # One balance per period, at the mean of the gravity seen at its two ends (midpoint rule).
-        gravity = -0.5 * (np.asarray(previous.specific_force, dtype=float) + np.asarray(m.specific_force, dtype=float))
-        state = self.solver.solve(rates, m.steer, gravity)
-        return state.u, state.v, state.wheels.slip
+    def model_wheel_rates(self, m: Measurement) -> np.ndarray:
+        """The wheel rates the model is driven with (6,): the noisy encoder rates projected onto
+        the rigid motion the steering allows, so that the noise does not make the model's wheels
+        fight (which would bias the predicted speed low)."""
+        return rigid_wheel_rates(self.rover, m.wheel_rates, m.steer)
 
-    def _slip_sigma(self, slip):
-        u = self.uncertainty
-        return u.slip_floor + u.slip_relative_sigma * float(np.mean(np.abs(slip)))
+    def velocity_prior(self, m, previous, bias):
+        rates = self.model_wheel_rates(m)
+        steer = np.asarray(m.steer, dtype=float)
+        # Gravity: the mean of the period's two ends, rotated back by the tilt-bias estimate.
+        measured = -0.5 * (np.asarray(previous.specific_force, dtype=float) + np.asarray(m.specific_force, dtype=float))
+        tilt_axes = _tilt_axes(measured)  # (3, 2): d gravity / d (roll, pitch) error
+        i_tilt = [self._bias_index["tilt_roll"] - 3, self._bias_index["tilt_pitch"] - 3]
+        gravity = measured - tilt_axes @ bias[i_tilt]
+        state = self.solver.solve(rates, steer, gravity)
+        w0 = np.array([state.u, state.v, state.r])
+        accel = self.model.accelerations
+        f0 = accel(*w0, rates, steer, gravity)[0]
+        a = np.empty((3, 3))
+        for k in range(3):
+            dw = np.zeros(3)
+            dw[k] = FD_VELOCITY
+            a[:, k] = (accel(*(w0 + dw), rates, steer, gravity)[0] - f0) / FD_VELOCITY
+        # dF/dp columns: tilt roll, tilt pitch, soil c, phi, rho. Gravity enters du/dt and dv/dt
+        # as g_x and g_y themselves (Eq. 10) and the forces through the loads, W = -m g_z / 6.
+        dfdp = np.zeros((3, 5))
+        dfdg_z = (accel(*w0, rates, steer, gravity + np.array([0.0, 0.0, FD_GRAVITY]))[0] - f0) / FD_GRAVITY
+        for k in range(2):
+            dfdp[:2, k] = -tilt_axes[:2, k]
+            dfdp[:, k] -= dfdg_z * tilt_axes[2, k]
+        for k, model in enumerate(self._soil_models):
+            dfdp[:, 2 + k] = (model.accelerations(*w0, rates, steer, gravity)[0] - f0) / FD_REL
+        try:
+            sens = -np.linalg.solve(a, dfdp)  # (3, 5): dw/dp by the implicit function theorem
+        except np.linalg.LinAlgError:
+            sens = np.zeros((3, 5))
+        # The forces depend on slip and sideslip only (ratios of speeds), so the balance is
+        # homogeneous of degree one in the wheel rates: dw/d(rate scale) = w.
+        rate_sens = w0
+        jac = np.zeros((3, len(bias)))
+        i_soil = [self._bias_index[f"soil_{k}"] - 3 for k in SOIL_PARAMETERS]
+        jac[:, i_soil] = sens[:, 2:]
+        jac[:, i_tilt] = sens[:, :2]
+        mean = w0 + sens[:, 2:] @ bias[i_soil]  # first order in the soil-error estimate
+        rate_var = _mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius)
+        tilt_white = 0.5 * self.noise.tilt_sigma**2  # the mean of two independent samples
+        noise = rate_var * np.outer(rate_sens, rate_sens) + tilt_white * sens[:, :2] @ sens[:, :2].T
+        return VelocityPrior(mean, noise, jac, state.wheels.slip)
+
+
+def _tilt_axes(gravity: np.ndarray) -> np.ndarray:
+    """(3, 2): the change of a body-frame gravity vector per radian of roll and of pitch error
+    (small rotations about body x and y: ``e_x x g``, ``e_y x g``)."""
+    gx, gy, gz = gravity
+    return np.array([[0.0, gz], [-gz, 0.0], [gy, -gx]])

@@ -16,7 +16,9 @@ Topic contract (all SI, ENU, REP 103):
   counter-clockwise; must be a unit quaternion), ``angular_velocity.z`` = yaw rate averaged
   over the period [rad/s], ``linear_acceleration`` = specific force in the body frame at the
   stamp [m/s^2] (at rest: +g along body z). A covariance whose first element is -1 (REP 145:
-  "not provided") makes the message unusable for that field.
+  "not provided"): for the orientation, the message carries no heading (the paper's rover has
+  no heading sensor; the yaw rate and specific force are still used); for the yaw rate or the
+  specific force, the message is unusable.
 
 The stamps of the two messages of one sample are equal: sample ``k`` stamped ``t_k`` closes the
 period ``(t_{k-1}, t_k]`` (see :mod:`rover_slip_loc.estimation.estimators`).
@@ -129,25 +131,30 @@ def wheel_inputs_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarr
     return stamp, rates, steer
 
 
-def imu_inputs_from_imu(msg: Any) -> tuple[float, float, float, np.ndarray]:
-    """``(stamp [s], yaw_rate [rad/s], heading [rad], specific_force (3,))`` of an IMU message.
+def imu_inputs_from_imu(msg: Any) -> tuple[float, float, float | None, np.ndarray]:
+    """``(stamp [s], yaw_rate [rad/s], heading [rad] or None, specific_force (3,))`` of an IMU message.
 
-    Raises :class:`InputError` for non-finite values, a non-unit orientation and fields whose
-    covariance says "not provided"."""
-    q = msg.orientation
+    ``orientation_covariance[0] = -1`` (REP 145: orientation not provided, what an IMU without
+    an absolute heading sends) gives ``heading = None`` and the orientation is not read.
+    Raises :class:`InputError` for non-finite values, a non-unit orientation, and a yaw rate or
+    specific force whose covariance says "not provided" (the estimators need both)."""
     for field, cov in (
-        ("orientation", msg.orientation_covariance),
         ("angular_velocity", msg.angular_velocity_covariance),
         ("linear_acceleration", msg.linear_acceleration_covariance),
     ):
         if len(cov) and cov[0] == -1.0:
             raise InputError(f"imu/data: {field}_covariance[0] = -1: the {field} is not provided", "covariance_not_provided")
-    quat = (q.x, q.y, q.z, q.w)
-    _finite("imu/data orientation (x, y, z, w)", quat)
     _finite("imu/data angular_velocity.z", [msg.angular_velocity.z])
     a = msg.linear_acceleration
     force = np.array([a.x, a.y, a.z], dtype=float)
     _finite("imu/data linear_acceleration", force)
+    stamp = seconds_from_time(msg.header.stamp)
+    cov = msg.orientation_covariance
+    if len(cov) and cov[0] == -1.0:
+        return stamp, float(msg.angular_velocity.z), None, force
+    q = msg.orientation
+    quat = (q.x, q.y, q.z, q.w)
+    _finite("imu/data orientation (x, y, z, w)", quat)
     norm = math.sqrt(sum(c * c for c in quat))
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
         raise InputError(
@@ -155,7 +162,7 @@ def imu_inputs_from_imu(msg: Any) -> tuple[float, float, float, np.ndarray]:
             "bad_orientation",
         )
     unit = SimpleNamespace(x=q.x / norm, y=q.y / norm, z=q.z / norm, w=q.w / norm)
-    return seconds_from_time(msg.header.stamp), float(msg.angular_velocity.z), yaw_from_quaternion(unit), force
+    return stamp, float(msg.angular_velocity.z), yaw_from_quaternion(unit), force
 
 
 def measurement_from_messages(joint_state: Any, imu: Any) -> Measurement:
@@ -192,5 +199,6 @@ def estimate_is_finite(estimate: Estimate) -> bool:
     return (
         all(math.isfinite(s) for s in scalars)
         and bool(np.all(np.isfinite(estimate.covariance)))
+        and bool(np.all(np.isfinite(estimate.twist_covariance)))
         and bool(np.all(np.isfinite(estimate.slip)))
     )

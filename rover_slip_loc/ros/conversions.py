@@ -15,10 +15,12 @@ from sensor_msgs.msg import Imu, JointState
 from rover_slip_loc.estimation.estimators import Estimate, Measurement
 from rover_slip_loc.estimation.inputs import ALL_JOINTS, DRIVE_JOINTS, estimate_is_finite, tilt_from_specific_force
 
-UNOBSERVED_VARIANCE = 1e-6
-"""Variance [m^2, rad^2] put on the pose's z, roll and pitch (and twist's z, roll, pitch
-rates): the planar estimate does not observe them, and a small non-zero value keeps
-consumers that invert the covariance (e.g. robot_localization) well-conditioned."""
+UNOBSERVED_VARIANCE = 1e6
+"""Variance [m^2, rad^2; (m/s)^2, (rad/s)^2] on the rows the planar estimate does not estimate:
+the pose's z, roll and pitch and the twist's z, roll and pitch rates. Large, never zero (REP 105
+row order x, y, z, roll, pitch, yaw): a consumer that fuses the message (e.g.
+robot_localization) then ignores those rows instead of trusting them; diff_drive_controller's
+defaults use the same value."""
 
 
 def time_from_seconds(seconds: float) -> Time:
@@ -42,14 +44,6 @@ def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> Quaternion:
     )
 
 
-def default_twist_variances(estimate: Estimate) -> tuple[float, float, float]:
-    """(u, v, yaw rate) variances used when the caller gives none: a sigma of 10 % of the speed
-    plus a floor of 1e-4 m/s on u and v, and the IMU yaw-rate sigma of METHOD §7 (0.013 deg/s)."""
-    speed = math.hypot(estimate.u, estimate.v)
-    var_speed = (0.1 * speed) ** 2 + 1e-4**2
-    return var_speed, var_speed, math.radians(0.013) ** 2
-
-
 def odometry_from_estimate(
     estimate: Estimate,
     stamp: Time | None = None,
@@ -59,9 +53,10 @@ def odometry_from_estimate(
     twist_variances: tuple[float, float, float] | None = None,
 ) -> Odometry:
     """``nav_msgs/Odometry`` of an estimate: pose in ``frame_id``, twist (u, v, yaw rate) in
-    ``child_frame_id``. The 6x6 pose covariance (x, y, z, roll, pitch, yaw) carries the 3x3
-    (x, y, yaw) covariance and :data:`UNOBSERVED_VARIANCE` on z, roll, pitch; the twist
-    covariance ``twist_variances`` (default :func:`default_twist_variances`) on u, v, yaw rate.
+    ``child_frame_id``. REP 105 row order (x, y, z, roll, pitch, yaw): the 6x6 pose covariance
+    carries the estimate's 3x3 (x, y, yaw) covariance, the twist covariance its 3x3 (u, v, r)
+    covariance (or the diagonal ``twist_variances`` if given), and :data:`UNOBSERVED_VARIANCE`
+    on z, roll, pitch of both.
 
     Raises ValueError for a non-finite estimate (never publish NaN)."""
     if not estimate_is_finite(estimate):
@@ -73,17 +68,16 @@ def odometry_from_estimate(
     msg.pose.pose.position.x = float(estimate.x)
     msg.pose.pose.position.y = float(estimate.y)
     msg.pose.pose.orientation = quaternion_from_euler(0.0, 0.0, float(estimate.psi))
-    pose_cov = np.zeros((6, 6))
-    idx = [0, 1, 5]
-    pose_cov[np.ix_(idx, idx)] = np.asarray(estimate.covariance, dtype=float)
-    for i in (2, 3, 4):
-        pose_cov[i, i] = UNOBSERVED_VARIANCE
+    planar = [0, 1, 5]  # x, y, yaw (pose) and u, v, r (twist) in the 6x6 REP 105 order
+    pose_cov = np.diag(np.full(6, UNOBSERVED_VARIANCE))
+    pose_cov[np.ix_(planar, planar)] = np.asarray(estimate.covariance, dtype=float)
     msg.pose.covariance = [float(c) for c in pose_cov.ravel()]
     msg.twist.twist.linear.x = float(estimate.u)
     msg.twist.twist.linear.y = float(estimate.v)
     msg.twist.twist.angular.z = float(estimate.yaw_rate)
-    var_u, var_v, var_r = twist_variances if twist_variances is not None else default_twist_variances(estimate)
-    twist_cov = np.diag([var_u, var_v, UNOBSERVED_VARIANCE, UNOBSERVED_VARIANCE, UNOBSERVED_VARIANCE, var_r])
+    twist = np.diag(twist_variances) if twist_variances is not None else np.asarray(estimate.twist_covariance, dtype=float)
+    twist_cov = np.diag(np.full(6, UNOBSERVED_VARIANCE))
+    twist_cov[np.ix_(planar, planar)] = twist
     msg.twist.covariance = [float(c) for c in twist_cov.ravel()]
     return msg
 
@@ -127,12 +121,16 @@ def imu_from_measurement(
     """The ``imu/data`` message of a measurement: orientation from the heading (yaw) and the
     tilt the specific force shows (roll, pitch), yaw rate on ``angular_velocity.z`` (x, y = 0),
     specific force on ``linear_acceleration``. Covariances (9 values, row-major) default to
-    zeros ("unknown", REP 145)."""
+    zeros ("unknown", REP 145). A measurement without a heading (``m.heading is None``, no
+    heading sensor) gets ``orientation_covariance[0] = -1`` ("not provided", REP 145) and the
+    tilt-only orientation, whatever ``orientation_covariance`` says."""
     msg = Imu()
     msg.header.stamp = stamp if stamp is not None else time_from_seconds(m.stamp)
     msg.header.frame_id = frame_id
     roll, pitch = tilt_from_specific_force(m.specific_force)
-    msg.orientation = quaternion_from_euler(roll, pitch, float(m.heading))
+    msg.orientation = quaternion_from_euler(roll, pitch, 0.0 if m.heading is None else float(m.heading))
+    if m.heading is None:
+        orientation_covariance = [-1.0] + [0.0] * 8
     msg.angular_velocity.z = float(m.yaw_rate)
     fx, fy, fz = (float(f) for f in m.specific_force)
     msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = fx, fy, fz

@@ -1,0 +1,54 @@
+# Sensor sets of the simulator and the localization study (rover_sim/sensors.py, METHOD §7).
+# Pick one with `localization_study --sensors NAME` or the simulator's `sensor_set` parameter.
+# Every key, its unit and its range (checked at load; a missing optional key takes the default):
+#   wheel_rim_sigma_mps       each wheel's rate noise as rim speed [m/s] at 0.0779 rad/s,
+#                             proportional to the rate, [0, 1]
+#   yaw_rate_sigma_degps      white noise of the gyro's yaw rate averaged over 60 s [deg/s], [0, 10]
+#   tilt_noise_deg            white noise of the slope the accelerometer sees [deg], [0, 10]
+#   tilt_drift_deg            amplitude of its slow sinusoidal drift [deg], [0, 10]
+#   tilt_drift_period_h       period of that drift [h], (0, 1000]
+#   heading_sigma_deg         absolute heading (sun sensor / star tracker class) noise [deg], (0, 90];
+#                             null or absent = NO heading sensor (the paper's rover)
+#   heading_period_s          one heading fix every this many seconds, (0, 1e6] (default 600)
+#   gyro_bias_degph           constant gyro bias [deg/h], [-1000, 1000] (default 0: none)
+#   gyro_bias_walk_degph_rth  random walk of the gyro bias [deg/h per sqrt(h)], [0, 1000] (default 0)
+
+# The paper's sensors (§4.2), the default everywhere: wheel rates, steering, gyro, accelerometer.
+paper:
+  wheel_rim_sigma_mps: 0.0025
+  yaw_rate_sigma_degps: 0.013
+  tilt_noise_deg: 0.1
+  tilt_drift_deg: 0.1
+  tilt_drift_period_h: 6.0
+  heading_sigma_deg: null
+
+# paper + a sun-sensor-class absolute heading: 0.1 deg, one fix every 10 minutes (our choice).
+paper_heading:
+  wheel_rim_sigma_mps: 0.0025
+  yaw_rate_sigma_degps: 0.013
+  tilt_noise_deg: 0.1
+  tilt_drift_deg: 0.1
+  tilt_drift_period_h: 6.0
+  heading_sigma_deg: 0.1
+  heading_period_s: 600.0
+
+# paper + a gyro bias of 5 deg/h that walks by 1 deg/h per sqrt(h) (our choice of walk).
+paper_gyro_bias:
+  wheel_rim_sigma_mps: 0.0025
+  yaw_rate_sigma_degps: 0.013
+  tilt_noise_deg: 0.1
+  tilt_drift_deg: 0.1
+  tilt_drift_period_h: 6.0
+  heading_sigma_deg: null
+  gyro_bias_degph: 5.0
+  gyro_bias_walk_degph_rth: 1.0
+
+# What main's study used before issue 10: a 0.1 deg heading at every 60 s sample (not the paper's).
+reference_heading_every_sample:
+  wheel_rim_sigma_mps: 0.0025
+  yaw_rate_sigma_degps: 0.013
+  tilt_noise_deg: 0.1
+  tilt_drift_deg: 0.1
+  tilt_drift_period_h: 6.0
+  heading_sigma_deg: 0.1
+  heading_period_s: 60.0
