@@ -14,8 +14,9 @@ from rover_slip_loc.physics.config import MH, load_rover  # noqa: E402
 from rover_sim.sensors import SensorNoise, sample_measurements  # noqa: E402
 from rover_sim.traverse import TraverseRun  # noqa: E402
 
-LABELS = {"dead_reckoning": "dead reckoning (WO + IMU)", "slip_corrected": "model-based slip correction"}
-COLOURS = {"dead_reckoning": "tab:red", "slip_corrected": "tab:blue"}
+LABELS = {"dead_reckoning": "gyro dead reckoning (WO + gyro)", "steering_odometry": "steering odometry (WO + steering)",
+          "slip_corrected": "model-based slip correction"}
+COLOURS = {"dead_reckoning": "tab:red", "steering_odometry": "tab:orange", "slip_corrected": "tab:blue"}
 
 
 def _save(fig, path: Path) -> None:
@@ -111,19 +112,51 @@ def write_figures(out: Path, truth: TraverseRun, runs, mismodel, noise: SensorNo
     paths.append(out / "fig15_assumed_slope.png")
     _save(fig, paths[-1])
 
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-    ax1.plot(hours, tr.speed / MH, "k", lw=2, label="truth")
-    for method, track in first.tracks.items():
-        ax1.plot(hours, track[:, 4] / MH, color=COLOURS[method], lw=0.8, label=LABELS[method])
-    ax1.set_ylabel("speed [m/h]")
-    ax1.set_title(f"Speed and yaw-rate estimates against the truth (seed {first.seed})")
-    ax1.legend(fontsize=8)
+    # Fig. 16 of the paper: speed and yaw rate, truth against the raw sensors and the estimators.
     mean_r = np.concatenate([[tr.r[0]], np.diff(tr.psi) / np.diff(tr.t)])
-    ax2.plot(hours, np.degrees(first.yaw_rates["slip_corrected"]) * 3600, color="tab:blue", lw=0.8, label="IMU yaw rate")
-    ax2.plot(hours, np.degrees(mean_r) * 3600, "k", lw=1.5, label="truth (mean over each 60 s)")
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7.5), sharex=True)
+    ax1.plot(hours, first.wheel_speed / MH, color="0.6", lw=0.6, label="WO speed R mean(omega) (raw)")
+    for method, track in first.tracks.items():
+        ax1.plot(hours, track[:, 4] / MH, color=COLOURS[method], lw=0.9, label=LABELS[method])
+    ax1.plot(hours, tr.speed / MH, "k", lw=1.5, label="truth")
+    ax1.set_ylabel("speed [m/h]")
+    ax1.set_title(f"Speed and yaw-rate estimates against the truth and the raw sensors (seed {first.seed})")
+    ax1.legend(fontsize=7, ncol=2)
+    to_degph = math.degrees(1.0) * 3600.0
+    ax2.plot(hours, first.gyro * to_degph, color="0.6", lw=0.6, label="gyro (raw)")
+    for method, rates in first.yaw_rates.items():
+        ax2.plot(hours, rates * to_degph, color=COLOURS[method], lw=0.9, label=LABELS[method])
+    ax2.plot(hours, mean_r * to_degph, "k", lw=1.5, label="truth (mean over each 60 s)")
+    spread = np.percentile(np.abs(mean_r * to_degph), 100) * 3.0 + 20.0
+    ax2.set_ylim(-spread, spread)
     ax2.set_ylabel("yaw rate [deg/h]")
     ax2.set_xlabel("time [h]")
-    ax2.legend(fontsize=8)
+    ax2.legend(fontsize=7, ncol=2)
     paths.append(out / "fig16_speed_yaw_rate.png")
+    _save(fig, paths[-1])
+
+    # Consistency: mean NEES over the seeds against time, with the 95 % band of N seeds.
+    from rover_sim.localization_study import nees_band  # noqa: PLC0415 - avoid a cycle at import
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for method in first.tracks:
+        pos, head = [], []
+        for run in runs:
+            track, cov = run.tracks[method], run.covariances[method]
+            e = np.stack([track[:, 1] - tr.x, track[:, 2] - tr.y], axis=1)
+            pos.append(np.einsum("ni,nij,nj->n", e, np.linalg.inv(cov[:, :2, :2]), e))
+            dpsi = np.arctan2(np.sin(track[:, 3] - tr.psi), np.cos(track[:, 3] - tr.psi))
+            head.append(dpsi**2 / cov[:, 2, 2])
+        ax1.semilogy(hours[1:], np.mean(pos, axis=0)[1:], color=COLOURS[method], lw=1.0, label=LABELS[method])
+        ax2.semilogy(hours[1:], np.mean(head, axis=0)[1:], color=COLOURS[method], lw=1.0, label=LABELS[method])
+    for ax, dof, name in ((ax1, 2, "position NEES (2 dof)"), (ax2, 1, "heading NEES (1 dof)")):
+        lo, hi = nees_band(len(runs), dof)
+        ax.axhspan(lo, hi, color="g", alpha=0.15, label=f"95 % band of the mean of {len(runs)} seeds")
+        ax.axhline(dof, color="g", lw=0.8)
+        ax.set_ylabel(f"mean {name}")
+    ax1.set_title(f"Covariance consistency over {len(runs)} seeds (the shaded band: consistent)")
+    ax1.legend(fontsize=7)
+    ax2.set_xlabel("time [h]")
+    paths.append(out / "fig17_nees.png")
     _save(fig, paths[-1])
     return paths
