@@ -126,7 +126,8 @@ class ModelUncertainty:
 
     soil_error_tolerance: the slip-corrected filter's soil error, per parameter (c, phi, rho),
         a constant over the traverse (METHOD §7: 10 %).
-    unmodelled_slip: the baselines' speed-scale error, a constant (slip they do not model).
+    unmodelled_slip: the baselines' speed-scale error, a constant (slip they do not model), and
+        the white sigma of their lateral speed as a fraction of the forward speed (sideslip).
     steering_yaw_scale: steering odometry's yaw-rate scale error in turns (the slipping,
         over-constrained rover turns less than its steering geometry says).
     """
@@ -138,6 +139,9 @@ class ModelUncertainty:
 
 # Initial pose: known (METHOD §7), a tiny variance keeps the covariance positive definite.
 INITIAL_POSE_SIGMA = (1e-4, 1e-4, 1e-4)  # [m, m, rad]
+# White floor on every velocity model's (u, v, r) [m/s, m/s, rad/s]: about the quasi-static
+# balance's own solve tolerance, so that the twist covariance is never singular.
+VELOCITY_FLOOR = (1e-9, 1e-9, 1e-9)
 
 
 @dataclass(frozen=True)
@@ -253,7 +257,7 @@ class PlanarKalmanFilter:
         p[:n, :n] = self.covariance
         p[n:, :n] = g @ self.covariance
         p[:n, n:] = p[n:, :n].T
-        p[n:, n:] = g @ self.covariance @ g.T + prior.noise
+        p[n:, n:] = g @ self.covariance @ g.T + prior.noise + np.diag(np.square(VELOCITY_FLOOR))
         # 2. The gyro measures the period's yaw rate: z_g = r + b_g + noise.
         if self.fuses_gyro:
             h = np.zeros(n + 3)
@@ -336,6 +340,7 @@ class DeadReckoning(PlanarKalmanFilter):
             jac[2, self._bias_index["gyro_bias"] - 3] = -1.0
         noise = np.zeros((3, 3))
         noise[:2, :2] = rel_var * np.outer(mean[:2], mean[:2])
+        noise[1, 1] += (self.uncertainty.unmodelled_slip * kin[0]) ** 2  # the sideslip it does not model
         noise[2, 2] = self.noise.gyro_sigma**2
         return VelocityPrior(mean, noise, jac, np.zeros(6))
 
@@ -358,7 +363,9 @@ class SteeringOdometry(PlanarKalmanFilter):
         jac[:, 0] = kin * np.array([1.0, 1.0, yaw_scale])
         jac[2, 1] = kin[2] * scale
         rel_var = _mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius)
-        return VelocityPrior(mean, rel_var * np.outer(mean, mean), jac, np.zeros(6))
+        noise = rel_var * np.outer(mean, mean)
+        noise[1, 1] += (self.uncertainty.unmodelled_slip * kin[0]) ** 2  # the sideslip it does not model
+        return VelocityPrior(mean, noise, jac, np.zeros(6))
 
 
 SOIL_PARAMETERS = ("c", "phi", "rho")  # the soil error's components (METHOD §7 mis-models these)

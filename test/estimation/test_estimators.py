@@ -1,4 +1,6 @@
-"""Estimators: exactness without noise, dead reckoning on hard ground, robustness."""
+"""Estimators: exactness without noise, dead reckoning on hard ground, robustness, and the
+filter's arithmetic: a closed-form covariance, the gyro/model fusion, no heading without a
+heading sensor, a covariance that stays symmetric positive definite, and a Monte-Carlo NEES."""
 from __future__ import annotations
 
 import dataclasses
@@ -9,8 +11,18 @@ import pytest
 
 from rover_slip_loc.physics.config import load_rover, load_soil
 from rover_slip_loc.errors import MeasurementError
-from rover_slip_loc.estimation.estimators import DeadReckoning, SlipCorrectedOdometry, StaleMeasurementError
-from rover_sim.sensors import SensorNoise, sample_measurements
+from rover_slip_loc.estimation.estimators import (
+    INITIAL_POSE_SIGMA,
+    VELOCITY_FLOOR,
+    DeadReckoning,
+    FilterNoise,
+    Measurement,
+    ModelUncertainty,
+    SlipCorrectedOdometry,
+    SteeringOdometry,
+    StaleMeasurementError,
+)
+from rover_sim.sensors import SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.traverse import TraverseConfig, run_traverse
 
 ROVER = load_rover()
@@ -57,10 +69,21 @@ def test_mismodelled_soil_still_beats_dead_reckoning(drift_truth):
     assert 0.0 < corrected < dead / 3
 
 
-@pytest.mark.parametrize("cls", ["dead_reckoning", "slip_corrected"])
+def _make(name: str, pose, noise: FilterNoise | None = None, soil=None, **kwargs):
+    if name == "dead_reckoning":
+        return DeadReckoning(ROVER, pose, noise=noise, **kwargs)
+    if name == "steering_odometry":
+        return SteeringOdometry(ROVER, pose, noise=noise, **kwargs)
+    return SlipCorrectedOdometry(ROVER, soil or load_soil("drift"), pose, noise=noise, **kwargs)
+
+
+METHODS = ["dead_reckoning", "steering_odometry", "slip_corrected"]
+
+
+@pytest.mark.parametrize("cls", METHODS)
 def test_dropped_repeated_stale_and_bad_measurements(drift_truth, cls):
     ms = sample_measurements(drift_truth.trajectory, SensorNoise(), 7, ROVER.wheel_radius, ROVER.gravity)[:40]
-    estimator = DeadReckoning(ROVER, _pose(drift_truth)) if cls == "dead_reckoning" else SlipCorrectedOdometry(ROVER, load_soil("drift"), _pose(drift_truth))
+    estimator = _make(cls, _pose(drift_truth))
     for k, m in enumerate(ms):
         if k % 7 == 3:
             continue  # dropped
@@ -96,3 +119,126 @@ def test_reset_returns_to_initial_pose(drift_truth):
     estimator.reset()
     again = [estimator.step(m) for m in ms[:20]][-1]
     assert again.x == pytest.approx(first.x, abs=1e-9) and again.y == pytest.approx(first.y, abs=1e-9)
+
+
+# -- the filter's arithmetic ---------------------------------------------------------------------
+
+DT = 60.0
+
+
+def _straight_measurements(n: int, rate: float, yaw_rate: float = 0.0, heading=None) -> list[Measurement]:
+    force = np.array([0.0, 0.0, ROVER.gravity])
+    return [Measurement(k * DT, np.full(6, rate), np.zeros(6), yaw_rate, heading, force) for k in range(n + 1)]
+
+
+def test_straight_line_covariance_equals_the_hand_derived_one():
+    """Dead reckoning on a straight line at heading psi0 with known noise. Along track the
+    speed noise (white, sigma_u per period) and the unmodelled-slip bias (sigma_b of the speed)
+    add n dt^2 sigma_u^2 + (n dt u sigma_b)^2. Across track, the heading error after k periods is
+    dt (e_1 + ... + e_k) (gyro noise e, sigma_g) and the trapezoidal rule integrates it as
+    e_cross = dt^2 u sum_k (n - k + 1/2) e_k, so var = dt^4 u^2 sigma_g^2 (n^3/3 - n/12) and
+    cov(cross, psi) = dt^3 u sigma_g^2 n^2 / 2; var(psi) = n dt^2 sigma_g^2. The known initial
+    pose's tiny variances ride along (position: added; heading: times the lever n dt u), and
+    the unmodelled sideslip (white, sigma_b u) adds n dt^2 (sigma_b u)^2 across track."""
+    n, rate, psi0 = 40, 0.08, 0.5
+    noise, unc = FilterNoise(), ModelUncertainty()
+    estimator = DeadReckoning(ROVER, (3.0, -2.0, psi0), noise=noise, uncertainty=unc)
+    for m in _straight_measurements(n, rate):
+        e = estimator.step(m)
+    u = ROVER.wheel_radius * rate
+    sigma_u = ROVER.wheel_radius * noise.wheel_rim_sigma / ROVER.wheel_radius * rate / noise.nominal_wheel_rate / math.sqrt(6.0)
+    sg, sb = noise.gyro_sigma, unc.unmodelled_slip
+    s_pos, _, s_psi = INITIAL_POSE_SIGMA
+    length = n * DT * u
+    along = s_pos**2 + n * DT**2 * (sigma_u**2 + VELOCITY_FLOOR[0] ** 2) + (length * sb) ** 2
+    sigma_v = sb * u  # the sideslip dead reckoning does not model, white
+    cross = (s_pos**2 + n * DT**2 * (sigma_v**2 + VELOCITY_FLOOR[1] ** 2)
+             + DT**4 * u**2 * (sg**2 + VELOCITY_FLOOR[2] ** 2) * (n**3 / 3.0 - n / 12.0) + length**2 * s_psi**2)
+    cross_psi = DT**3 * u * (sg**2 + VELOCITY_FLOOR[2] ** 2) * n**2 / 2.0 + length * s_psi**2
+    psi = s_psi**2 + n * DT**2 * (sg**2 + VELOCITY_FLOOR[2] ** 2)
+    local = np.array([[along, 0.0, 0.0], [0.0, cross, cross_psi], [0.0, cross_psi, psi]])
+    c, s = math.cos(psi0), math.sin(psi0)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # (along, cross, psi) -> (x, y, psi)
+    np.testing.assert_allclose(e.covariance, rot @ local @ rot.T, rtol=1e-9, atol=1e-15)
+    assert e.x == pytest.approx(3.0 + length * c, rel=1e-12) and e.y == pytest.approx(-2.0 + length * s, rel=1e-12)
+
+
+def test_gyro_and_model_yaw_rates_fuse_by_their_variances(drift_truth):
+    """One period in the turn: the published yaw rate is the variance-weighted mean of the
+    model's and the gyro's, and its variance the harmonic combination (a scalar Kalman update)."""
+    tr = drift_truth.trajectory
+    k = int(np.argmax(np.abs(tr.r))) + 5  # in the turn (sample k holds the inputs of row k - 1)
+    ms = sample_measurements(tr, SensorNoise.perfect(), 0, ROVER.wheel_radius, ROVER.gravity)
+    estimator = SlipCorrectedOdometry(ROVER, load_soil("drift"), _pose(drift_truth))
+    for m in ms[:k]:
+        estimator.step(m)
+    prior = estimator.velocity_prior(ms[k], ms[k - 1], estimator.state[3:])
+    bias_cov = estimator.covariance[3:, 3:]
+    var_model = prior.noise[2, 2] + prior.bias_jacobian[2] @ bias_cov @ prior.bias_jacobian[2]
+    var_gyro = estimator.noise.gyro_sigma**2
+    gyro = prior.mean[2] + 3.0 * math.sqrt(var_gyro)  # a gyro reading three sigmas away
+    e = estimator.step(dataclasses.replace(ms[k], yaw_rate=gyro))
+    expected = (prior.mean[2] / var_model + gyro / var_gyro) / (1.0 / var_model + 1.0 / var_gyro)
+    assert abs(prior.mean[2]) > 1e-5  # turning: the model predicts a yaw rate
+    assert e.yaw_rate == pytest.approx(expected, rel=1e-9)
+    assert e.twist_covariance[2, 2] == pytest.approx(1.0 / (1.0 / var_model + 1.0 / var_gyro), rel=1e-9)
+    assert var_model < var_gyro  # in the paper's set the model knows the yaw rate better than the gyro
+
+
+@pytest.mark.parametrize("cls", METHODS)
+def test_no_heading_sensor_means_no_heading_can_influence(drift_truth, cls):
+    """Without a heading sensor configured, whatever heading values the measurements carry
+    change nothing (bit for bit); with one configured, they do (so this test can fail)."""
+    ms = sample_measurements(drift_truth.trajectory, SensorNoise(), 4, ROVER.wheel_radius, ROVER.gravity)[:60]
+    rng = np.random.default_rng(0)
+    junk = [dataclasses.replace(m, heading=float(rng.uniform(-math.pi, math.pi))) for m in ms]
+    for fused, expect_equal in ((FilterNoise(), True), (FilterNoise(heading_sigma=math.radians(0.1)), False)):
+        runs = []
+        for series in (ms, junk):
+            estimator = _make(cls, _pose(drift_truth), fused)
+            runs.append([estimator.step(m) for m in series])
+        same = all(a.x == b.x and a.y == b.y and a.psi == b.psi and np.array_equal(a.covariance, b.covariance) for a, b in zip(*runs))
+        assert same is expect_equal
+
+
+@pytest.mark.parametrize("sensor_set", ["paper", "paper_heading", "paper_gyro_bias"])
+@pytest.mark.parametrize("cls", METHODS)
+def test_covariance_stays_symmetric_positive_definite(drift_truth, cls, sensor_set):
+    noise = load_sensor_set(sensor_set)
+    ms = sample_measurements(drift_truth.trajectory, noise, 5, ROVER.wheel_radius, ROVER.gravity)
+    estimator = _make(cls, _pose(drift_truth), noise.filter_noise())
+    for m in ms:
+        estimator.step(m)
+        p = estimator.covariance
+        assert np.array_equal(p, p.T)
+        assert np.linalg.eigvalsh(p).min() > 0.0
+        assert np.linalg.eigvalsh(estimator.estimate.twist_covariance).min() > 0.0
+
+
+def test_monte_carlo_nees_of_the_slip_correction_on_a_short_run(drift_truth):
+    """40 noise seeds on the first 4 h (leg, turn, straight) with the exact soil: the filter
+    then knows every error source's statistics, so the mean NEES must fall in the 95 % band of
+    the mean of 40 chi-square variables, position (2 dof) and heading (1 dof), at mid-run and
+    at the end. Dead reckoning's heading (integrated gyro) must pass too."""
+    from scipy.stats import chi2
+
+    tr = drift_truth.trajectory
+    seeds = 40
+    exact = ModelUncertainty(soil_error_tolerance=1e-4)  # the soil is exact here
+    points = [len(tr.t) // 2, len(tr.t) - 1]
+    pos, head, dr_head = [], [], []
+    for seed in range(seeds):
+        ms = sample_measurements(tr, SensorNoise(), 100 + seed, ROVER.wheel_radius, ROVER.gravity)
+        slip = SlipCorrectedOdometry(ROVER, load_soil("drift"), _pose(drift_truth), uncertainty=exact)
+        dead = DeadReckoning(ROVER, _pose(drift_truth))
+        rows = [(slip.step(m), dead.step(m)) for m in ms]
+        for k in points:
+            e, d = rows[k]
+            err = np.array([e.x - tr.x[k], e.y - tr.y[k]])
+            pos.append(err @ np.linalg.solve(e.covariance[:2, :2], err))
+            head.append((e.psi - tr.psi[k]) ** 2 / e.covariance[2, 2])
+            dr_head.append((d.psi - tr.psi[k]) ** 2 / d.covariance[2, 2])
+    for values, dof in ((pos, 2), (head, 1), (dr_head, 1)):
+        means = np.array(values).reshape(seeds, len(points)).mean(axis=0)
+        low, high = chi2.ppf(0.025, seeds * dof) / seeds, chi2.ppf(0.975, seeds * dof) / seeds
+        assert np.all((means > low) & (means < high)), (dof, means, (low, high))
