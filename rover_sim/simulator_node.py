@@ -39,7 +39,7 @@ from rover_slip_loc.physics.config import load_rover
 from rover_slip_loc.errors import RoverSlipLocError
 from rover_slip_loc.ros.run import run_node
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, quaternion_from_euler, time_from_seconds
-from rover_sim.sensors import SensorNoise, sample_measurements
+from rover_sim.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.traverse import TraverseConfig, run_traverse
 
 NODE_NAME = "simulator"
@@ -52,9 +52,11 @@ ACK_TIMEOUT_S = 5.0
 def imu_covariances(noise: SensorNoise, gravity: float) -> dict[str, list[float]]:
     """Imu covariances (row-major 3x3) from the sensor noise: roll/pitch from the tilt error
     (white noise plus the sinusoidal drift's variance), yaw from the heading noise; the yaw-rate
-    noise on all three rates; the specific force's error from the tilt error times g."""
+    noise on all three rates; the specific force's error from the tilt error times g. Epochs
+    without a heading (no heading sensor, or between fixes) get ``orientation_covariance[0] = -1``
+    from :func:`imu_from_measurement` instead ("not provided", REP 145)."""
     tilt_var = math.radians(noise.tilt_noise_deg) ** 2 + 0.5 * math.radians(noise.tilt_drift_deg) ** 2
-    heading_var = math.radians(noise.heading_sigma_deg) ** 2
+    heading_var = math.radians(noise.heading_sigma_deg or 0.0) ** 2  # unused without a heading sensor
     rate_var = math.radians(noise.yaw_rate_sigma_degps) ** 2
     accel_var = gravity**2 * tilt_var
     return {
@@ -81,6 +83,8 @@ class SimulatorNode(Node):
         d("max_epochs", 0, ParameterDescriptor(
             description="publish at most this many epochs (0 = the whole traverse), for short runs",
             integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)]))
+        d("sensor_set", DEFAULT_SENSOR_SET, ParameterDescriptor(
+            description="sensor set of config/sensor_sets.yaml (paper: no heading sensor, Imu.orientation_covariance[0] = -1)"))
         d("exit_at_end", True, ParameterDescriptor(description="exit when the traverse is published (else idle)"))
         d("odom_frame", "odom", ParameterDescriptor(description="frame_id of ground_truth/odom"))
         d("base_frame", "base_link", ParameterDescriptor(description="child_frame_id of ground_truth/odom and frame_id of the sensors"))
@@ -97,7 +101,7 @@ class SimulatorNode(Node):
         cfg = TraverseConfig.load(scenario or None)
         self.run = run_traverse(rover, cfg)
         self.trajectory = self.run.trajectory
-        noise = SensorNoise()
+        noise = load_sensor_set(str(p("sensor_set").value))
         self.measurements = sample_measurements(self.trajectory, noise, self.seed, rover.wheel_radius, rover.gravity)
         max_epochs = int(p("max_epochs").value)
         if max_epochs:
@@ -111,7 +115,7 @@ class SimulatorNode(Node):
         self.finished = False
         self.get_logger().info(
             f"traverse {scenario or 'reference_traverse'}: {len(t)} epochs over {t[-1] / 3600.0:.2f} h, "
-            f"sensor noise seed {self.seed}, real_time_factor {self.real_time_factor:g}"
+            f"sensor set {noise.name}, sensor noise seed {self.seed}, real_time_factor {self.real_time_factor:g}"
         )
 
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", QOS)

@@ -9,7 +9,8 @@ import pytest
 
 from rover_slip_loc.physics.config import load_rover
 from rover_sim.runner import Trajectory
-from rover_sim.sensors import NOMINAL_WHEEL_RATE, SensorNoise, sample_measurements
+from rover_slip_loc.errors import ConfigError, UnknownNameError
+from rover_sim.sensors import NOMINAL_WHEEL_RATE, SensorNoise, load_sensor_set, sample_measurements
 
 ROVER = load_rover()
 N = 20000
@@ -37,13 +38,50 @@ def test_wheel_rate_noise_grows_with_rate(rate):
     assert abs(np.mean(rim_error)) < 0.05 * expected
 
 
-def test_imu_noise():
-    noise = SensorNoise()
+def test_imu_noise_and_no_heading_in_the_paper_set():
+    noise = load_sensor_set("paper")
+    assert noise == SensorNoise()  # the default everywhere
     ms = _sample(noise)
     yaw = np.array([m.yaw_rate for m in ms])
-    heading = np.array([m.heading for m in ms])
     assert np.std(yaw) == pytest.approx(math.radians(0.013), rel=0.05)
-    assert np.std(heading) == pytest.approx(math.radians(0.1), rel=0.05)
+    assert abs(np.mean(yaw)) < 0.05 * math.radians(0.013)  # no bias
+    assert all(m.heading is None for m in ms)
+    assert noise.filter_noise().heading_sigma is None and noise.filter_noise().gyro_bias_sigma is None
+
+
+def test_absolute_heading_option_fixes_every_period():
+    noise = load_sensor_set("paper_heading")
+    ms = _sample(noise)
+    fixes = [m for m in ms if m.heading is not None]
+    assert [m.stamp for m in fixes[:3]] == [0.0, noise.heading_period_s, 2 * noise.heading_period_s]
+    assert len(fixes) == pytest.approx(N * 60.0 / noise.heading_period_s, abs=1)
+    assert np.std([m.heading for m in fixes]) == pytest.approx(math.radians(noise.heading_sigma_deg), rel=0.1)
+    assert noise.filter_noise().heading_sigma == pytest.approx(math.radians(noise.heading_sigma_deg))
+
+
+def test_gyro_bias_is_a_constant_plus_a_random_walk():
+    """Over many seeds: the mean error at every time is the constant, and its variance grows
+    as the walk's density squared times the time (minus the white noise's share)."""
+    noise = dataclasses.replace(load_sensor_set("paper_gyro_bias"), yaw_rate_sigma_degps=0.0)
+    degph = math.radians(1.0) / 3600.0
+    errors = np.array([[m.yaw_rate for m in _sample(noise, seed=s)[:500]] for s in range(200)])
+    assert np.mean(errors) == pytest.approx(noise.gyro_bias_degph * degph, rel=0.1)
+    t_end = 499 * 60.0
+    walk = noise.gyro_bias_walk_degph_rth * degph / math.sqrt(3600.0)
+    assert np.var(errors[:, -1]) == pytest.approx(walk**2 * t_end, rel=0.25)
+    assert np.var(errors[:, 0]) < 1e-3 * walk**2 * t_end  # starts at the constant
+
+
+def test_sensor_sets_load_and_refuse_bad_input(tmp_path):
+    with pytest.raises(UnknownNameError, match="allowed values are paper"):
+        load_sensor_set("gps")
+    bad = tmp_path / "sets.yaml"
+    bad.write_text("x: {wheel_rim_sigma_mps: 0.0025, yaw_rate_sigma_degps: -1, tilt_noise_deg: 0.1, tilt_drift_deg: 0.1, tilt_drift_period_h: 6}\n")
+    with pytest.raises(ConfigError, match="yaw_rate_sigma_degps = -1"):
+        load_sensor_set("x", bad)
+    bad.write_text("x: {wheel_rim_sigma_mps: 0.0025, yaw_rate_sigma_degps: 0.01, tilt_noise_deg: 0.1, tilt_drift_deg: 0.1, tilt_drift_period_h: 6, compass: 1}\n")
+    with pytest.raises(ConfigError, match="unknown key.*compass"):
+        load_sensor_set("x", bad)
 
 
 def _tilt(ms) -> np.ndarray:

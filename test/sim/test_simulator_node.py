@@ -51,7 +51,8 @@ def test_stepped_epochs(ros_context, spin_until):
             assert [stamp_of(key, m) for m in got[key]] == [0.0, 60.0, 120.0, 180.0], key
         js, imu, truth = got["js"][-1], got["imu"][-1], got["truth"][-1]
         assert sorted(js.name) == sorted(ALL_JOINTS)
-        assert all(c > 0 for c in (imu.orientation_covariance[8], imu.angular_velocity_covariance[8], imu.linear_acceleration_covariance[0]))
+        assert all(c > 0 for c in (imu.angular_velocity_covariance[8], imu.linear_acceleration_covariance[0]))
+        assert imu.orientation_covariance[0] == -1.0  # the paper sensor set: no heading sensor (REP 145)
         assert (truth.header.frame_id, truth.child_frame_id) == ("odom", "base_link")
         assert truth.pose.pose.position.x == pytest.approx(float(sim.trajectory.x[3]))
         m = measurement_from_messages(js, imu)  # the contract of the estimator node
