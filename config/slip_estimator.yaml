@@ -32,6 +32,25 @@ slip_estimator:
     loop_reset_threshold_s: 600.0
     # Messages per topic waiting for their partner of the same stamp, [1, 1000].
     max_pending: 10
+    # -- The filters (rover_slip_loc/estimation/estimators.py, docs/localization.md) ----------
+    # Which IMU fields fuse (as robot_localization's imu0_config): the yaw rate yes; the
+    # orientation's yaw as an absolute heading only if asked (the paper's rover has none; messages
+    # with orientation_covariance[0] = -1 carry none either way).
+    fuse_imu_yaw_rate: true         # slip correction fuses angular_velocity.z with the model's yaw rate
+    fuse_imu_orientation: false     # true: the orientation's yaw is an absolute heading of sigma below
+    heading_sigma_deg: 0.1          # [deg], [1e-4, 90]
+    # The sensor noise the filters assume (METHOD §7; the paper sensor set's values):
+    gyro_sigma_degps: 0.013         # white noise of the 60 s mean yaw rate [deg/s], [1e-6, 10]
+    wheel_rim_sigma_mps: 0.0025     # wheel-rate noise as rim speed at 0.0779 rad/s, proportional to the rate [m/s], [0, 1]
+    tilt_noise_deg: 0.1             # white tilt noise of the accelerometer, per axis [deg], [0, 10]
+    tilt_drift_deg: 0.1             # amplitude of its slow drift [deg], [1e-6, 10] (a Gauss-Markov bias state)
+    tilt_drift_period_h: 6.0        # period of that drift [h], [1e-3, 1000]
+    # The soil error the slip correction tolerates: 1-sigma, relative, per c, phi and rho, [1e-6, 0.9].
+    soil_error_tolerance: 0.1
+    # A gyro-bias state (constant prior plus random walk); off for the paper's gyro.
+    gyro_bias_state: false
+    gyro_bias_sigma_degph: 5.0      # prior sigma [deg/h], [1e-6, 1e4]
+    gyro_bias_walk_degph_rth: 1.0   # random walk [deg/h per sqrt(h)], [0, 1e4]
     # Set true when the stamps come from /clock (simulator or bag_player); the node stamps
     # its outputs with the measurement stamps either way.
     use_sim_time: true

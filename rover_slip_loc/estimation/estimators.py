@@ -188,7 +188,10 @@ class PlanarKalmanFilter:
         *,
         noise: FilterNoise | None = None,
         uncertainty: ModelUncertainty | None = None,
+        fuse_gyro: bool = False,
     ) -> None:
+        """``fuse_gyro`` is accepted for a uniform interface and ignored: the baselines' yaw
+        rates are the gyro (dead reckoning) or the steering geometry (steering odometry)."""
         self.rover = rover
         self.initial_pose = tuple(float(p) for p in initial_pose)
         self.noise = noise or FilterNoise()
@@ -383,10 +386,9 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
     two ends, corrected by the tilt-bias estimate). That balance is the velocity prior
     ``w = (u, v, r)``; the gyro's yaw rate is fused with its ``r``. Its sensitivities to the
     wheel-rate scale, the tilt and the soil parameters come from the implicit function theorem,
-    ``dw/dp = -A^-1 dF/dp`` with ``A = dF/dw`` at the balance.
+    ``dw/dp = -A^-1 dF/dp`` with ``A = dF/dw`` at the balance. ``fuse_gyro=False`` leaves the
+    gyro out (the yaw rate is the model's alone).
     """
-
-    fuses_gyro = True
 
     def __init__(
         self,
@@ -397,7 +399,9 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         contact_options: ContactOptions | None = None,
         noise: FilterNoise | None = None,
         uncertainty: ModelUncertainty | None = None,
+        fuse_gyro: bool = True,
     ) -> None:
+        self.fuses_gyro = bool(fuse_gyro)
         self.model = RoverModel(rover, assumed_soil, contact_options)
         self.solver = QuasiStaticSolver(self.model)
         # The soil-error sensitivities: the same model with one soil parameter nudged.
@@ -472,3 +476,42 @@ def _tilt_axes(gravity: np.ndarray) -> np.ndarray:
     (small rotations about body x and y: ``e_x x g``, ``e_y x g``)."""
     gx, gy, gz = gravity
     return np.array([[0.0, gz], [-gz, 0.0], [gy, -gx]])
+
+
+# -- the node's filter parameters ----------------------------------------------------------------
+
+FILTER_PARAMETERS: tuple[tuple[str, object, float | None, float | None, str], ...] = (
+    ("fuse_imu_yaw_rate", True, None, None, "slip correction: fuse the IMU's angular_velocity.z with the model's yaw rate (dead reckoning always integrates it)"),
+    ("fuse_imu_orientation", False, None, None, "fuse the yaw of the IMU's orientation as an absolute heading (only messages whose orientation_covariance[0] is not -1); off: no heading can influence the estimates"),
+    ("heading_sigma_deg", 0.1, 1e-4, 90.0, "sigma of that absolute heading [deg], when fuse_imu_orientation is true"),
+    ("gyro_sigma_degps", 0.013, 1e-6, 10.0, "white noise of the gyro's period-mean yaw rate [deg/s] (METHOD §7)"),
+    ("wheel_rim_sigma_mps", 0.0025, 0.0, 1.0, "each wheel's rate noise as rim speed [m/s] at 0.0779 rad/s, proportional to the rate (METHOD §7)"),
+    ("tilt_noise_deg", 0.1, 0.0, 10.0, "white noise of the tilt the accelerometer sees [deg] per axis (METHOD §7)"),
+    ("tilt_drift_deg", 0.1, 1e-6, 10.0, "amplitude of the accelerometer tilt's slow drift [deg]: a Gauss-Markov bias state of sigma amplitude/sqrt(2)"),
+    ("tilt_drift_period_h", 6.0, 1e-3, 1e3, "period of that drift [h]: the Gauss-Markov correlation time is period/(2 pi)"),
+    ("soil_error_tolerance", 0.1, 1e-6, 0.9, "slip correction: the soil error it tolerates, 1-sigma relative, per parameter c, phi, rho (constant bias states)"),
+    ("gyro_bias_state", False, None, None, "estimate a gyro bias state (constant prior plus random walk)"),
+    ("gyro_bias_sigma_degph", 5.0, 1e-6, 1e4, "prior sigma of the gyro bias [deg/h], when gyro_bias_state is true"),
+    ("gyro_bias_walk_degph_rth", 1.0, 0.0, 1e4, "random walk of the gyro bias [deg/h per sqrt(h)], when gyro_bias_state is true"),
+)
+"""``(name, default, low, high, description)`` of the ``slip_estimator`` parameters that set the
+filters' assumed noise and what the IMU contributes (``low``/``high`` None: a bool)."""
+
+
+def filter_options(params: dict) -> dict:
+    """Keyword arguments ``noise`` and ``uncertainty`` of the estimators (and ``fuse_gyro`` of
+    :class:`SlipCorrectedOdometry`) from :data:`FILTER_PARAMETERS` values (missing ones: defaults)."""
+    p = {name: params.get(name, default) for name, default, *_ in FILTER_PARAMETERS}
+    deg, degph = math.radians(1.0), math.radians(1.0) / 3600.0
+    noise = FilterNoise(
+        wheel_rim_sigma=float(p["wheel_rim_sigma_mps"]),
+        gyro_sigma=float(p["gyro_sigma_degps"]) * deg,
+        tilt_sigma=float(p["tilt_noise_deg"]) * deg,
+        tilt_drift_sigma=float(p["tilt_drift_deg"]) * deg / math.sqrt(2.0),
+        tilt_drift_time=float(p["tilt_drift_period_h"]) * 3600.0 / (2.0 * math.pi),
+        heading_sigma=float(p["heading_sigma_deg"]) * deg if p["fuse_imu_orientation"] else None,
+        gyro_bias_sigma=float(p["gyro_bias_sigma_degph"]) * degph if p["gyro_bias_state"] else None,
+        gyro_bias_walk=float(p["gyro_bias_walk_degph_rth"]) * degph / math.sqrt(3600.0),
+    )
+    uncertainty = ModelUncertainty(soil_error_tolerance=float(p["soil_error_tolerance"]))
+    return {"noise": noise, "uncertainty": uncertainty, "fuse_gyro": bool(p["fuse_imu_yaw_rate"])}

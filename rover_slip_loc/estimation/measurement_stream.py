@@ -29,7 +29,15 @@ import numpy as np
 
 from rover_slip_loc.physics.config import Rover, Soil, load_soil
 from rover_slip_loc.errors import ConfigError, MeasurementError, RoverSlipLocError
-from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, Measurement, SlipCorrectedOdometry, StaleMeasurementError
+from rover_slip_loc.estimation.estimators import (
+    FILTER_PARAMETERS,
+    DeadReckoning,
+    Estimate,
+    Measurement,
+    SlipCorrectedOdometry,
+    StaleMeasurementError,
+    filter_options,
+)
 from rover_slip_loc.estimation.inputs import REASONS, estimate_is_finite, imu_inputs_from_imu, measurement_from_inputs, stamp_key, wheel_inputs_from_joint_state
 from rover_slip_loc.errors import InputError
 
@@ -57,6 +65,7 @@ ESTIMATOR_DEFAULTS: dict[str, Any] = {
     "initial_heading_deg": 0.0,
     "loop_reset_threshold_s": 600.0,
     "max_pending": 10,
+    **{name: default for name, default, *_ in FILTER_PARAMETERS},  # the filters' assumed noise
 }
 """Defaults of the ``slip_estimator`` parameters that shape its estimates: the node declares
 them, the offline rerun uses them where no params file says otherwise, and
@@ -100,14 +109,18 @@ class MeasurementStream:
         loop_reset_threshold_s: float = ESTIMATOR_DEFAULTS["loop_reset_threshold_s"],
         max_pending: int = ESTIMATOR_DEFAULTS["max_pending"],
         on_event: Callable[[Event], None] | None = None,
+        filter_parameters: Mapping[str, Any] | None = None,
     ) -> None:
+        """``filter_parameters``: values of :data:`~rover_slip_loc.estimation.estimators.FILTER_PARAMETERS`
+        (the filters' assumed noise, which IMU fields fuse, the gyro-bias state); missing: defaults."""
         self.soil = soil
         self.initial_pose = tuple(float(p) for p in initial_pose)
         self.loop_reset_threshold_s = float(loop_reset_threshold_s)
         self.max_pending = int(max_pending)
         self.on_event = on_event
-        self.slip_corrected = SlipCorrectedOdometry(rover, soil, self.initial_pose)
-        self.dead_reckoning = DeadReckoning(rover, self.initial_pose)
+        options = filter_options(dict(filter_parameters or {}))
+        self.slip_corrected = SlipCorrectedOdometry(rover, soil, self.initial_pose, **options)
+        self.dead_reckoning = DeadReckoning(rover, self.initial_pose, **options)
         self.counts = {"joint_states_received": 0, "imu_received": 0, "measurements_used": 0, "resets": 0}
         self.rejected = dict.fromkeys(ALL_REASONS, 0)
         self.last_used: float | None = None  # stamp of the last measurement fed [s]

@@ -13,6 +13,7 @@ from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil, lo
 from rover_slip_loc.errors import ConfigError, EvaluationError
 from rover_slip_loc.estimation.estimators import Estimate
 from rover_slip_loc.estimation import measurement_stream as stream
+from rover_slip_loc.estimation.estimators import FILTER_PARAMETERS
 from rover_slip_loc.estimation.measurement_stream import ESTIMATOR_DEFAULTS, MeasurementStream, soil_from_parameters
 from rover_slip_loc.resources import config_path
 
@@ -74,7 +75,7 @@ class OfflineSlipEstimator:
         initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
         **stream_options: Any,
     ) -> None:
-        """``stream_options``: ``loop_reset_threshold_s`` and ``max_pending`` of the
+        """``stream_options``: ``loop_reset_threshold_s``, ``max_pending`` and ``filter_parameters`` of the
         :class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStream` (default: the node's)."""
         self.stream = MeasurementStream(rover, soil, initial_pose, **stream_options)
         self.soil = self.stream.soil
@@ -125,6 +126,7 @@ def offline_estimator(
     est = OfflineSlipEstimator(
         load_rover(), assumed, initial_pose,
         loop_reset_threshold_s=float(p["loop_reset_threshold_s"]), max_pending=int(p["max_pending"]),
+        filter_parameters={name: p[name] for name, *_ in FILTER_PARAMETERS if name in p},
     )
     present = set(topics)
     missing = [t for t in (JOINT_TOPIC, IMU_TOPIC) if t not in present]

@@ -44,7 +44,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from rover_slip_loc.physics.config import Soil, load_rover
 from rover_slip_loc.errors import ConfigError
-from rover_slip_loc.estimation.estimators import Estimate
+from rover_slip_loc.estimation.estimators import FILTER_PARAMETERS, Estimate
 from rover_slip_loc.estimation.measurement_stream import ESTIMATOR_DEFAULTS as DEFAULTS
 from rover_slip_loc.estimation.measurement_stream import (
     DR_ODOM_TOPIC,
@@ -97,7 +97,7 @@ class SlipEstimatorNode(Node):
         self.stream = MeasurementStream(
             load_rover(), self.soil, self.initial_pose,
             loop_reset_threshold_s=float(p("loop_reset_threshold_s").value), max_pending=int(p("max_pending").value),
-            on_event=self._on_event,
+            on_event=self._on_event, filter_parameters={name: p(name).value for name, *_ in FILTER_PARAMETERS},
         )
 
         self.slip_odom_pub = self.create_publisher(Odometry, SLIP_ODOM_TOPIC, OUTPUT_QOS)
@@ -133,6 +133,8 @@ class SlipEstimatorNode(Node):
         d("warn_throttle_s", 10.0, _float_descriptor("at most one warning per this many seconds (wall time) per kind", 0.0, 3600.0))
         d("loop_reset_threshold_s", DEFAULTS["loop_reset_threshold_s"], _float_descriptor("a backward stamp jump larger than this [s] resets the estimators (a looping bag); smaller ones are rejected as out of order", 0.0, 1e9))
         d("max_pending", DEFAULTS["max_pending"], _int_descriptor("messages per topic waiting for their partner of the same stamp", 1, 1000))
+        for name, default, low, high, description in FILTER_PARAMETERS:
+            d(name, default, ParameterDescriptor(description=description) if low is None else _float_descriptor(description, low, high))
 
     def _assumed_soil(self) -> Soil:
         declared = {name: self.get_parameter_or(name, None) for name in SOIL_VALUE_PARAMS}
@@ -164,13 +166,6 @@ class SlipEstimatorNode(Node):
 
     # -- output -------------------------------------------------------------------------------
 
-    def twist_variances(self, estimate: Estimate, slip_sigma: float) -> tuple[float, float, float]:
-        """(u, v, yaw rate) variances from the estimator's own uncertainty model."""
-        speed = math.hypot(estimate.u, estimate.v)
-        sc = self.stream.slip_corrected
-        sigma = speed * math.hypot(sc.uncertainty.speed_sigma_fraction, slip_sigma) + 1e-6
-        return sigma**2, sigma**2, sc.imu.yaw_rate_sigma**2
-
     def _publish(self, estimates: tuple[Estimate, Estimate] | None) -> None:
         if estimates is None:
             return
@@ -180,14 +175,9 @@ class SlipEstimatorNode(Node):
             self.stream.reject("estimator_failure", f"{type(exc).__name__}: {exc}")
 
     def _publish_estimates(self, slip: Estimate, dr: Estimate) -> None:
-        unc = self.stream.slip_corrected.uncertainty
-        slip_sigma = unc.slip_floor + unc.slip_relative_sigma * float(np.mean(np.abs(slip.slip)))
-        for pub, estimate, sigma in (
-            (self.slip_odom_pub, slip, slip_sigma),
-            (self.dr_odom_pub, dr, self.stream.dead_reckoning.uncertainty.slip_sigma),
-        ):
-            pub.publish(odometry_from_estimate(
-                estimate, None, self.odom_frame, self.base_frame, twist_variances=self.twist_variances(estimate, sigma)))
+        # Pose and twist covariances are the filters' own (REP 105 rows; unestimated rows large).
+        for pub, estimate in ((self.slip_odom_pub, slip), (self.dr_odom_pub, dr)):
+            pub.publish(odometry_from_estimate(estimate, None, self.odom_frame, self.base_frame))
         self.slip_pub.publish(slip_message(slip))
         self._publish_diagnostics()
 

@@ -76,9 +76,10 @@ def _imu(m):
     fx, fy, fz = (float(f) for f in m.specific_force)
     roll, pitch = math.atan2(fy, fz), math.atan2(-fx, math.hypot(fy, fz))
     zeros = np.zeros(9)
+    no_heading = m.heading is None  # the paper sensor set: orientation not provided (REP 145)
     return Imu(
-        header=_header(m.stamp), orientation=_quat_euler(roll, pitch, float(m.heading)),
-        orientation_covariance=zeros, angular_velocity=Vector3(x=0.0, y=0.0, z=float(m.yaw_rate)),
+        header=_header(m.stamp), orientation=_quat_euler(roll, pitch, 0.0 if no_heading else float(m.heading)),
+        orientation_covariance=np.array([-1.0] + [0.0] * 8) if no_heading else zeros, angular_velocity=Vector3(x=0.0, y=0.0, z=float(m.yaw_rate)),
         angular_velocity_covariance=zeros, linear_acceleration=Vector3(x=fx, y=fy, z=fz),
         linear_acceleration_covariance=zeros,
     )

@@ -97,7 +97,7 @@ BAD_CASES = {
     "unknown_joint": ("unknown_joint", "'wheel_4L_drive'", lambda js, imu: setattr(js, "name", list(js.name[:5]) + ["wheel_4L_drive"] + list(js.name[6:]))),
     "duplicate_joint": ("duplicate_joint", "wheel_1L_drive", lambda js, imu: setattr(js, "name", ["wheel_1L_drive"] + list(js.name[1:5]) + ["wheel_1L_drive"] + list(js.name[6:]))),
     "non_unit_quaternion": ("bad_orientation", "norm", lambda js, imu: setattr(imu.orientation, "w", 3.0)),
-    "orientation_not_provided": ("covariance_not_provided", "orientation_covariance", lambda js, imu: setattr(imu, "orientation_covariance", [-1.0] + [0.0] * 8)),
+    "yaw_rate_not_provided": ("covariance_not_provided", "angular_velocity_covariance", lambda js, imu: setattr(imu, "angular_velocity_covariance", [-1.0] + [0.0] * 8)),
     "stamp_mismatch": ("stamp_mismatch", "equal stamps", lambda js, imu: setattr(imu.header.stamp, "sec", 180)),
     "upside_down": ("invalid_measurement", "specific_force z", lambda js, imu: setattr(imu.linear_acceleration, "z", -3.7)),
 }
@@ -115,9 +115,22 @@ def test_bad_input_raises_measurement_error(case):
     assert text in str(info.value)
 
 
+def test_orientation_not_provided_means_no_heading():
+    """REP 145: orientation_covariance[0] = -1 is an IMU without absolute heading (the paper's):
+    the measurement is used, without a heading, and the orientation is not even read."""
+    js, imu = messages()
+    imu.orientation_covariance = [-1.0] + [0.0] * 8
+    imu.orientation.w = math.nan  # never read
+    m = measurement_from_messages(js, imu)
+    assert m.heading is None and m.yaw_rate == imu.angular_velocity.z
+    back = imu_from_measurement(m)
+    assert back.orientation_covariance[0] == -1.0
+
+
 def estimate() -> Estimate:
     cov = np.array([[4.0, 0.5, 0.01], [0.5, 3.0, 0.02], [0.01, 0.02, 1e-4]])
-    return Estimate(600.0, 10.0, -5.0, 7.0, 0.04, -0.001, 2e-4, cov, np.linspace(0.1, 0.6, 6))
+    twist = np.array([[1e-6, 1e-8, 0.0], [1e-8, 4e-7, 1e-10], [0.0, 1e-10, 1e-9]])
+    return Estimate(600.0, 10.0, -5.0, 7.0, 0.04, -0.001, 2e-4, cov, np.linspace(0.1, 0.6, 6), twist)
 
 
 def test_odometry_from_estimate():
@@ -133,7 +146,9 @@ def test_odometry_from_estimate():
     np.testing.assert_array_equal(pose, pose.T)
     assert (msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.angular.z) == (0.04, -0.001, 2e-4)
     twist = np.array(msg.twist.covariance).reshape(6, 6)
-    assert np.all(np.diag(twist) > 0)
+    np.testing.assert_array_equal(twist[np.ix_([0, 1, 5], [0, 1, 5])], e.twist_covariance)  # the filter's own (u, v, r)
+    np.testing.assert_array_equal(np.diag(twist)[2:5], [UNOBSERVED_VARIANCE] * 3)
+    assert UNOBSERVED_VARIANCE >= 1e3  # unestimated rows: large, never zero (REP 105 order)
     custom = odometry_from_estimate(e, twist_variances=(1.0, 2.0, 3.0))
     assert np.diag(np.array(custom.twist.covariance).reshape(6, 6))[[0, 1, 5]].tolist() == [1.0, 2.0, 3.0]
 
