@@ -11,7 +11,8 @@ Two methods share the force model of :class:`RoverModel`:
 
 State order of the full dynamics: ``[X, Y, psi, u, v, r, Omega]``; Omega is the reference wheel
 rate [rad/s] (``Vbar = Omega R`` is the commanded speed); each wheel turns at
-``ratio_ij * Omega`` (see :meth:`Turn.wheel_rate_ratios`).
+``ratio_ij * Omega`` (:meth:`RoverModel.rate_ratios`: all ones in the ``paper`` vehicle model,
+the electronic differential in ``per_wheel``).
 """
 from __future__ import annotations
 
@@ -36,7 +37,7 @@ def full_rhs(model: RoverModel, slope: float, t: float, state: np.ndarray, turn:
     rad/s, m/s^2, m/s^2, rad/s^2, rad/s^2] at time ``t`` [s] on a plane inclined by ``slope`` [rad]."""
     x_pos, y_pos, psi, u, v, r, omega = state
     rover = model.rover
-    omega_wheels = turn.wheel_rate_ratios(rover) * omega
+    omega_wheels = model.rate_ratios(turn) * omega
     acc, _ = model.accelerations(u, v, r, omega_wheels, turn.wheel_angles(rover), gravity_in_body(slope, psi, rover.gravity))
     dx, dy = world_velocity(u, v, psi)
     domega = 0.0 if wheel_rate_law is None else wheel_rate_law(t, state, acc[0], acc[1])

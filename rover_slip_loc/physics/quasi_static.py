@@ -8,47 +8,60 @@ fast, with a backtracking line search), warm-started from the previous solution.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from rover_slip_loc.physics.config import Rover
-from rover_slip_loc.physics.rover_model import RoverModel, WheelState
+from rover_slip_loc.physics.rover_model import PAPER, RoverModel, WheelState
 
 # m/s^2 (and rad/s^2 for dr/dt): Newton stops when no acceleration is larger. With force
 # gradients of ~400 1/s per unit velocity this is a velocity error of ~3e-10 m/s (3e-8 of the speed: 15 µm over a 13 h traverse).
 ACCELERATION_TOL = 1e-7
 FD_STEP = 1e-8  # m/s (and rad/s for r): finite-difference step for the Jacobian
-LATERAL_WEIGHT = 1e4  # weight of the no-sideslip rows in kinematic_velocity: constraints in effect
+BICYCLE_WHEELS = np.array([0, 1, 4, 5])  # front and rear wheels: the axles of the bicycle model (METHOD §4)
 
 
-def kinematic_velocity(rover: Rover, omega: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """Body velocity (u, v, r) of a rover whose wheels neither slip nor sideslip, shape (3,).
+def kinematic_velocity(rover: Rover, omega: np.ndarray, delta: np.ndarray, vehicle_model: str = PAPER) -> np.ndarray:
+    """Body velocity (u, v, r) [m/s, m/s, rad/s] of the rover rolling without slip, shape (3,),
+    for wheel rates ``omega`` [rad/s] (scalar or (6,)) and steering ``delta`` [rad] (6,).
 
-    Every wheel-centre velocity across its heading is zero (6 equations, held as constraints:
-    the steering angles set the turn centre) and along it equals ``R Omega`` in the
-    least-squares sense (6 equations: the encoder rates are the noisy part).
+    Its direction is the bicycle model of METHOD §4: the rigid motion per unit forward speed
+    whose front and rear wheels have the least sideslip (least squares over their lateral
+    velocities; exact for Ackermann angles about one centre). The middle wheels are left out:
+    unsteered, they cannot roll without sideslip in a turn (the over-constraint the lateral
+    forces resolve), and steered about the same centre they agree anyway. Its size is where
+    the vehicle model's slip is zero (Eq. 5): ``paper``, ``hypot(u, v) = R mean(omega)``;
+    ``per_wheel``, the least-squares fit of the six rim speeds to ``R omega``.
     """
-    return _kinematic_velocity(rover, omega, np.cos(delta), np.sin(delta))
+    return _kinematic_velocity(rover, omega, np.cos(delta), np.sin(delta), vehicle_model)
 
 
-def _kinematic_velocity(rover: Rover, omega, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+def _kinematic_velocity(rover: Rover, omega, c: np.ndarray, s: np.ndarray, vehicle_model: str) -> np.ndarray:
     """:func:`kinematic_velocity` from the cosines ``c`` and sines ``s`` of the steering angles."""
     x, y = rover.wheel_x, rover.wheel_y
-    # v_long = c (u - r y) + s (v + r x);  v_lat = -s (u - r y) + c (v + r x)
-    along = np.column_stack([c, s, -c * y + s * x])
-    across = np.column_stack([-s, c, s * y + c * x])
-    a = np.vstack([along, LATERAL_WEIGHT * across])
-    rhs = np.concatenate([rover.wheel_radius * np.broadcast_to(np.asarray(omega, dtype=float), (6,)), np.zeros(6)])
-    return np.linalg.lstsq(a, rhs, rcond=None)[0]
+    rim = rover.wheel_radius * np.broadcast_to(np.asarray(omega, dtype=float), (6,))
+    # v_lat = -s (u - r y) + c (v + r x) = 0 at u = 1, for (v, r):  c v + (s y + c x) r = s.
+    k = BICYCLE_WHEELS
+    v, r = np.linalg.lstsq(np.column_stack([c[k], s[k] * y[k] + c[k] * x[k]]), s[k], rcond=None)[0]
+    direction = np.array([1.0, v, r])
+    if vehicle_model == PAPER:
+        return direction * (float(np.mean(rim)) / math.hypot(1.0, v))
+    # v_long = c (u - r y) + s (v + r x) per unit forward speed, fitted to the rim speeds.
+    along = c * (1.0 - r * y) + s * (v + r * x)
+    return direction * (float(along @ rim) / float(along @ along))
 
 
-def rigid_wheel_rates(rover: Rover, omega: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """The wheel rates (6,) [rad/s] nearest to ``omega`` that a rigid body rolling without slip or
-    sideslip at steering ``delta`` could have: the rim speeds of :func:`kinematic_velocity`'s
-    motion. Noisy encoder rates projected this way no longer make the model's wheels fight."""
+def rigid_wheel_rates(rover: Rover, omega: np.ndarray, delta: np.ndarray, vehicle_model: str = PAPER) -> np.ndarray:
+    """The wheel rates (6,) [rad/s] nearest to ``omega`` that the vehicle model drives a rover
+    rolling without slip or sideslip with: ``paper``, one rate for all, their mean (Eq. 13);
+    ``per_wheel``, the rim speeds of :func:`kinematic_velocity`'s motion over R. Noisy encoder
+    rates projected this way no longer make the model's wheels fight."""
+    if vehicle_model == PAPER:
+        return np.full(6, float(np.mean(np.broadcast_to(np.asarray(omega, dtype=float), (6,)))))
     c, s = np.cos(delta), np.sin(delta)
-    u, v, r = _kinematic_velocity(rover, omega, c, s)
+    u, v, r = _kinematic_velocity(rover, omega, c, s, vehicle_model)
     v_long = c * (u - r * rover.wheel_y) + s * (v + r * rover.wheel_x)
     return v_long / rover.wheel_radius
 
@@ -96,8 +109,11 @@ class QuasiStaticSolver:
     def solve(self, omega, delta, gravity_body) -> QuasiStaticState:
         """Balanced (u, v, r) for wheel rates ``omega`` [rad/s] (scalar or (6,)), steering
         ``delta`` [rad] (6,) and body-frame gravity [m/s^2] (3,). Never NaN: if Newton fails to
-        converge, the best iterate is returned with ``converged=False``. The first call starts
-        from :func:`kinematic_velocity`, later ones from the previous solution.
+        converge, the best iterate is returned with ``converged=False``. The first call (and the
+        first after :meth:`reset`) starts from :func:`kinematic_velocity`: forward at the wheels'
+        speed on the bicycle model's turn, a guess from which Newton cannot reach a backward
+        root (the over-constrained rover's no-sideslip rows cannot all hold, and a guess that
+        insists on them is near standstill); later calls start from the previous solution.
 
         Newton–chord: the Jacobian is kept between iterations and calls while each step at
         least divides the residual by ten, and refreshed (3 extra force evaluations) when it does not.
@@ -116,7 +132,7 @@ class QuasiStaticSolver:
             else:
                 x = self._last.copy()
         else:
-            x = kinematic_velocity(self.model.rover, omega, delta)
+            x = kinematic_velocity(self.model.rover, omega, delta, self.model.vehicle_model)
         f, wheels = self._residual(x, *args)
         norm = float(np.max(np.abs(f)))
         fresh = False

@@ -1,4 +1,15 @@
-"""Six-wheel rover dynamics on a plane (paper Eqs. 5, 10, 11; METHOD §2, §4).
+"""Six-wheel rover dynamics on a plane (paper Eqs. 5, 10, 11; METHOD §1, §2, §4).
+
+Two vehicle models share this one code path and differ only where the wheels are driven
+(:meth:`RoverModel.rate_ratios`) and where the longitudinal slip is taken (:func:`wheel_slips`):
+
+* ``paper`` (the default, METHOD §1 Eq. 5 and Eq. 13): one commanded wheel rate ``Omega`` for
+  all six wheels and one longitudinal slip for all of them, taken against the rover's speed
+  ``V = hypot(u, v)`` at the centre of mass; a turn is made by the lateral forces alone.
+* ``per_wheel``: each wheel's slip against its own centre's speed along its heading, each wheel
+  driven at its own rate by an electronic differential (:meth:`Turn.wheel_rate_ratios`).
+
+In both the sideslip is per wheel.
 
 Wheels are ordered 1L, 1R, 2L, 2R, 3L, 3R (axle 1 = front, L = left, y > 0). The ground is a
 plane inclined by ``i``, rising towards world +Y; the dynamics only need gravity resolved in the
@@ -12,10 +23,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.physics.config import Rover, Soil
+from rover_slip_loc.physics.steering import ALL, STEERED_AXLES, Turn, check_choice
 from rover_slip_loc.physics.terramechanics import ContactModel, ContactOptions, ContactSolution
 
 SPEED_EPS = 1e-6  # m/s: regularises slip and sideslip at standstill (1e-4 of the rover's speed)
+PAPER, PER_WHEEL = "paper", "per_wheel"
+VEHICLE_MODELS = (PAPER, PER_WHEEL)
+
+
+def check_vehicle(vehicle_model: str, steered_axles: str | None = None) -> str:
+    """``vehicle_model`` if it is known and, when given, ``steered_axles`` suits it; else a
+    ConfigError naming the key and the allowed values. Six-wheel Ackermann (``all``) needs each
+    wheel driven at its own rate, so it belongs to ``per_wheel`` (METHOD §4)."""
+    check_choice("vehicle_model", vehicle_model, VEHICLE_MODELS)
+    if steered_axles is not None:
+        check_choice("steered_axles", steered_axles, STEERED_AXLES)
+        if vehicle_model == PAPER and steered_axles == ALL:
+            allowed = ", ".join(a for a in STEERED_AXLES if a != ALL)
+            raise ConfigError(f"steered_axles = 'all' needs vehicle_model 'per_wheel' (six-wheel Ackermann with an "
+                              f"electronic differential); with vehicle_model 'paper' the allowed values are {allowed}")
+    return vehicle_model
 
 
 def gravity_in_body(slope: float, psi: float, gravity: float) -> np.ndarray:
@@ -39,6 +68,25 @@ def slip_ratio(rim_speed: np.ndarray, wheel_speed: np.ndarray) -> np.ndarray:
     return np.clip((rim_speed - wheel_speed) / np.hypot(scale, SPEED_EPS), -1.0, 1.0)
 
 
+def rover_speed(u: float, v: float) -> float:
+    """The rover's speed V of Eq. 5 [m/s]: ``hypot(u, v)`` of the centre of mass, negative when
+    it moves backwards (``u < 0``), so that wheels turning forwards on a rover sliding back
+    have a driving slip (clipped at 1), as in the per-wheel model, not a small one."""
+    return math.copysign(math.hypot(u, v), u)
+
+
+def wheel_slips(vehicle_model: str, rim_speed: np.ndarray, u: float, v: float, v_long: np.ndarray) -> np.ndarray:
+    """Longitudinal slip of the six wheels, shape (6,) (Eq. 5; the one place the two vehicle
+    models differ in slip). ``paper``: one slip for all, :func:`slip_ratio` of the mean rim
+    speed ``R Omega`` [m/s] (the commanded rate; measured rates are averaged) against the
+    rover's speed :func:`rover_speed`. ``per_wheel``: each wheel's rim speed against its own
+    centre's speed ``v_long`` along its heading."""
+    rim_speed = np.broadcast_to(np.asarray(rim_speed, dtype=float), (6,))
+    if vehicle_model == PAPER:
+        return np.full(6, float(slip_ratio(np.mean(rim_speed), rover_speed(u, v))))
+    return slip_ratio(rim_speed, v_long)
+
+
 def sideslip_angle(v_long: np.ndarray, v_lat: np.ndarray) -> np.ndarray:
     """Sideslip ``alpha = atan2(V_lat, V_long)`` of the wheel centre in the wheel frame [rad],
     taken for forward rolling (``|V_long|``) and regularised at standstill; in (-pi/2, pi/2)."""
@@ -57,14 +105,24 @@ class WheelState:
 
 
 class RoverModel:
-    """The rover of Table 1 on one soil: wheel kinematics, contact forces and Eqs. 10–11."""
+    """The rover of Table 1 on one soil: wheel kinematics, contact forces and Eqs. 10–11, for
+    the vehicle model ``paper`` (default) or ``per_wheel`` (see the module doc)."""
 
-    def __init__(self, rover: Rover, soil: Soil, options: ContactOptions | None = None) -> None:
+    def __init__(self, rover: Rover, soil: Soil, options: ContactOptions | None = None, vehicle_model: str = PAPER) -> None:
         self.rover = rover
         self.soil = soil
+        self.vehicle_model = check_vehicle(vehicle_model)
         self.contact = ContactModel(soil, rover.wheel_radius, rover.wheel_width, rover.tyre_pressure, rover.gravity, options)
         self.wheel_x = rover.wheel_x
         self.wheel_y = rover.wheel_y
+
+    def rate_ratios(self, turn: Turn) -> np.ndarray:
+        """Each wheel's rate over the reference rate Omega, shape (6,) (the one place the two
+        vehicle models differ in drive): ``paper``, all ones (one commanded rate, Eq. 13);
+        ``per_wheel``, the electronic differential of :meth:`Turn.wheel_rate_ratios`."""
+        if self.vehicle_model == PAPER:
+            return np.ones(6)
+        return turn.wheel_rate_ratios(self.rover)
 
     def wheel_loads(self, gravity_body: np.ndarray) -> np.ndarray:
         """W = m g cos(i) / n_w on every wheel [N], shape (6,) (METHOD §2: no load transfer)."""
@@ -73,7 +131,7 @@ class RoverModel:
     def wheel_state(self, u: float, v: float, r: float, omega: np.ndarray, delta: np.ndarray, loads: np.ndarray) -> WheelState:
         """Wheel kinematics and contact, shapes (6,): the centre velocity ``(u - r y, v + r x)``
         [m/s] rotated by the steering ``delta`` [rad] into the wheel frame, slip and sideslip
-        (Eq. 5) for wheel rates ``omega`` [rad/s] (scalar or (6,)), and the contact solution
+        (Eq. 5, :func:`wheel_slips`) for wheel rates ``omega`` [rad/s] (scalar or (6,)), and the contact solution
         (Eqs. 1–9) under ``loads`` [N]."""
         return self._wheel_state(u, v, r, omega, np.cos(delta), np.sin(delta), loads)
 
@@ -82,7 +140,7 @@ class RoverModel:
         vy = v + r * self.wheel_x
         v_long = cos_d * vx + sin_d * vy
         v_lat = -sin_d * vx + cos_d * vy
-        slip = slip_ratio(self.rover.wheel_radius * np.asarray(omega, dtype=float), v_long)
+        slip = wheel_slips(self.vehicle_model, self.rover.wheel_radius * np.asarray(omega, dtype=float), u, v, v_long)
         sideslip = sideslip_angle(v_long, v_lat)
         return WheelState(v_long, v_lat, slip, sideslip, self.contact.solve(loads, slip, sideslip))
 

@@ -11,17 +11,18 @@ import pytest
 
 from rover_slip_loc.physics.config import load_rover, load_soil
 from rover_slip_loc.physics.quasi_static import kinematic_velocity
-from rover_slip_loc.physics.rover_model import SPEED_EPS, RoverModel, gravity_in_body, sideslip_angle, slip_ratio, world_velocity
+from rover_slip_loc.physics.rover_model import SPEED_EPS, RoverModel, gravity_in_body, rover_speed, sideslip_angle, slip_ratio, world_velocity
 from rover_slip_loc.physics.steering import Turn, bicycle_rates, front_rear_turn, front_turn
 
 ROVER = load_rover()
 MIRROR_WHEELS = [1, 0, 3, 2, 5, 4]  # 1L <-> 1R, 2L <-> 2R, 3L <-> 3R
 SPEED = ROVER.v_nominal  # 1.1 cm/s
+# Six-wheel Ackermann about one centre (steered_axles "all"): every wheel can roll without sideslip.
 TURNS = {
     "straight": Turn(0.0, 0.0),
-    "front 2 deg": front_turn(ROVER, math.radians(2.0)),
-    "front -7 deg": front_turn(ROVER, math.radians(-7.0)),
-    "front-rear 4 deg": front_rear_turn(ROVER, math.radians(4.0)),
+    "front 2 deg": front_turn(ROVER, math.radians(2.0), "all"),
+    "front -7 deg": front_turn(ROVER, math.radians(-7.0), "all"),
+    "front-rear 4 deg": front_rear_turn(ROVER, math.radians(4.0), "all"),
     "centre ahead, tight": Turn(1.0 / 3.0, 1.5),
 }
 
@@ -74,8 +75,9 @@ def test_sideslip_is_the_angle_of_the_centre_velocity_in_the_wheel_frame():
     assert np.all(np.abs(sideways) < 0.5 * math.pi) and sideways[0] == pytest.approx(0.5 * math.pi, abs=1e-3)
 
 
-def test_wheel_velocities_are_the_centre_velocity_rotated_into_the_wheel_frame():
-    model = RoverModel(ROVER, load_soil("drift"))
+@pytest.mark.parametrize("vehicle_model", ["paper", "per_wheel"])
+def test_wheel_velocities_are_the_centre_velocity_rotated_into_the_wheel_frame(vehicle_model):
+    model = RoverModel(ROVER, load_soil("drift"), vehicle_model=vehicle_model)
     u, v, r = 0.011, -0.0007, 0.002
     delta = np.radians([3.0, 2.0, 1.0, -1.0, -2.5, 0.5])
     state = model.wheel_state(u, v, r, np.full(6, 0.08), delta, np.full(6, 190.0))
@@ -86,8 +88,11 @@ def test_wheel_velocities_are_the_centre_velocity_rotated_into_the_wheel_frame()
         left = np.array([-math.sin(delta[i]), math.cos(delta[i])])
         assert state.v_long[i] == pytest.approx(centre @ heading, rel=1e-14)
         assert state.v_lat[i] == pytest.approx(centre @ left, rel=1e-12, abs=1e-18)
-    np.testing.assert_allclose(state.slip, slip_ratio(0.08 * ROVER.wheel_radius, state.v_long))
-    np.testing.assert_allclose(state.sideslip, sideslip_angle(state.v_long, state.v_lat))
+    if vehicle_model == "per_wheel":  # each wheel against its own centre's speed along its heading
+        np.testing.assert_allclose(state.slip, slip_ratio(0.08 * ROVER.wheel_radius, state.v_long))
+    else:  # Eq. 5: one slip, against the rover's speed hypot(u, v)
+        np.testing.assert_array_equal(state.slip, slip_ratio(0.08 * ROVER.wheel_radius, math.hypot(u, v)))
+    np.testing.assert_allclose(state.sideslip, sideslip_angle(state.v_long, state.v_lat))  # per wheel in both
 
 
 def test_gravity_in_the_body_frame_and_static_wheel_loads():
@@ -106,9 +111,11 @@ def test_gravity_in_the_body_frame_and_static_wheel_loads():
 
 @pytest.mark.parametrize("turn", TURNS.values(), ids=TURNS.keys())
 def test_ackermann_wheels_roll_without_sideslip_at_the_kinematic_velocity(turn):
+    """Six-wheel Ackermann with the electronic differential (the per_wheel model): the
+    kinematic motion has every wheel rolling at its rim speed without sideslip."""
     delta = turn.wheel_angles(ROVER)
     omega = turn.wheel_rate_ratios(ROVER) * SPEED / ROVER.wheel_radius
-    u, v, r = kinematic_velocity(ROVER, omega, delta)
+    u, v, r = kinematic_velocity(ROVER, omega, delta, "per_wheel")
     vx, vy = u - r * ROVER.wheel_y, v + r * ROVER.wheel_x
     v_long = np.cos(delta) * vx + np.sin(delta) * vy
     v_lat = -np.sin(delta) * vx + np.cos(delta) * vy
@@ -119,9 +126,9 @@ def test_ackermann_wheels_roll_without_sideslip_at_the_kinematic_velocity(turn):
 
 
 def test_front_steering_by_2_degrees_turns_about_the_rear_axle_at_38_66_m():
-    turn = front_turn(ROVER, math.radians(2.0))
+    turn = front_turn(ROVER, math.radians(2.0), "all")
     delta = turn.wheel_angles(ROVER)
-    u, v, r = kinematic_velocity(ROVER, turn.wheel_rate_ratios(ROVER) * SPEED / ROVER.wheel_radius, delta)
+    u, v, r = kinematic_velocity(ROVER, turn.wheel_rate_ratios(ROVER) * SPEED / ROVER.wheel_radius, delta, "per_wheel")
     rear_x = ROVER.axle_x[2]
     assert v + r * rear_x == pytest.approx(0.0, abs=1e-16)  # the rear axle's centre moves straight ahead
     assert u / r == pytest.approx(38.66, abs=0.005)
@@ -134,12 +141,18 @@ def test_front_steering_by_2_degrees_turns_about_the_rear_axle_at_38_66_m():
     track = ROVER.side_y[0] - ROVER.side_y[1]
     assert 1.0 / math.tan(delta[1]) - 1.0 / math.tan(delta[0]) == pytest.approx(track / ROVER.wheelbase, rel=1e-12)
     assert 0.0 < delta[3] < delta[2] < delta[1]  # the middle axle, ahead of the centre, steers a little
+    # The paper's front steering: the same front and rear angles, the middle wheels at 0.
+    paper = front_turn(ROVER, math.radians(2.0)).wheel_angles(ROVER)
+    np.testing.assert_array_equal(paper[[0, 1, 4, 5]], delta[[0, 1, 4, 5]])
+    np.testing.assert_array_equal(paper[2:4], 0.0)
 
 
 def test_front_rear_steering_turns_about_the_midpoint_of_the_axles():
     turn = front_rear_turn(ROVER, math.radians(4.0))
     delta = turn.wheel_angles(ROVER)
     np.testing.assert_allclose(delta[4:], -delta[:2], rtol=1e-12)  # the axles are symmetric about the centre
+    np.testing.assert_array_equal(delta[2:4], 0.0)  # the paper's steering: middle wheels at 0
+    assert front_rear_turn(ROVER, math.radians(4.0), "all").wheel_angles(ROVER)[2] > 0.0  # six-wheel Ackermann
     assert 1.0 / turn.curvature == pytest.approx(0.5 * ROVER.wheelbase / math.tan(math.radians(4.0)), rel=1e-12)
 
 
