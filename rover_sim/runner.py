@@ -83,7 +83,7 @@ def simulate(
         command = controller(t, x, y, psi)
         if command is None:
             break
-        ratios = command.turn.wheel_rate_ratios(rover)
+        ratios = model.rate_ratios(command.turn)
         delta = command.turn.wheel_angles(rover)
         if command.target_speed is not None:
             omega_ref, start = solve_for_speed(solver, command.target_speed, ratios, delta, gravity(psi), omega_bounds, omega_ref)

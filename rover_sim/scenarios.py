@@ -27,7 +27,8 @@ from typing import Any, ClassVar
 from rover_slip_loc.physics.config import MH, Rover, load_rover, load_soils, load_yaml, number, required
 from rover_slip_loc.errors import ConfigError, UnknownNameError
 from rover_slip_loc.resources import config_path
-from rover_slip_loc.physics.steering import STEERING_MODES
+from rover_slip_loc.physics.rover_model import PAPER, PER_WHEEL, VEHICLE_MODELS
+from rover_slip_loc.physics.steering import ALL, PAIR_ANGLES, STEERING_MODES
 
 DRIVE = "drive"
 TRAFFICABILITY = "trafficability"
@@ -43,11 +44,12 @@ _NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 _DRIVE_KEYS = (
     "kind", "description", "soil", "slope_deg", "steering", "speed_control", "duration_h",
-    "control_period_s", "initial_pose", "initial_speed_mh", "kinematic_reference",
+    "control_period_s", "initial_pose", "initial_speed_mh", "kinematic_reference", "vehicle_model",
 )
+_STEERING_KEYS = ("mode", "steered_axles", "pair_angles")
 _TRAFFICABILITY_KEYS = (
     "kind", "description", "soils", "slip_threshold", "target_speed_mh", "v_min_mh",
-    "slope_range_deg", "tolerance_deg", "sweep_step_deg",
+    "slope_range_deg", "tolerance_deg", "sweep_step_deg", "vehicle_model",
 )
 
 
@@ -85,6 +87,39 @@ def _soil_name(section: Mapping[str, Any], key: str, where: str, soils: Sequence
     if value not in soils:
         raise UnknownNameError(f"{where}.{key} = {value!r}: unknown soil; known soils: {', '.join(sorted(soils))}")
     return str(value)
+
+
+def _optional_choice(section: Mapping[str, Any], key: str, where: str, allowed: Sequence[str], default: str) -> str:
+    return _choice(section, key, where, allowed) if key in section else default
+
+
+@dataclass(frozen=True)
+class SteeringKeys:
+    """The vehicle model and the steering geometry of a scenario (METHOD §1, §4)."""
+
+    vehicle_model: str  # "paper" or "per_wheel" (rover_slip_loc.physics.rover_model.VEHICLE_MODELS)
+    mode: str  # "front" or "front_rear": where the turn centre lies (rover_slip_loc.physics.steering.STEERING_MODES)
+    steered_axles: str  # the mode's own axles (middle at 0) or "all" (six-wheel Ackermann, per_wheel only)
+    pair_angles: str  # "ackermann" (inner and outer angles) or "equal"
+
+
+def steering_keys(data: Mapping[str, Any], where: str, other_keys: Sequence[str] = ()) -> SteeringKeys:
+    """The optional top-level key ``vehicle_model`` (default ``paper``) and the section ``steering``:
+    ``mode``, and the optional ``steered_axles`` (default: the mode's own axles) and
+    ``pair_angles`` (default ``ackermann``). The steered axles must be those whose turn centre
+    the mode describes, or ``all``, which only the ``per_wheel`` vehicle model allows.
+    ``other_keys``: further keys the caller reads from the section."""
+    vehicle_model = _optional_choice(data, "vehicle_model", where, VEHICLE_MODELS, PAPER)
+    steering = _section(data, "steering", where)
+    where = f"{where}.steering"
+    _check_keys(steering, (*_STEERING_KEYS, *other_keys), where)
+    mode = _choice(steering, "mode", where, tuple(STEERING_MODES))
+    allowed = (mode, ALL) if vehicle_model == PER_WHEEL else (mode,)
+    axles = steering.get("steered_axles", mode)
+    if axles not in allowed:
+        raise ConfigError(f"{where}.steered_axles = {axles!r}: with mode {mode!r} and vehicle_model {vehicle_model!r} "
+                          f"the allowed values are {', '.join(allowed)}")
+    return SteeringKeys(vehicle_model, mode, str(axles), _optional_choice(steering, "pair_angles", where, PAIR_ANGLES, PAIR_ANGLES[0]))
 
 
 def _text(section: Mapping[str, Any], key: str, where: str) -> str:
@@ -128,7 +163,10 @@ class DriveScenario:
     description: str
     soil: str  # soil name in config/soils.yaml
     slope: float  # inclination i [rad], the plane rising towards world +Y
-    steering_mode: str  # "front" or "front_rear" (rover_slip_loc.physics.steering.STEERING_MODES)
+    steering_mode: str  # "front" or "front_rear": where the turn centre lies (rover_slip_loc.physics.steering.STEERING_MODES)
+    steered_axles: str  # "front", "front_rear" (the mode's own axles) or "all" (per_wheel only)
+    pair_angles: str  # "ackermann" (inner and outer angles) or "equal"
+    vehicle_model: str  # "paper" or "per_wheel" (rover_slip_loc.physics.rover_model.VEHICLE_MODELS)
     steer: float  # bicycle steering angle delta [rad], positive to the left
     speed: SpeedControl
     duration: float  # [s]
@@ -167,6 +205,7 @@ class TrafficabilityScenario:
     slope_high: float  # [rad]
     tolerance: float  # bisection tolerance [rad]
     sweep_step: float  # step of the slip-versus-slope curve [rad]
+    vehicle_model: str  # "paper" or "per_wheel"
 
 
 Scenario = DriveScenario | TrafficabilityScenario
@@ -191,7 +230,7 @@ def _parse_drive(name: str, data: Mapping[str, Any], rover: Rover, soils: Sequen
     where = name
     _check_keys(data, _DRIVE_KEYS, where)
     steering = _section(data, "steering", where)
-    _check_keys(steering, ("mode", "steer_deg"), f"{where}.steering")
+    keys = steering_keys(data, where, ("steer_deg",))
     pose = _section(data, "initial_pose", where)
     _check_keys(pose, ("x_m", "y_m", "heading_deg"), f"{where}.initial_pose")
     return DriveScenario(
@@ -199,7 +238,10 @@ def _parse_drive(name: str, data: Mapping[str, Any], rover: Rover, soils: Sequen
         description=_text(data, "description", where),
         soil=_soil_name(data, "soil", where, soils),
         slope=math.radians(number(data, "slope_deg", where, low=0.0, high=MAX_SLOPE_DEG)),
-        steering_mode=_choice(steering, "mode", f"{where}.steering", tuple(STEERING_MODES)),
+        steering_mode=keys.mode,
+        steered_axles=keys.steered_axles,
+        pair_angles=keys.pair_angles,
+        vehicle_model=keys.vehicle_model,
         steer=math.radians(number(steering, "steer_deg", f"{where}.steering", low=-MAX_STEER_DEG, high=MAX_STEER_DEG)),
         speed=_speed_control(data, where, rover),
         duration=3600.0 * number(data, "duration_h", where, low=0.0, high=MAX_DURATION_H, low_open=True),
@@ -237,6 +279,7 @@ def _parse_trafficability(name: str, data: Mapping[str, Any], rover: Rover, soil
         slope_high=math.radians(high),
         tolerance=math.radians(number(data, "tolerance_deg", where, low=0.0, high=1.0, low_open=True)),
         sweep_step=math.radians(number(data, "sweep_step_deg", where, low=0.0, high=10.0, low_open=True)),
+        vehicle_model=_optional_choice(data, "vehicle_model", where, VEHICLE_MODELS, PAPER),
     )
 
 

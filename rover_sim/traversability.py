@@ -38,8 +38,9 @@ BALANCE_TOL = 1e-6  # m/s^2: largest acceleration left for a quasi-static state 
 
 
 def scenario_turn(scenario: DriveScenario, rover: Rover) -> Turn:
-    """The all-wheel Ackermann turn of the scenario's steering mode and bicycle angle (METHOD §4)."""
-    return turn(rover, scenario.steering_mode, scenario.steer)
+    """The turn of the scenario's steering mode and bicycle angle, its steered axles and pair
+    angles (METHOD §4; unsteered axles at 0)."""
+    return turn(rover, scenario.steering_mode, scenario.steer, scenario.steered_axles, scenario.pair_angles)
 
 
 def scenario_command(scenario: DriveScenario, rover: Rover) -> Command:
@@ -105,7 +106,7 @@ def run_drive(scenario: DriveScenario, rover: Rover | None = None, *, progress: 
     """Simulate ``scenario`` (METHOD §6 scenarios 1–2): constant steering, PD speed loop at its
     fixed point or open-loop wheel rate, inputs held over each control period."""
     rover = rover or load_rover()
-    model = RoverModel(rover, load_soil(scenario.soil))
+    model = RoverModel(rover, load_soil(scenario.soil), vehicle_model=scenario.vehicle_model)
     start = time.perf_counter()
     trajectory = simulate(
         model,
@@ -216,7 +217,7 @@ def steady_uphill(model: RoverModel, slope: float, target_speed: float, v_min: f
     solver = QuasiStaticSolver(model)  # fresh: no warm start from another slope
     bounds = (v_min / radius, rover.v_max / radius)
     omega, state = solve_for_speed(
-        solver, target_speed, straight.wheel_rate_ratios(rover), straight.wheel_angles(rover),
+        solver, target_speed, model.rate_ratios(straight), straight.wheel_angles(rover),
         gravity_in_body(slope, UPHILL, rover.gravity), bounds,
     )
     commanded = omega * radius
@@ -255,7 +256,7 @@ def trafficability_limit(soil_name: str, study: TrafficabilityScenario, rover: R
     that the slip grows with the slope (checked on the sweep in the tests). Returns the lower
     end of the final bracket (a slope known to be trafficable)."""
     rover = rover or load_rover()
-    model = RoverModel(rover, load_soil(soil_name))
+    model = RoverModel(rover, load_soil(soil_name), vehicle_model=study.vehicle_model)
 
     def state(slope: float) -> SteadyUphill:
         return steady_uphill(model, slope, study.target_speed, study.v_min)
@@ -303,7 +304,7 @@ def replay_quasi_static(run: DriveRun, rover: Rover | None = None, *, substeps: 
     each period) and ``substeps`` Heun substeps per period instead of the run's own."""
     rover = rover or load_rover()
     scenario = run.scenario
-    model = RoverModel(rover, load_soil(scenario.soil))
+    model = RoverModel(rover, load_soil(scenario.soil), vehicle_model=scenario.vehicle_model)
     rates = run.trajectory.commanded_speed[:-1] / rover.wheel_radius
     return simulate(
         model, scenario.slope, scenario.pose0, scenario.duration,
@@ -320,7 +321,7 @@ def replay_stiff(run: DriveRun, rover: Rover | None = None, *, rtol: float = 1e-
     ``[X, Y, psi, u, v, r, Omega]`` at the run's control instants."""
     rover = rover or load_rover()
     scenario = run.scenario
-    model = RoverModel(rover, load_soil(scenario.soil))
+    model = RoverModel(rover, load_soil(scenario.soil), vehicle_model=scenario.vehicle_model)
     steer = scenario_turn(scenario, rover)
     t = run.trajectory.t
     rates = run.trajectory.commanded_speed / rover.wheel_radius

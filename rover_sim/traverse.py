@@ -10,7 +10,7 @@ then checked against the hazards.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -18,10 +18,11 @@ import numpy as np
 from rover_slip_loc.physics.config import MH, Rover, load_soil, load_yaml, number, number_list
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.resources import config_path
-from rover_slip_loc.physics.rover_model import RoverModel, wrap_angle
-from rover_slip_loc.physics.steering import front_turn
+from rover_slip_loc.physics.rover_model import RoverModel, check_vehicle, wrap_angle
+from rover_slip_loc.physics.steering import Turn, turn
 from rover_sim.controllers import Command, PathGains, line_steer
 from rover_sim.runner import Trajectory, simulate
+from rover_sim.scenarios import steering_keys
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,10 @@ class TraverseConfig:
 
     soil: str
     slope: float
+    vehicle_model: str  # the truth's vehicle model: "paper" or "per_wheel"
+    steering_mode: str  # "front" or "front_rear": where the turn centre lies (METHOD §4)
+    steered_axles: str  # the mode's own axles, or "all" (per_wheel only)
+    pair_angles: str  # "ackermann" or "equal"
     start: tuple[float, float, float]
     target: tuple[float, float]
     target_speed: float
@@ -77,12 +82,17 @@ class TraverseConfig:
                 raise ConfigError(f"{w}: missing key '{key}' (a mapping)")
         s, t, h = d["start"], d["target"], d["hazards"]
         pos = {"low": 0.0, "low_open": True}
+        steering = steering_keys(d, w)
         seed = h.get("seed")
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ConfigError(f"{w}.hazards.seed = {seed!r}: must be an integer >= 0")
         return cls(
             soil=str(d.get("soil", "")),
             slope=math.radians(number(d, "slope_deg", w, low=0.0, high=30.0)),
+            vehicle_model=steering.vehicle_model,
+            steering_mode=steering.mode,
+            steered_axles=steering.steered_axles,
+            pair_angles=steering.pair_angles,
             start=(number(s, "x_m", f"{w}.start"), number(s, "y_m", f"{w}.start"), math.radians(number(s, "heading_deg", f"{w}.start"))),
             target=(number(t, "x_m", f"{w}.target"), number(t, "y_m", f"{w}.target")),
             target_speed=number(d, "target_speed_mh", w, **pos) * MH,
@@ -103,13 +113,17 @@ class TraverseConfig:
             rover_half_width=number(h, "rover_half_width_m", f"{w}.hazards", low=0.0),
         )
 
+    def turn(self, rover: Rover, delta: float) -> Turn:
+        """The configured steering at bicycle angle ``delta`` [rad]."""
+        return turn(rover, self.steering_mode, delta, self.steered_axles, self.pair_angles)
+
 
 def planned_route(cfg: TraverseConfig, rover: Rover, samples: int = 400) -> np.ndarray:
     """The ideal (no-slip) route: first leg, the constant-steer turn, then straight at the
     target. Returns (n, 2) points [m]."""
     x0, y0, psi0 = cfg.start
-    turn = front_turn(rover, cfg.turn_steer)
-    radius = math.hypot(1.0 / turn.curvature, turn.centre_x)  # the centre of mass's turn radius
+    steer = cfg.turn(rover, cfg.turn_steer)
+    radius = math.hypot(1.0 / steer.curvature, steer.centre_x)  # the centre of mass's no-slip turn radius
     leg = np.linspace(0.0, cfg.first_leg, samples // 4)
     pts = [np.column_stack([x0 + leg * math.cos(psi0), y0 + leg * math.sin(psi0)])]
     xa, ya = pts[0][-1]
@@ -171,7 +185,7 @@ class TraverseController:
         else:
             delta = float(np.clip(cfg.approach_steer_gain * wrap_angle(bearing - psi), -cfg.max_steer, cfg.max_steer))
             speed = max(cfg.v_min, cfg.target_speed * distance / cfg.approach_radius)
-        return Command(front_turn(self.rover, delta), target_speed=speed)
+        return Command(cfg.turn(self.rover, delta), target_speed=speed)
 
 
 @dataclass
@@ -197,10 +211,14 @@ class TraverseRun:
         return self.hazards.clearance(self.trajectory.x, self.trajectory.y) - self.config.rover_half_width
 
 
-def run_traverse(rover: Rover, cfg: TraverseConfig | None = None, *, soil=None, progress=None) -> TraverseRun:
-    """Simulate the reference traverse (the ground truth)."""
+def run_traverse(rover: Rover, cfg: TraverseConfig | None = None, *, soil=None, progress=None, vehicle_model: str | None = None) -> TraverseRun:
+    """Simulate the reference traverse (the ground truth), with the configuration's vehicle
+    model or ``vehicle_model`` (``paper`` or ``per_wheel``) instead."""
     cfg = cfg or TraverseConfig.load()
-    model = RoverModel(rover, soil or load_soil(cfg.soil))
+    if vehicle_model is not None:
+        check_vehicle(vehicle_model, cfg.steered_axles)
+        cfg = replace(cfg, vehicle_model=vehicle_model)
+    model = RoverModel(rover, soil or load_soil(cfg.soil), vehicle_model=cfg.vehicle_model)
     route = planned_route(cfg, rover)
     hazards = make_hazards(cfg, route)
     trajectory = simulate(

@@ -6,8 +6,12 @@ kind: drive                 # drive: one simulated run (others: trafficability; 
 description: "flat cloddy soil, front wheels at 2 deg, open loop at v_c = 40 m/h: dynamic vs kinematic loop"  # one line shown by `reproduce --list`
 soil: cloddy                # a soil name of config/soils.yaml
 slope_deg: 0.0              # inclination i of the plane [deg], in [0, 45]; the plane rises towards world +Y
-steering:                   # all-wheel Ackermann steering about one turn centre (METHOD §4)
-  mode: front               # front: front axle only (turn centre on the rear-axle line) | front_rear: front and rear, opposite
+vehicle_model: paper        # paper: one wheel rate for all six, one slip against the rover's speed (Eq. 5, the
+                            # default) | per_wheel: per-wheel slip, electronic differential (docs/traversability.md)
+steering:                   # the steered axles turn about one centre (METHOD §4); the others stay at 0
+  mode: front               # turn centre: front (on the rear-axle line) | front_rear (midway between front and rear)
+  steered_axles: front       # front: the mode's own axles, middle at 0 | all: six-wheel Ackermann (per_wheel only)
+  pair_angles: ackermann    # ackermann: inner and outer angles about the turn centre | equal: both at the bicycle angle
   steer_deg: 2.0            # bicycle steering angle delta [deg], in [-30, 30], positive turns left (R_turn = L / tan delta = 38.66 m)
 speed_control:              # how the wheel rate Omega is set (METHOD §5)
   mode: open_loop           # open_loop: constant wheel rate | pd: the PD speed loop of Eqs. 12–13

@@ -4,8 +4,12 @@ kind: drive                 # drive: one simulated run (others: trafficability; 
 description: "20 deg slope, cloddy soil, front and rear at 4 deg, PD speed control Vd = 40 m/h, 3 h"  # one line shown by `reproduce --list`
 soil: cloddy                # a soil name of config/soils.yaml
 slope_deg: 20.0             # inclination i of the plane [deg], in [0, 45]; the plane rises towards world +Y
-steering:                   # all-wheel Ackermann steering about one turn centre (METHOD §4)
-  mode: front_rear          # front: front axle only (turn centre on the rear-axle line) | front_rear: front and rear, opposite
+vehicle_model: paper        # paper: one wheel rate for all six, one slip against the rover's speed (Eq. 5, the
+                            # default) | per_wheel: per-wheel slip, electronic differential (docs/traversability.md)
+steering:                   # the steered axles turn about one centre (METHOD §4); the others stay at 0
+  mode: front_rear          # turn centre: front (on the rear-axle line) | front_rear (midway between front and rear)
+  steered_axles: front_rear  # front_rear: the mode's own axles, middle at 0 | all: six-wheel Ackermann (per_wheel only)
+  pair_angles: ackermann    # ackermann: inner and outer angles about the turn centre | equal: both at the bicycle angle
   steer_deg: 4.0            # bicycle steering angle delta [deg], in [-30, 30], positive turns left (R_turn = (L/2) / tan delta)
 speed_control:              # how the wheel rate Omega is set (METHOD §5)
   mode: pd                  # pd: the PD speed loop of Eqs. 12–13 at its fixed point | open_loop: constant wheel rate

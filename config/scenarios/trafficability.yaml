@@ -6,6 +6,7 @@
 # slides back: that slope is untrafficable.
 kind: trafficability        # trafficability: the limit-slope study (others: drive; unknown kinds are ignored)
 description: "steepest straight-uphill slope of each soil with steady slip below 0.9 (bisection)"  # one line shown by `reproduce --list`
+vehicle_model: paper        # paper | per_wheel (straight uphill the two coincide)
 soils: [cloddy, mixed, drift]   # soil names of config/soils.yaml, at least one
 slip_threshold: 0.9         # steady slip s [-] at or above which a slope is untrafficable, in (0, 1)
 target_speed_mh: 40.0       # desired speed Vd of the speed loop [m/h], in (v_min_mh, v_max]

@@ -90,8 +90,15 @@ def _perpendicular_to_centre(turn) -> np.ndarray:
 
 @pytest.mark.parametrize("make_turn", [front_turn, front_rear_turn])
 def test_all_wheel_ackermann_rolls_about_one_centre(make_turn):
-    turn = make_turn(ROVER, math.radians(4.0))
+    turn = make_turn(ROVER, math.radians(4.0), "all")
     assert np.max(np.abs(_perpendicular_to_centre(turn))) < 1e-12
+    # Steering only the mode's own axles (the paper's): those wheels still point about the
+    # centre, the middle wheels stay at 0 (and so cannot).
+    paper = make_turn(ROVER, math.radians(4.0))
+    steered = paper.steered()
+    np.testing.assert_array_equal(steered[2:4], False)
+    assert np.max(np.abs(_perpendicular_to_centre(paper)[steered])) < 1e-12
+    np.testing.assert_array_equal(paper.wheel_angles(ROVER)[2:4], 0.0)
     delta = turn.wheel_angles(ROVER)
     assert delta[0] > delta[1] > 0.0  # left turn: the inner (left) front wheel steers more
     if make_turn is front_turn:
@@ -102,11 +109,13 @@ def test_all_wheel_ackermann_rolls_about_one_centre(make_turn):
     assert ratios[0] < ratios[1]  # inner wheels turn slower (electronic differential)
 
 
-def test_stiff_pd_speed_settles_at_vd_and_the_quasi_static_fixed_point():
+@pytest.mark.parametrize(("vehicle_model", "axles"), [("paper", "front_rear"), ("per_wheel", "all")])
+def test_stiff_pd_speed_settles_at_vd_and_the_quasi_static_fixed_point(vehicle_model, axles):
     """Eqs. 12–13 with the full stiff dynamics, 120 s on a 20 deg drift slope: V settles at Vd
-    and Omega at the fixed point that solve_for_speed finds for the same heading."""
-    model = RoverModel(ROVER, load_soil("drift"))
-    turn = front_rear_turn(ROVER, math.radians(4.0))
+    and Omega at the fixed point that solve_for_speed finds for the same heading and the speed
+    the loop holds then (V lags Vd by dOmega/dt / Kp while the heading, and so the slip, changes)."""
+    model = RoverModel(ROVER, load_soil("drift"), vehicle_model=vehicle_model)
+    turn = front_rear_turn(ROVER, math.radians(4.0), axles)
     slope = math.radians(20.0)
     law = BudgetedLaw(_law(40.0))
     state0 = [0.0, 0.0, math.pi / 2, 40.0 * MH, 0.0, 0.0, 40.0 * MH / R]
@@ -118,7 +127,7 @@ def test_stiff_pd_speed_settles_at_vd_and_the_quasi_static_fixed_point():
     psi_end = solution.y[2, -1]
     solver = QuasiStaticSolver(model)
     omega, fixed = solve_for_speed(
-        solver, 40.0 * MH, turn.wheel_rate_ratios(ROVER), turn.wheel_angles(ROVER),
+        solver, speed[-1], model.rate_ratios(turn), turn.wheel_angles(ROVER),
         gravity_in_body(slope, psi_end, ROVER.gravity), (V_MIN / R, ROVER.v_max / R),
     )
     assert solution.y[6, -1] == pytest.approx(omega, rel=1e-3)

@@ -7,7 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from rover_slip_loc.physics.config import MH, load_rover
+from rover_slip_loc.physics.config import MH, load_rover, load_soil
+from rover_slip_loc.physics.quasi_static import QuasiStaticSolver
+from rover_slip_loc.physics.rover_model import RoverModel, gravity_in_body
 from rover_sim.scenarios import load_scenario
 from rover_sim.traversability import (
     ackermann_reference,
@@ -16,6 +18,7 @@ from rover_sim.traversability import (
     replay_quasi_static,
     replay_stiff,
     run_drive,
+    scenario_turn,
 )
 
 ROVER = load_rover()
@@ -83,8 +86,10 @@ def test_slip_positive_uphill_negative_downhill(heading_deg, sign):
 
 
 def test_slip_follows_the_slope_around_a_loop():
-    """On a 20 deg slope the slip is driving (> 0) while climbing and braking (< 0) while descending."""
-    traj = _slope_run(soil="cloddy", duration_h=1.0).trajectory
+    """On a 20 deg slope the slip is driving (> 0) while climbing and braking (< 0) while descending.
+    (1.5 h: the paper's rover, middle wheels unsteered, turns slower across the slope than the
+    six-wheel-steered one did and starts descending only after the first hour.)"""
+    traj = _slope_run(soil="cloddy", duration_h=1.5).trajectory
     climbing = np.sin(traj.psi) > 0.7
     descending = np.sin(traj.psi) < -0.7
     assert climbing.sum() > 5 and descending.sum() > 5
@@ -101,9 +106,11 @@ def _fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
 
 
 def test_hard_flat_ground_loop_converges_to_the_kinematic_circle():
-    """On soil `hard` nothing slips: the CoM runs on the Ackermann circle, whose radius is
+    """Six-wheel Ackermann with the electronic differential (per_wheel, all axles) on soil
+    `hard`: nothing slips, the CoM runs on the Ackermann circle, whose radius is
     hypot(R_turn, x_cm - x_rear) and whose centre is on the rear-axle line (bicycle model)."""
-    scenario = load_scenario("loop_cloddy", {"soil": "hard", "duration_h": 1.5})
+    scenario = load_scenario("loop_cloddy", {"soil": "hard", "duration_h": 1.5, "vehicle_model": "per_wheel",
+                                             "steering.steered_axles": "all"})
     run = run_drive(scenario, ROVER)
     traj = run.trajectory
     r_turn = kinematic_radius(scenario, ROVER)
@@ -123,6 +130,63 @@ def test_hard_flat_ground_loop_converges_to_the_kinematic_circle():
     assert 0.05 < np.max(offset) < 2.0 * abs(x_rear) + 0.01
 
 
+def _steady_cornering(soil: str, delta: np.ndarray, rim_speed: float) -> tuple[float, float, float]:
+    """The steady turn of the paper model on level ground, computed independently of
+    RoverModel and the quasi-static solver: the unknowns are the common slip s, the body
+    slip angle beta (of the CoM velocity) and the path curvature rho = r / V; the CoM moves
+    at V = R Omega (1 - s) (Eq. 5, driving); each wheel's sideslip follows from its centre's
+    velocity per unit V, (cos beta - rho y, sin beta + rho x), rotated by its steering; its
+    forces come from the single-wheel contact model; and the body-frame balance of the steady
+    turn is sum X = -m V^2 rho sin beta, sum Y = m V^2 rho cos beta, sum N = 0 (Eqs. 10–11
+    with constant u, v, r). Returns (s, beta, rho)."""
+    from scipy.optimize import fsolve
+
+    from rover_slip_loc.physics.terramechanics import ContactModel
+
+    contact = ContactModel(load_soil(soil), ROVER.wheel_radius, ROVER.wheel_width, ROVER.tyre_pressure, ROVER.gravity)
+    x, y, c, sn = ROVER.wheel_x, ROVER.wheel_y, np.cos(delta), np.sin(delta)
+    load = np.full(6, ROVER.static_wheel_load())
+
+    def balance(p):
+        slip, beta, rho = p
+        vx, vy = math.cos(beta) - rho * y, math.sin(beta) + rho * x
+        alpha = np.arctan2(-sn * vx + c * vy, c * vx + sn * vy)
+        f = contact.solve(load, np.full(6, slip), alpha)
+        big_x = np.sum(f.fx * c - f.fy * sn)
+        big_y = np.sum(f.fx * sn + f.fy * c)
+        yaw = np.sum(f.fx * (-y * c + x * sn) + f.fy * (y * sn + x * c) + f.mz)
+        speed2 = (rim_speed * (1.0 - slip)) ** 2
+        scale = ROVER.mass * ROVER.gravity  # the equations in units of the weight
+        return [(big_x + ROVER.mass * speed2 * rho * math.sin(beta)) / scale,
+                (big_y - ROVER.mass * speed2 * rho * math.cos(beta)) / scale, yaw / scale]
+
+    solution, _, status, message = fsolve(balance, [0.0, 0.0, math.tan(abs(delta[0])) / ROVER.wheelbase], xtol=1e-13, full_output=True)
+    assert status == 1, message
+    return tuple(solution)
+
+
+def test_paper_model_on_hard_ground_turns_on_the_circle_of_the_lateral_force_balance():
+    """The paper's rover (front pair steered 2 deg, middle and rear at 0, one wheel rate, no
+    differential) on soil `hard` barely slips, yet it does not follow the kinematic circle:
+    its middle wheels cannot roll without sideslip, and the turn is where the six wheels'
+    lateral forces and moments balance — a circle about 3 % wider. The simulated loop runs on
+    the circle of the independent steady-cornering computation above."""
+    scenario = load_scenario("loop_cloddy", {"soil": "hard", "duration_h": 1.5})
+    assert scenario.vehicle_model == "paper" and scenario.steered_axles == "front"
+    run = run_drive(scenario, ROVER)
+    traj = run.trajectory
+    delta = scenario_turn(scenario, ROVER).wheel_angles(ROVER)
+    slip, beta, rho = _steady_cornering("hard", delta, scenario.speed.commanded_speed)
+    xc, yc, radius = _fit_circle(traj.x, traj.y)
+    assert np.max(np.abs(np.hypot(traj.x - xc, traj.y - yc) - radius)) < 1e-3  # a circle
+    assert radius == pytest.approx(1.0 / rho, rel=1e-4)
+    np.testing.assert_allclose(traj.slip, slip, rtol=1e-3)
+    np.testing.assert_allclose(np.arctan2(traj.v, traj.u), beta, rtol=1e-3)
+    assert abs(slip) < 2e-3  # hard ground: it hardly slips ...
+    kinematic = math.hypot(kinematic_radius(scenario, ROVER), ROVER.axle_x[2])
+    assert radius / kinematic - 1.0 > 0.02  # ... and still turns wider than the kinematic circle
+
+
 def test_open_loop_replay_reproduces_the_pd_run():
     """The replay (recorded Omega per period, open loop) is the same run: the PD fixed point is
     what the loop commanded. This is what the stiff and fine-step references reuse."""
@@ -134,14 +198,30 @@ def test_open_loop_replay_reproduces_the_pd_run():
     assert np.allclose(replay.commanded_speed, run.trajectory.commanded_speed, rtol=1e-12, atol=0)
 
 
-def test_quasi_static_run_agrees_with_the_stiff_dynamics():
-    """Ten minutes on a 20 deg drift slope: the quasi-static runner against the full stiff
-    dynamics (Radau, u, v, r as states) with the same zero-order-hold wheel rates."""
-    run = _slope_run(duration_h=1.0 / 6.0)
+VEHICLES = {"paper": {}, "per_wheel, six-wheel Ackermann": {"vehicle_model": "per_wheel", "steering.steered_axles": "all"}}
+
+
+@pytest.mark.parametrize("vehicle", VEHICLES.values(), ids=VEHICLES.keys())
+@pytest.mark.parametrize(("scenario", "hours"), [("slope_20_drift", 1.0 / 6.0), ("loop_cloddy", 0.5)])
+def test_quasi_static_run_agrees_with_the_stiff_dynamics(vehicle, scenario, hours):
+    """The quasi-static runner against the full stiff dynamics (Radau, u, v, r as states,
+    starting at u0 = v_c) with the same zero-order-hold wheel rates: ten minutes on a 20 deg
+    drift slope (PD speed loop) and half an hour of the flat loop (open loop). After the
+    millisecond transient they agree to the quasi-static step's error: Heun's rule over 60 s,
+    0.13 % of the distance on the slope with the middle wheels unsteered; with 8 substeps the
+    gap to the stiff run shrinks to < 0.01 %, so it is the step, not the reduction."""
+    run = run_drive(load_scenario(scenario, {"duration_h": hours, **vehicle}), ROVER)
     stiff = replay_stiff(run, ROVER, rtol=1e-7)
     traj = run.trajectory
     error = final_position_difference(traj.x[-1], traj.y[-1], stiff[-1, 0], stiff[-1, 1], traj.distance)
-    assert error < 0.1  # % of the distance travelled
+    assert error < 0.2  # % of the distance travelled
     assert stiff[-1, 2] == pytest.approx(traj.psi[-1], abs=1e-3)
     fine = replay_quasi_static(run, ROVER, substeps=8)
-    assert final_position_difference(traj.x[-1], traj.y[-1], fine.x[-1], fine.y[-1], traj.distance) < 0.1
+    assert final_position_difference(fine.x[-1], fine.y[-1], stiff[-1, 0], stiff[-1, 1], traj.distance) < 0.01
+    # The stiff run's velocities end on the quasi-static balance at its own heading.
+    s = run.scenario
+    model = RoverModel(ROVER, load_soil(s.soil), vehicle_model=s.vehicle_model)
+    steer = scenario_turn(s, ROVER)
+    balance = QuasiStaticSolver(model).solve(model.rate_ratios(steer) * stiff[-1, 6], steer.wheel_angles(ROVER),
+                                             gravity_in_body(s.slope, stiff[-1, 2], ROVER.gravity))
+    np.testing.assert_allclose(stiff[-1, 3:6], [balance.u, balance.v, balance.r], rtol=1e-5, atol=1e-12)
