@@ -28,14 +28,13 @@ from scipy.stats import chi2
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, SlipCorrectedOdometry, SteeringOdometry
 from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
-from rover_slip_loc.physics.rover_model import wrap_angle
+from rover_slip_loc.physics.rover_model import PAPER, VEHICLE_MODELS, wrap_angle
 from rover_sim.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.traverse import TraverseRun, run_traverse
 
 METHODS = ("dead_reckoning", "steering_odometry", "slip_corrected")
 NEES_POINTS = (0.25, 0.5, 0.75, 1.0)  # fractions of the traverse (by sample) where NEES is reported
 PAPER_SIGNS = (1.0, -1.0, -1.0)  # METHOD §7's mismodel: c up, phi and rho down
-TRUTH_MODEL = "per_wheel"  # the vehicle model of the simulated truth (issue 9 makes it selectable)
 
 
 @dataclass(frozen=True)
@@ -139,7 +138,7 @@ def nees_band(seeds: int, dof: int, confidence: float = 0.95) -> tuple[float, fl
     return float(chi2.ppf(tail, n) / seeds), float(chi2.ppf(1.0 - tail, n) / seeds)
 
 
-def summarise(truth: TraverseRun, runs: list[SeedRun], *, sensor_set: str = DEFAULT_SENSOR_SET, truth_model: str = "paper", mismodel: Mismodel | None = None) -> dict:
+def summarise(truth: TraverseRun, runs: list[SeedRun], *, sensor_set: str = DEFAULT_SENSOR_SET, truth_model: str = PAPER, mismodel: Mismodel | None = None) -> dict:
     """The ``results.json`` structure (see the module's CLI help and docs/localization.md)."""
     distance = truth.trajectory.distance
     per_run = [{"seed": r.seed, **{m: errors(truth, r.tracks[m]) for m in METHODS}} for r in runs]
@@ -180,10 +179,13 @@ def summarise(truth: TraverseRun, runs: list[SeedRun], *, sensor_set: str = DEFA
     }
 
 
-def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, executor: Executor | None = None, rover: Rover | None = None) -> tuple[TraverseRun, list[SeedRun]]:
-    """The truth once, then every seed (in ``executor``, default a process pool of the CPUs)."""
+def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, executor: Executor | None = None, rover: Rover | None = None,
+              truth_model: str = PAPER) -> tuple[TraverseRun, list[SeedRun]]:
+    """The truth once (simulated with the vehicle model ``truth_model``; the slip-corrected
+    estimator keeps the ``paper`` model), then every seed (in ``executor``, default a process
+    pool of the CPUs)."""
     rover = rover or load_rover()
-    truth = run_traverse(rover)
+    truth = run_traverse(rover, vehicle_model=truth_model)
     own = executor is None
     executor = executor or ProcessPoolExecutor()
     try:
@@ -204,6 +206,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--first-seed", type=int, default=1000, help="seeds are first-seed .. first-seed+N-1 (default 1000; seeds < 1000 are kept for tuning)")
     parser.add_argument("--out", type=Path, default=Path("out/localization"), help="output directory (default out/localization)")
     parser.add_argument("--sensors", default=DEFAULT_SENSOR_SET, help=f"sensor set of config/sensor_sets.yaml (default {DEFAULT_SENSOR_SET}: no heading sensor)")
+    parser.add_argument("--truth-model", default=PAPER, choices=VEHICLE_MODELS,
+                        help="vehicle model of the simulated truth (default paper; per_wheel adds a structural model error: the estimator keeps paper)")
     parser.add_argument("--assumed-soil", default="drift", help="soil the slip-corrected estimator assumes (default drift)")
     parser.add_argument("--soil-error", type=float, default=0.1, help="relative mis-modelling of the assumed soil: c up, phi and rho down (default 0.1)")
     parser.add_argument("--soil-error-draw", action="store_true", help="draw each seed's soil error signs (c, phi, rho) at random, same magnitude")
@@ -244,8 +248,8 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        truth, runs = run_study(seeds, noise, mismodel, executor=pool)
-    truth_model = TRUTH_MODEL
+        truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model)
+    truth_model = args.truth_model
     results = summarise(truth, runs, sensor_set=noise.name, truth_model=truth_model, mismodel=mismodel)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")

@@ -423,9 +423,9 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
 
     def model_wheel_rates(self, m: Measurement) -> np.ndarray:
         """The wheel rates the model is driven with (6,): the noisy encoder rates projected onto
-        the rigid motion the steering allows, so that the noise does not make the model's wheels
-        fight (which would bias the predicted speed low)."""
-        return rigid_wheel_rates(self.rover, m.wheel_rates, m.steer)
+        what the vehicle model drives (``paper``: one rate, their mean, Eq. 13), so that the noise
+        does not make the model's wheels fight (which would bias the predicted speed low)."""
+        return rigid_wheel_rates(self.rover, m.wheel_rates, m.steer, self.model.vehicle_model)
 
     def velocity_prior(self, m, previous, bias):
         rates = self.model_wheel_rates(m)
