@@ -22,6 +22,9 @@ from rover_slip_loc.estimation.estimators import (
     SteeringOdometry,
     StaleMeasurementError,
 )
+from rover_slip_loc.physics.quasi_static import kinematic_velocity
+from rover_slip_loc.physics.steering import front_rear_turn
+from rover_sim.runner import Trajectory
 from rover_sim.sensors import SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.traverse import TraverseConfig, run_traverse
 
@@ -242,3 +245,74 @@ def test_monte_carlo_nees_of_the_slip_correction_on_a_short_run(drift_truth):
         means = np.array(values).reshape(seeds, len(points)).mean(axis=0)
         low, high = chi2.ppf(0.025, seeds * dof) / seeds, chi2.ppf(0.975, seeds * dof) / seeds
         assert np.all((means > low) & (means < high)), (dof, means, (low, high))
+
+
+# -- integration and coverage (dead reckoning) ---------------------------------------------------
+
+PERIOD_S = 60.0
+
+
+def _circle_error(dt: float, duration: float) -> float:
+    """Dead reckoning of a circle driven at the kinematic velocity of a 5 deg front-rear turn,
+    noise-free, sampled every dt: distance from the exact circle at the end [m]."""
+    turn = front_rear_turn(ROVER, math.radians(5.0))
+    omega = turn.wheel_rate_ratios(ROVER) * ROVER.v_nominal / ROVER.wheel_radius
+    delta = turn.wheel_angles(ROVER)
+    u, v, r = kinematic_velocity(ROVER, omega, delta)
+    psi0 = 0.4
+    estimator = DeadReckoning(ROVER, (0.0, 0.0, psi0))
+    steps = int(round(duration / dt))
+    gravity = np.array([0.0, 0.0, ROVER.gravity])
+    for k in range(steps + 1):
+        estimate = estimator.step(Measurement(k * dt, omega, delta, r, psi0 + r * k * dt, gravity))
+    psi1 = psi0 + r * duration
+    # Body velocity (u, v) constant, heading turning at r: integrate Eq. 11 in closed form.
+    x = (u * (math.sin(psi1) - math.sin(psi0)) + v * (math.cos(psi1) - math.cos(psi0))) / r
+    y = (-u * (math.cos(psi1) - math.cos(psi0)) + v * (math.sin(psi1) - math.sin(psi0))) / r
+    assert estimate.psi == pytest.approx(psi1, abs=1e-12)
+    return math.hypot(estimate.x - x, estimate.y - y)
+
+
+def test_position_integration_on_a_circle_is_second_order():
+    """The trapezoidal rule over each period's heading change: on a circle (R_turn ~ 7.7 m,
+    ~0.09 rad per 60 s) the end error is O(dt^2): halving the period quarters it."""
+    duration = 3600.0
+    coarse, fine = _circle_error(PERIOD_S, duration), _circle_error(0.5 * PERIOD_S, duration)
+    assert coarse < 0.01  # m (5 mm), after 40 m driven
+    assert 3.9 < coarse / fine < 4.1
+
+
+def test_covariance_covers_the_error_over_seeds():
+    """Monte Carlo over 200 fixed noise seeds (0-199): dead reckoning of a 2 h straight drive on
+    ground without slip, sensors as METHOD §7. Across the track the error comes from the heading
+    alone and the covariance models it fully: the normalised squared error has mean 1
+    (chi-square, 1 dof; the mean of 200 is within +-0.1 at 1 sigma). Along the track the
+    covariance also holds the unmodelled-slip bias (5 % of the distance) that this ground does
+    not have, so its normalised error is about the noise's share of the along-track variance,
+    n dt^2 sigma_u^2 / (n dt^2 sigma_u^2 + (5 % of the distance)^2), far below 1: conservative,
+    by design (slip is a bias dead reckoning cannot see). 95 % ellipses cover >= 95 %."""
+    n, speed, psi0 = 121, ROVER.v_nominal, math.radians(30.0)
+    t = np.arange(n) * PERIOD_S
+    zeros, straight = np.zeros(n), np.zeros((n, 6))
+    truth = Trajectory(t=t, x=speed * t * math.cos(psi0), y=speed * t * math.sin(psi0), psi=np.full(n, psi0),
+                       u=np.full(n, speed), v=zeros, r=zeros, commanded_speed=np.full(n, speed), target_speed=np.full(n, speed),
+                       wheel_rates=np.full((n, 6), speed / ROVER.wheel_radius), steer=straight, slip=straight, sideslip=straight)
+    track, normal = np.array([math.cos(psi0), math.sin(psi0)]), np.array([-math.sin(psi0), math.cos(psi0)])
+    across, along, inside = [], [], []
+    for seed in range(200):
+        estimator = DeadReckoning(ROVER, (0.0, 0.0, psi0))
+        for m in sample_measurements(truth, SensorNoise(), seed, ROVER.wheel_radius, ROVER.gravity):
+            estimate = estimator.step(m)
+        error = np.array([estimate.x - truth.x[-1], estimate.y - truth.y[-1]])
+        cov = estimate.covariance[:2, :2]
+        across.append((error @ normal) ** 2 / (normal @ cov @ normal))
+        along.append((error @ track) ** 2 / (track @ cov @ track))
+        inside.append(error @ np.linalg.solve(cov, error) <= 5.991)  # chi-square 2 dof, 95 %
+    noise = FilterNoise()
+    sigma_u = speed * (noise.wheel_rim_sigma / (ROVER.wheel_radius * noise.nominal_wheel_rate)) / math.sqrt(6.0)
+    white, bias = (n - 1) * (PERIOD_S * sigma_u) ** 2, (ModelUncertainty().unmodelled_slip * speed * t[-1]) ** 2
+    assert 0.8 < np.mean(across) < 1.2
+    # The noise's share is a floor: the heading error (~9 deg after 2 h) shortens the track by
+    # L (1 - cos e) ~ 0.4 m on top, a second-order term the linearised covariance leaves out.
+    assert 0.7 * white / (white + bias) < np.mean(along) < 0.5
+    assert np.mean(inside) >= 0.95

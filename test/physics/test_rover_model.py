@@ -95,6 +95,37 @@ def test_wheel_velocities_are_the_centre_velocity_rotated_into_the_wheel_frame(v
     np.testing.assert_allclose(state.sideslip, sideslip_angle(state.v_long, state.v_lat))  # per wheel in both
 
 
+def test_wheel_velocities_are_the_time_derivative_of_the_wheel_positions():
+    """Second method: move the rover rigidly (body velocity (u, v), yaw rate r, Eq. 11 integrated
+    in closed form along its circle), follow each wheel centre's world position
+    P(t) + Rot(psi(t)) (x_i, y_i), differentiate it numerically (central difference) and project
+    it on the wheel's heading psi + delta_i and on its left: that is V_long and V_lat."""
+    model = RoverModel(ROVER, load_soil("drift"), vehicle_model="per_wheel")  # slip per wheel, as checked below
+    u, v, r = 0.011, -0.0007, 0.002
+    delta = np.radians([3.0, 2.0, 1.0, -1.0, -2.5, 0.5])
+    rate = 0.09  # rad/s: every rim (12.8 mm/s) faster than its centre
+    state = model.wheel_state(u, v, r, np.full(6, rate), delta, np.full(6, 190.0))
+    psi0 = 0.7
+
+    def wheel_positions(t: float) -> np.ndarray:  # (6, 2) world positions at time t
+        psi = psi0 + r * t
+        centre = np.array([u * (math.sin(psi) - math.sin(psi0)) + v * (math.cos(psi) - math.cos(psi0)),
+                           -u * (math.cos(psi) - math.cos(psi0)) + v * (math.sin(psi) - math.sin(psi0))]) / r
+        c, s = math.cos(psi), math.sin(psi)
+        return centre + np.column_stack([c * ROVER.wheel_x - s * ROVER.wheel_y, s * ROVER.wheel_x + c * ROVER.wheel_y])
+
+    h = 0.01  # s: the central difference's error ~ (r h)^2 / 6 relative
+    world = (wheel_positions(h) - wheel_positions(-h)) / (2.0 * h)
+    heading = psi0 + delta
+    np.testing.assert_allclose(state.v_long, world[:, 0] * np.cos(heading) + world[:, 1] * np.sin(heading), rtol=1e-9)
+    np.testing.assert_allclose(state.v_lat, -world[:, 0] * np.sin(heading) + world[:, 1] * np.cos(heading), rtol=1e-8)
+    # Eq. 5 as printed (the rim is faster than the centre here: driving) and alpha = atan(V_lat / V_long).
+    rim = rate * ROVER.wheel_radius
+    assert np.all(rim > state.v_long)
+    np.testing.assert_allclose(state.slip, (rim - state.v_long) / rim, rtol=1e-8)
+    np.testing.assert_allclose(state.sideslip, np.arctan(state.v_lat / state.v_long), rtol=1e-8)
+
+
 def test_gravity_in_the_body_frame_and_static_wheel_loads():
     slope, psi = math.radians(10.0), math.radians(60.0)
     g = gravity_in_body(slope, psi, ROVER.gravity)
@@ -186,3 +217,29 @@ def test_mirrored_steering_gives_mirrored_forces():
     np.testing.assert_allclose(m_wheels.contact.fy, -wheels.contact.fy[MIRROR_WHEELS], rtol=1e-10)
     np.testing.assert_allclose(m_wheels.contact.mz, -wheels.contact.mz[MIRROR_WHEELS], rtol=1e-10)
 
+
+def test_lateral_forces_resist_a_sideways_slide_and_a_spin():
+    """Eqs. 10–11 with straight wheels on flat ground, each wheel turning at its own centre's
+    forward speed (no longitudinal slip, so the drawbar pulls are equal and exert no yaw moment):
+    a sideways slide (v > 0) is braked, m dv/dt = sum Fy < 0 (Newton's second law with delta = 0,
+    r = 0, no gravity along the plane); a spin (r > 0: front wheels slide left, rear ones right)
+    is braked, Jz dr/dt < 0. Standing still on the balance, nothing accelerates sideways."""
+    model = RoverModel(ROVER, load_soil("drift"))
+    flat = gravity_in_body(0.0, 0.0, ROVER.gravity)
+    straight = np.zeros(6)
+
+    def own_rates(u, r):  # rim speed = the wheel centre's forward speed u - r y
+        return (u - r * ROVER.wheel_y) / ROVER.wheel_radius
+
+    (du, dv, dr), wheels = model.accelerations(SPEED, 0.2 * SPEED, 0.0, own_rates(SPEED, 0.0), straight, flat)
+    assert np.all(wheels.sideslip > 0.0) and np.all(wheels.contact.fy < 0.0)
+    assert dv == pytest.approx(wheels.contact.fy.sum() / ROVER.mass, rel=1e-12)
+    assert du == pytest.approx(wheels.contact.fx.sum() / ROVER.mass, rel=1e-12)
+    assert dv < 0.0
+    spin = 0.5 * SPEED  # rad/s: the front wheels slide sideways at 0.38 V
+    (_, dv, dr), wheels = model.accelerations(SPEED, 0.0, spin, own_rates(SPEED, spin), straight, flat)
+    front, rear = slice(0, 2), slice(4, 6)
+    assert np.all(wheels.contact.fy[front] < 0.0) and np.all(wheels.contact.fy[rear] > 0.0)
+    assert dr < 0.0
+    (_, dv, dr), _ = model.accelerations(SPEED, 0.0, 0.0, own_rates(SPEED, 0.0), straight, flat)
+    assert dv == 0.0 and dr == 0.0
