@@ -316,3 +316,35 @@ def test_covariance_covers_the_error_over_seeds():
     # L (1 - cos e) ~ 0.4 m on top, a second-order term the linearised covariance leaves out.
     assert 0.7 * white / (white + bias) < np.mean(along) < 0.5
     assert np.mean(inside) >= 0.95
+
+
+def test_heading_update_is_the_inverse_variance_weighted_mean():
+    """With an absolute heading configured, one sample off by 1 deg: the heading estimate is the
+    mean of the prediction (its variance from the filter) and the measurement weighted by their
+    inverse variances, and the variance their harmonic combination."""
+    sigma = math.radians(0.1)
+    estimator = DeadReckoning(ROVER, (0.0, 0.0, 0.3), noise=FilterNoise(heading_sigma=sigma))
+    first, second = _straight_measurements(1, 0.05)
+    estimator.step(first)
+    predicted_var = INITIAL_POSE_SIGMA[2] ** 2 + (DT * estimator.noise.gyro_sigma) ** 2 + (DT * VELOCITY_FLOOR[2]) ** 2
+    offset = math.radians(1.0)
+    e = estimator.step(dataclasses.replace(second, heading=0.3 + offset))
+    weights = np.array([1.0 / predicted_var, 1.0 / sigma**2])
+    assert e.psi == pytest.approx((weights @ [0.3, 0.3 + offset]) / weights.sum(), abs=1e-12)
+    assert e.covariance[2, 2] == pytest.approx(1.0 / weights.sum(), rel=1e-9)
+
+
+def test_soil_error_bias_covers_a_mismodelled_soil(drift_truth):
+    """Perfect sensors, the soil 10 % off (METHOD §7): the whole error is the soil bias, which
+    the filter carries as constant bias states of 10 % (1 sigma per parameter). The error then
+    sits inside the 99 % ellipse and is not negligible against it (the bias is about 1 sigma)."""
+    tr = drift_truth.trajectory
+    ms = sample_measurements(tr, SensorNoise.perfect(), 0, ROVER.wheel_radius, ROVER.gravity)
+    noise = FilterNoise(wheel_rim_sigma=0.0, tilt_sigma=0.0, tilt_drift_sigma=1e-9)
+    estimator = SlipCorrectedOdometry(ROVER, load_soil("drift").scaled(0.1), _pose(drift_truth), noise=noise)
+    for m in ms:
+        e = estimator.step(m)
+    err = np.array([e.x - tr.x[-1], e.y - tr.y[-1]])
+    nees = err @ np.linalg.solve(e.covariance[:2, :2], err)
+    assert np.hypot(*err) > 0.3  # the soil error costs decimetres over 4 h
+    assert 0.2 < nees < 9.21  # chi-square(2) 99 %
