@@ -1,8 +1,9 @@
-"""Benchmark of the localization study (issue: localization study, point 8).
+"""Benchmark of the localization study (issue 10: estimator step <= 2 ms, 20-seed study <= 2 min).
 
-Reports the median wall time of one SlipCorrectedOdometry step (60 s of propagation) over a
-whole noisy traverse, next to a DeadReckoning step timed in the same process (the ratio is
-the cost of the slip correction), and the wall time of a 20-seed study.
+Reports the median wall time of one SlipCorrectedOdometry step (the EKF with the quasi-static
+balance and its sensitivities, 60 s of propagation) over a whole noisy traverse of the paper
+truth with the paper sensor set, next to DeadReckoning and SteeringOdometry steps timed in the
+same process (the ratio is the cost of the slip correction), and the wall time of a 20-seed study.
 
     .venv/bin/python benchmarks/bench_localization.py [--seeds 20]
 """
@@ -16,8 +17,8 @@ import tempfile
 import time
 
 from rover_slip_loc.physics.config import load_rover, load_soil
-from rover_slip_loc.estimation.estimators import DeadReckoning, SlipCorrectedOdometry
-from rover_sim.sensors import SensorNoise, sample_measurements
+from rover_slip_loc.estimation.estimators import DeadReckoning, SlipCorrectedOdometry, SteeringOdometry
+from rover_sim.sensors import load_sensor_set, sample_measurements
 from rover_sim.traverse import run_traverse
 
 
@@ -36,12 +37,16 @@ def main() -> None:
     args = parser.parse_args()
     rover = load_rover()
     truth = run_traverse(rover)
-    ms = sample_measurements(truth.trajectory, SensorNoise(), 1, rover.wheel_radius, rover.gravity)
+    sensors = load_sensor_set("paper")
+    ms = sample_measurements(truth.trajectory, sensors, 1, rover.wheel_radius, rover.gravity)
     pose = (truth.trajectory.x[0], truth.trajectory.y[0], truth.trajectory.psi[0])
-    corrected = statistics.median(step_times(SlipCorrectedOdometry(rover, load_soil("drift").scaled(0.1), pose), ms))
-    dead = statistics.median(step_times(DeadReckoning(rover, pose), ms))
+    noise = sensors.filter_noise()
+    corrected = statistics.median(step_times(SlipCorrectedOdometry(rover, load_soil("drift").scaled(0.1), pose, noise=noise), ms))
+    dead = statistics.median(step_times(DeadReckoning(rover, pose, noise=noise), ms))
+    steering = statistics.median(step_times(SteeringOdometry(rover, pose, noise=noise), ms))
     print(f"SlipCorrectedOdometry step (60 s): median {corrected * 1e3:.3f} ms  (goal <= 2 ms)")
     print(f"DeadReckoning step (60 s):         median {dead * 1e3:.3f} ms  (ratio {corrected / dead:.1f}x)")
+    print(f"SteeringOdometry step (60 s):      median {steering * 1e3:.3f} ms")
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
         subprocess.run([sys.executable, "-m", "rover_sim.localization_study", "--seeds", str(args.seeds), "--out", out], check=True, stdout=subprocess.DEVNULL)

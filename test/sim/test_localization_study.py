@@ -1,5 +1,5 @@
-"""The localization study end to end as docs/localization.md publishes it (20 seeds): its
-numbers, the JSON shape of the issue and the figures."""
+"""The localization study end to end as docs/localization.md publishes it (20 seeds, paper
+sensors, paper truth): its numbers, the JSON shape of issue 10 and the figures."""
 from __future__ import annotations
 
 import json
@@ -7,54 +7,82 @@ import math
 
 import pytest
 
-from rover_sim.localization_study import main
+from rover_sim.localization_study import METHODS, main, nees_band
 
 FIGURES = ["fig10_traverse.png", "fig11_speed.png", "fig12_steering_1R.png", "fig13_trajectories.png",
-           "fig14_errors.png", "fig15_assumed_slope.png", "fig16_speed_yaw_rate.png"]
-
+           "fig14_errors.png", "fig15_assumed_slope.png", "fig16_speed_yaw_rate.png", "fig17_nees.png"]
 
 # docs/localization.md, "Result" (`localization_study --seeds 20`, seeds 1000-1019), as printed,
 # with half a unit of the last printed digit as tolerance: every noise draw comes from a fixed
 # seed, so the study is deterministic up to floating-point differences between machines.
-PUBLISHED = {  # method -> (median final error [m], p95 [m], median % of distance)
-    "dead_reckoning": (13.52, 14.95, 3.25),
-    "slip_corrected": (1.50, 3.45, 0.36),
+PUBLISHED = {  # method -> (median final error [m], p95 [m], median % of distance, median final heading error [deg])
+    "dead_reckoning": (48.28, 138.42, 12.15, 12.21),
+    "steering_odometry": (21.04, 29.33, 5.30, 2.70),
+    "slip_corrected": (4.54, 8.85, 1.14, 1.04),
 }
-PUBLISHED_RATIO = 9.0  # "Improvement ratio (median): 9.0x"
-PUBLISHED_TRAVERSE = {"length_m": (415.8, 0.05), "duration_h": (11.47, 0.005), "final_distance_to_target_m": (0.44, 0.005)}
+PUBLISHED_NEES = {  # slip_corrected: mean NEES at 25/50/75/100 % of the traverse
+    "position": (1.94, 2.15, 1.81, 1.57),
+    "heading": (0.83, 0.65, 0.57, 0.89),
+}
+PUBLISHED_RATIOS = (10.64, 4.64)  # over dead reckoning, over steering odometry
+PUBLISHED_TRAVERSE = {"length_m": (397.2, 0.05), "duration_h": (11.00, 0.005), "final_distance_to_target_m": (0.45, 0.005)}
+
+
+def test_nees_band_is_the_issue_s():
+    assert nees_band(20, 2) == pytest.approx((1.22, 2.97), abs=5e-3)
+    assert nees_band(20, 1) == pytest.approx((0.48, 1.71), abs=5e-3)
 
 
 def test_published_study(tmp_path, capsys):
     assert main(["--seeds", "20", "--workers", "2", "--out", str(tmp_path)]) == 0
     results = json.loads((tmp_path / "results.json").read_text())
-    assert set(results) == {"traverse", "runs", "summary"}
-    assert set(results["traverse"]) == {"length_m", "duration_h", "target_reached", "final_distance_to_target_m"}
+    assert set(results) == {"sensor_set", "truth_model", "mismodel", "traverse", "runs", "summary"}
+    assert (results["sensor_set"], results["truth_model"]) == ("paper", "paper")
+    assert results["mismodel"] == {"assumed_soil": "drift", "soil_error": 0.1, "soil_error_draw": False}
     assert results["traverse"]["target_reached"] is True
     for key, (published, tolerance) in PUBLISHED_TRAVERSE.items():
         assert results["traverse"][key] == pytest.approx(published, abs=tolerance), key
     assert [r["seed"] for r in results["runs"]] == list(range(1000, 1020))
     for run in results["runs"]:
-        assert set(run) == {"seed", "dead_reckoning", "slip_corrected"}
-        for method in ("dead_reckoning", "slip_corrected"):
+        assert set(run) == {"seed", *METHODS}
+        for method in METHODS:
             assert set(run[method]) == {"final_error_m", "rmse_m", "final_heading_error_deg"}
             assert all(math.isfinite(v) for v in run[method].values())
     summary = results["summary"]
-    assert set(summary) == {"dead_reckoning", "slip_corrected", "improvement_ratio_median"}
-    for method in ("dead_reckoning", "slip_corrected"):
-        assert set(summary[method]) == {"final_error_m", "final_error_pct_of_distance"}
-        assert set(summary[method]["final_error_m"]) == {"median", "p95"}
-    for method, (median, p95, percent) in PUBLISHED.items():
-        assert summary[method]["final_error_m"]["median"] == pytest.approx(median, abs=5e-3), method
-        assert summary[method]["final_error_m"]["p95"] == pytest.approx(p95, abs=5e-3), method
-        assert summary[method]["final_error_pct_of_distance"]["median"] == pytest.approx(percent, abs=5e-3), method
-    assert summary["improvement_ratio_median"] == pytest.approx(PUBLISHED_RATIO, abs=0.05)
+    for method, (median, p95, percent, heading) in PUBLISHED.items():
+        s = summary[method]
+        assert s["final_error_m"]["median"] == pytest.approx(median, abs=5e-3), method
+        assert s["final_error_m"]["p95"] == pytest.approx(p95, abs=5e-3), method
+        assert s["final_error_pct_of_distance"]["median"] == pytest.approx(percent, abs=5e-3), method
+        assert s["final_heading_error_deg"]["median"] == pytest.approx(heading, abs=5e-3), method
+        assert set(s["nees_position"]) == set(s["nees_heading"]) == {"25%", "50%", "75%", "100%"}
+    corrected = summary["slip_corrected"]
+    assert tuple(corrected["nees_position"].values()) == pytest.approx(PUBLISHED_NEES["position"], abs=5e-3)
+    assert tuple(corrected["nees_heading"].values()) == pytest.approx(PUBLISHED_NEES["heading"], abs=5e-3)
+    assert corrected["nees_position_in_band"] and corrected["nees_heading_in_band"]
+    ratios = (summary["improvement_ratio_median"], summary["improvement_ratio_vs_steering_median"])
+    assert ratios == pytest.approx(PUBLISHED_RATIOS, abs=5e-3)
     for name in FIGURES:
         assert (tmp_path / name).stat().st_size > 10_000
     assert "improvement ratio" in capsys.readouterr().out
 
 
+def test_sensor_set_and_truth_model_options(tmp_path):
+    """A 2-seed run with a heading sensor, the per-wheel truth and drawn soil errors: the options
+    reach results.json and study_config.json, and the heading sensor helps every estimator."""
+    assert main(["--seeds", "2", "--workers", "2", "--no-figures", "--sensors", "paper_heading", "--truth-model", "per_wheel",
+                 "--soil-error-draw", "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    config = json.loads((tmp_path / "study_config.json").read_text())
+    assert (results["sensor_set"], results["truth_model"], results["mismodel"]["soil_error_draw"]) == ("paper_heading", "per_wheel", True)
+    assert config["sensor_noise"]["heading_sigma_deg"] == 0.1 and set(config["soil_error_signs"]) == {"1000", "1001"}
+    for method in METHODS:
+        assert results["summary"][method]["final_heading_error_deg"]["median"] < 0.5
+
+
 def test_bad_arguments_exit_2(capsys):
-    for argv, word in ((["--seeds", "0"], "--seeds"), (["--assumed-soil", "mud"], "known soils"), (["--soil-error", "5"], "allowed range")):
+    for argv, word in ((["--seeds", "0"], "--seeds"), (["--assumed-soil", "mud"], "known soils"), (["--soil-error", "5"], "allowed range"),
+                       (["--sensors", "gps"], "allowed values are paper"), (["--truth-model", "bicycle"], "invalid choice")):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2
