@@ -39,6 +39,8 @@ class Track:
     keys: list[tuple[int, int]]
     xyyaw: np.ndarray  # (n, 3)
     tum: np.ndarray  # (n, 7): tx ty tz qx qy qz qw
+    twist: np.ndarray | None = None  # (n, 3): u, v [m/s], yaw rate [rad/s], where known
+    sigma: np.ndarray | None = None  # (n, 2): sqrt(var x + var y) [m], sigma of yaw [rad], where published
 
     @property
     def seconds(self) -> np.ndarray:
@@ -47,13 +49,18 @@ class Track:
 
 def track_from_odometry(name: str, messages: Iterable[Any]) -> Track:
     """A :class:`Track` of rosbags ``nav_msgs/Odometry`` messages (in the given order)."""
-    keys, poses, tum = [], [], []
+    keys, poses, tum, twist, sigma = [], [], [], [], []
     for msg in messages:
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         keys.append(stamp_key(msg))
         poses.append((p.x, p.y, yaw_from_quaternion(q)))
         tum.append((p.x, p.y, p.z, q.x, q.y, q.z, q.w))
-    return Track(name, keys, np.array(poses, dtype=float).reshape(-1, 3), np.array(tum, dtype=float).reshape(-1, 7))
+        t = msg.twist.twist
+        twist.append((t.linear.x, t.linear.y, t.angular.z))
+        cov = np.asarray(msg.pose.covariance, dtype=float)  # 6x6 row-major, REP 105 order
+        sigma.append((math.sqrt(max(cov[0] + cov[7], 0.0)), math.sqrt(max(cov[35], 0.0))) if cov.size == 36 else (0.0, 0.0))
+    return Track(name, keys, np.array(poses, dtype=float).reshape(-1, 3), np.array(tum, dtype=float).reshape(-1, 7),
+                 np.array(twist, dtype=float).reshape(-1, 3), np.array(sigma, dtype=float).reshape(-1, 2))
 
 
 def track_from_estimates(name: str, estimates: Sequence[Estimate]) -> Track:

@@ -70,7 +70,9 @@ def _colour(name: str, i: int) -> str:
 
 
 def write_figures(out: Path, truth: Track, tracks: Mapping[str, Track], errors: Mapping[str, Errors], scene: Scene | None) -> list[Path]:
-    """``trajectories.png`` (map) and ``errors.png`` (errors over time) into ``out``."""
+    """``trajectories.png`` (map), ``errors.png`` (errors over time, with each published
+    odometry's own 3-sigma bound, dotted) and ``twist.png`` (speed and yaw rate against the
+    truth: the paper's Fig. 16) into ``out``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -105,6 +107,12 @@ def write_figures(out: Path, truth: Track, tracks: Mapping[str, Track], errors: 
         hours = (err.seconds - t0) / 3600.0
         ax1.plot(hours, err.position, style, color=_colour(name, i), lw=1.0, label=name)
         ax2.plot(hours, np.degrees(err.heading), style, color=_colour(name, i), lw=1.0, label=name)
+        track = tracks.get(name)
+        if track is not None and track.sigma is not None and len(track.sigma) == len(track.keys) and not name.startswith(RERUN_PREFIX):
+            rows = _rows_of(track, err)
+            ax1.plot(hours, 3.0 * track.sigma[rows, 0], ":", color=_colour(name, i), lw=1.0, label=f"{name}: 3 sigma (published)")
+            for sign in (1.0, -1.0):
+                ax2.plot(hours, sign * 3.0 * np.degrees(track.sigma[rows, 1]), ":", color=_colour(name, i), lw=1.0)
     ax1.set_ylabel("position error [m]")
     ax1.set_title("Estimation error against ground truth")
     if errors:
@@ -115,7 +123,31 @@ def write_figures(out: Path, truth: Track, tracks: Mapping[str, Track], errors: 
     paths.append(out / "errors.png")
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for i, (name, track) in enumerate([("ground truth", truth), *tracks.items()]):
+        if track.twist is None or len(track.twist) != len(track.keys) or name.startswith(RERUN_PREFIX):
+            continue
+        hours = (track.seconds - t0) / 3600.0
+        colour, width = ("k", 1.5) if track is truth else (_colour(name, i - 1), 0.9)
+        ax1.plot(hours, np.hypot(track.twist[:, 0], track.twist[:, 1]) * 3600.0, color=colour, lw=width, label=name)
+        ax2.plot(hours, np.degrees(track.twist[:, 2]) * 3600.0, color=colour, lw=width, label=name)
+    ax1.set_ylabel("speed [m/h]")
+    ax1.set_title("Speed and yaw rate: estimates against the truth")
+    ax1.legend(fontsize=7)
+    ax2.set_ylabel("yaw rate [deg/h]")
+    ax2.set_xlabel("time since the first ground truth [h]")
+    fig.tight_layout()
+    paths.append(out / "twist.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
     return paths
+
+
+def _rows_of(track: Track, err: Errors) -> np.ndarray:
+    """Rows of ``track`` at the stamps of ``err`` (the matched samples, in order)."""
+    where = {round(s, 6): i for i, s in enumerate(track.seconds)}
+    return np.array([where[round(s, 6)] for s in err.seconds], dtype=int)
 
 
 # -- evaluation ------------------------------------------------------------------------------
