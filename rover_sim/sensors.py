@@ -16,7 +16,7 @@ the period divided by its length, plus the gyro's noise and bias), the specific 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -119,11 +119,6 @@ def load_sensor_set(name: str = DEFAULT_SENSOR_SET, path=None) -> SensorNoise:
     )
 
 
-def sensor_set_names(path=None) -> list[str]:
-    """The names of the sensor sets in ``config/sensor_sets.yaml``."""
-    return list(load_yaml(path or config_path("sensor_sets.yaml")))
-
-
 def wheel_rate_sigma(rates: np.ndarray, noise: SensorNoise, wheel_radius: float) -> np.ndarray:
     """Standard deviation [rad/s] of each wheel-rate sample, proportional to the rate."""
     return (noise.wheel_rim_sigma_mps / wheel_radius) * np.abs(rates) / NOMINAL_WHEEL_RATE
@@ -183,7 +178,3 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
         for k in range(n)
     ]
 
-
-def sensor_set_record(noise: SensorNoise) -> dict:
-    """The set as a plain dict (for study_config.json)."""
-    return asdict(noise)
