@@ -152,7 +152,7 @@ MUTATIONS: list[Mutation] = [
     ),
     Mutation(
         "drop-gyro-update", "slip correction without the gyro update (the model's yaw rate alone)", ESTIMATORS,
-        "        if self.fuses_gyro:\n",
+        "        if fuse_gyro:\n",
         "        if False:\n",
         (f"{T_EST}::test_gyro_and_model_yaw_rates_fuse_by_their_variances",),
     ),

@@ -250,8 +250,29 @@ class PlanarKalmanFilter:
             return self._estimate
         if dt < 0.0:
             raise StaleMeasurementError(f"measurement stamped {m.stamp:.3f} s is older than the last one ({previous.stamp:.3f} s)")
+        return self._advance(m, dt, self.velocity_prior(m, previous, self.state[3:]), self.fuses_gyro)
+
+    def hold(self, m: Measurement) -> Estimate:
+        """Fold in ``m`` after a gap too long to bridge: the rates of ``m`` describe its own
+        sample period only, not the gap, so no model velocity is integrated. The pose is held
+        with a velocity of zero mean and the largest the rover can have, ``v_max`` on u and v,
+        and the gyro's noise on r, as white noise over the gap (position variance grows by about
+        ``(v_max gap)^2``); the biases evolve as usual; a heading, where fused, corrects it.
+        Raises like :meth:`step`; the next period starts at ``m``."""
+        m.validate()
+        if self._last is None:
+            return self.step(m)
+        dt = m.stamp - self._last.stamp
+        if dt <= 0.0:
+            return self.step(m)
+        v_max = self.rover.v_max
+        held = VelocityPrior(np.zeros(3), np.diag([v_max**2, v_max**2, self.noise.gyro_sigma**2]),
+                             np.zeros((3, len(self.biases))), np.zeros(6))
+        return self._advance(m, dt, held, False)
+
+    def _advance(self, m: Measurement, dt: float, prior: VelocityPrior, fuse_gyro: bool) -> Estimate:
+        """Steps 1-4 of the filter (docs/localization.md) over ``dt`` with the velocity ``prior``."""
         n = len(self.state)
-        prior = self.velocity_prior(m, previous, self.state[3:])
         # 1. Augment the state with the period's velocity w = mean + B (b - b_hat) + white.
         g = np.zeros((3, n))
         g[:, 3:] = prior.bias_jacobian
@@ -262,7 +283,7 @@ class PlanarKalmanFilter:
         p[:n, n:] = p[n:, :n].T
         p[n:, n:] = g @ self.covariance @ g.T + prior.noise + np.diag(np.square(VELOCITY_FLOOR))
         # 2. The gyro measures the period's yaw rate: z_g = r + b_g + noise.
-        if self.fuses_gyro:
+        if fuse_gyro:
             h = np.zeros(n + 3)
             h[n + 2] = 1.0
             if "gyro_bias" in self._bias_index:

@@ -348,3 +348,21 @@ def test_soil_error_bias_covers_a_mismodelled_soil(drift_truth):
     nees = err @ np.linalg.solve(e.covariance[:2, :2], err)
     assert np.hypot(*err) > 0.3  # the soil error costs decimetres over 4 h
     assert 0.2 < nees < 9.21  # chi-square(2) 99 %
+
+
+@pytest.mark.parametrize("cls", METHODS)
+def test_hold_bridges_a_long_gap_without_integrating_stale_rates(drift_truth, cls):
+    """After a gap of an hour the pose is held (no stale rates integrated) and its position
+    variance has grown by at least (v_max gap)^2 / 2 per axis; the filter goes on from there."""
+    ms = sample_measurements(drift_truth.trajectory, SensorNoise(), 2, ROVER.wheel_radius, ROVER.gravity)
+    estimator = _make(cls, _pose(drift_truth))
+    for m in ms[:20]:
+        before = estimator.step(m)
+    late = dataclasses.replace(ms[20], stamp=ms[19].stamp + 3600.0)
+    held = estimator.hold(late)
+    assert (held.x, held.y, held.psi) == pytest.approx((before.x, before.y, before.psi), abs=1e-12)
+    grown = np.diag(held.covariance)[:2] - np.diag(before.covariance)[:2]
+    assert np.all(grown > 0.5 * (ROVER.v_max * 3600.0) ** 2)
+    assert np.linalg.eigvalsh(estimator.covariance).min() > 0.0
+    after = estimator.step(dataclasses.replace(ms[21], stamp=late.stamp + 60.0))
+    assert math.hypot(after.x - held.x, after.y - held.y) < 1.0  # one period's drive
