@@ -33,7 +33,7 @@ slip_estimator:
     # best_effort (for an IMU or joint driver publishing with SensorDataQoS). A reliable
     # subscription refuses a best-effort publisher; a best-effort one takes either.
     input_qos: reliable
-    # History depth per input: the whole traverse (689 epochs) fits in one burst.
+    # History depth per input: the whole traverse (661 epochs) fits in one burst.
     input_depth: 2000
     # Expected sensor cadence [s]: measurements more than 1.5 periods apart count as lost
     # epochs (WARN in /diagnostics, with the count).
@@ -46,3 +46,22 @@ slip_estimator:
     # At most one input warning per this many seconds of wall time, [0, 3600]; counts in
     # /diagnostics are exact regardless.
     warn_throttle_s: 10.0
+    # -- The filters (rover_slip_loc/estimation/estimators.py, docs/localization.md) ----------
+    # Which IMU fields fuse (as robot_localization's imu0_config): the yaw rate yes; the
+    # orientation's yaw as an absolute heading only if asked (the paper's rover has none; messages
+    # with orientation_covariance[0] = -1 carry none either way).
+    fuse_imu_yaw_rate: true         # slip correction fuses angular_velocity.z with the model's yaw rate
+    fuse_imu_orientation: false     # true: the orientation's yaw is an absolute heading of sigma below
+    heading_sigma_deg: 0.1          # [deg], [1e-4, 90]
+    # The sensor noise the filters assume (METHOD §7; the paper sensor set's values):
+    gyro_sigma_degps: 0.013         # white noise of the 60 s mean yaw rate [deg/s], [1e-6, 10]
+    wheel_rim_sigma_mps: 0.0025     # wheel-rate noise as rim speed at 0.0779 rad/s, proportional to the rate [m/s], [0, 1]
+    tilt_noise_deg: 0.1             # white tilt noise of the accelerometer, per axis [deg], [0, 10]
+    tilt_drift_deg: 0.1             # amplitude of its slow drift [deg], [1e-6, 10] (a Gauss-Markov bias state)
+    tilt_drift_period_h: 6.0        # period of that drift [h], [1e-3, 1000]
+    # The soil error the slip correction tolerates: 1-sigma, relative, per c, phi and rho, [1e-6, 0.9].
+    soil_error_tolerance: 0.1
+    # A gyro-bias state (constant prior plus random walk); off for the paper's gyro.
+    gyro_bias_state: false
+    gyro_bias_sigma_degph: 5.0      # prior sigma [deg/h], [1e-6, 1e4]
+    gyro_bias_walk_degph_rth: 1.0   # random walk [deg/h per sqrt(h)], [0, 1e4]

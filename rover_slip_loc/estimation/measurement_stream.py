@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from rover_slip_loc.errors import InputError, MeasurementError, RoverSlipLocError, StaleMeasurementError
-from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, Measurement, SlipCorrectedOdometry
+from rover_slip_loc.estimation.estimators import FILTER_PARAMETERS, DeadReckoning, Estimate, Measurement, SlipCorrectedOdometry, filter_options
 from rover_slip_loc.estimation.inputs import (
     REASONS,
     estimate_is_finite,
@@ -123,7 +123,10 @@ class MeasurementStream:
         max_bridged_gap_periods: float = DEFAULTS["max_bridged_gap_periods"],
         max_pending: int = DEFAULTS["max_pending"],
         on_event: Callable[[Event], None] | None = None,
+        filter_parameters: Mapping[str, Any] | None = None,
     ) -> None:
+        """``filter_parameters``: values of :data:`~rover_slip_loc.estimation.estimators.FILTER_PARAMETERS`
+        (the filters' assumed noise, which IMU fields fuse, the gyro-bias state); missing: defaults."""
         self.soil = soil
         self.initial_pose = tuple(float(p) for p in initial_pose)
         self.limits = limits if limits is not None else InputLimits.load()
@@ -131,8 +134,9 @@ class MeasurementStream:
         self.max_bridged_gap_periods = float(max_bridged_gap_periods)
         self.max_pending = int(max_pending)
         self.on_event = on_event
-        self.slip_corrected = SlipCorrectedOdometry(rover, soil, self.initial_pose)
-        self.dead_reckoning = DeadReckoning(rover, self.initial_pose)
+        options = filter_options(dict(filter_parameters or {}))
+        self.slip_corrected = SlipCorrectedOdometry(rover, soil, self.initial_pose, **options)
+        self.dead_reckoning = DeadReckoning(rover, self.initial_pose, **options)
         self.counts = {"joint_states_received": 0, "imu_received": 0, "measurements_used": 0, "resets": 0,
                        "lost_epochs": 0, "gaps_held": 0}
         self.rejected = dict.fromkeys(ALL_REASONS, 0)
@@ -158,6 +162,7 @@ class MeasurementStream:
             max_bridged_gap_periods=params["max_bridged_gap_periods"],
             max_pending=params["max_pending"],
             on_event=on_event,
+            filter_parameters={name: params[name] for name, *_ in FILTER_PARAMETERS if name in params},
         )
 
     @property

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from rover_slip_loc.errors import ConfigError, UnknownNameError
+from rover_slip_loc.estimation.estimators import FILTER_PARAMETERS
 from rover_slip_loc.physics.config import Soil, load_rover, load_soil, load_soils, load_yaml
 
 NODE_NAME = "slip_estimator"
@@ -130,6 +131,9 @@ SCHEMA: tuple[ParameterSpec, ...] = (
     ParameterSpec("max_bridged_gap_periods", float, 5.0, "a gap between used measurements of more than this many periods is not bridged with the stale rates: the pose is held and its covariance grown", 1.0, 1e6),
     ParameterSpec("max_pending", int, 10, "messages per topic waiting for their partner of the same stamp", 1, 1000),
     ParameterSpec("warn_throttle_s", float, 10.0, "at most one input warning per this many seconds (wall time); the counts in /diagnostics are exact regardless", 0.0, 3600.0),
+    # The filters' assumed noise, which IMU fields fuse, the gyro-bias state (issue 10): the rows
+    # of estimators.FILTER_PARAMETERS, the one table the estimators read them by.
+    *(ParameterSpec(name, type(default), default, description, low, high) for name, default, low, high, description in FILTER_PARAMETERS),
 )
 """Every ``slip_estimator`` parameter."""
 

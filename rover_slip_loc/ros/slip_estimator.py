@@ -179,13 +179,6 @@ class SlipEstimatorNode(Node):
 
     # -- output -------------------------------------------------------------------------------
 
-    def twist_variances(self, estimate: Estimate, slip_sigma: float) -> tuple[float, float, float]:
-        """(u, v, yaw rate) variances from the estimator's own uncertainty model."""
-        speed = math.hypot(estimate.u, estimate.v)
-        sc = self.stream.slip_corrected
-        sigma = speed * math.hypot(sc.uncertainty.speed_sigma_fraction, slip_sigma) + 1e-6
-        return sigma**2, sigma**2, sc.imu.yaw_rate_sigma**2
-
     def _publish(self, estimates: tuple[Estimate, Estimate] | None) -> None:
         if estimates is None:
             return
@@ -195,14 +188,9 @@ class SlipEstimatorNode(Node):
             self.stream.reject("estimator_failure", f"{type(exc).__name__}: {exc}")
 
     def _publish_estimates(self, slip: Estimate, dr: Estimate) -> None:
-        unc = self.stream.slip_corrected.uncertainty
-        slip_sigma = unc.slip_floor + unc.slip_relative_sigma * float(np.mean(np.abs(slip.slip)))
-        for pub, estimate, sigma in (
-            (self.slip_odom_pub, slip, slip_sigma),
-            (self.dr_odom_pub, dr, self.stream.dead_reckoning.uncertainty.slip_sigma),
-        ):
-            pub.publish(odometry_from_estimate(
-                estimate, None, self.odom_frame, self.base_frame, twist_variances=self.twist_variances(estimate, sigma)))
+        # Pose and twist covariances are the filters' own (REP 105 rows; unestimated rows large).
+        for pub, estimate in ((self.slip_odom_pub, slip), (self.dr_odom_pub, dr)):
+            pub.publish(odometry_from_estimate(estimate, None, self.odom_frame, self.base_frame))
         self.slip_pub.publish(slip_message(slip))
         if self.tf_broadcaster is not None:
             self.tf_broadcaster.sendTransform(self.transform(slip))

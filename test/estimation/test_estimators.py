@@ -1,4 +1,6 @@
-"""Estimators: exactness without noise, dead reckoning on hard ground, robustness."""
+"""Estimators: exactness without noise, dead reckoning on hard ground, robustness, and the
+filter's arithmetic: a closed-form covariance, the gyro/model fusion, no heading without a
+heading sensor, a covariance that stays symmetric positive definite, and a Monte-Carlo NEES."""
 from __future__ import annotations
 
 import dataclasses
@@ -9,11 +11,21 @@ import pytest
 
 from rover_slip_loc.physics.config import load_rover, load_soil
 from rover_slip_loc.errors import MeasurementError
-from rover_slip_loc.estimation.estimators import DeadReckoning, ImuNoise, Measurement, OdometryUncertainty, SlipCorrectedOdometry, StaleMeasurementError
+from rover_slip_loc.estimation.estimators import (
+    INITIAL_POSE_SIGMA,
+    VELOCITY_FLOOR,
+    DeadReckoning,
+    FilterNoise,
+    Measurement,
+    ModelUncertainty,
+    SlipCorrectedOdometry,
+    SteeringOdometry,
+    StaleMeasurementError,
+)
 from rover_slip_loc.physics.quasi_static import kinematic_velocity
 from rover_slip_loc.physics.steering import front_rear_turn
 from rover_sim.runner import Trajectory
-from rover_sim.sensors import SensorNoise, sample_measurements
+from rover_sim.sensors import SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.traverse import TraverseConfig, run_traverse
 
 ROVER = load_rover()
@@ -60,10 +72,21 @@ def test_mismodelled_soil_still_beats_dead_reckoning(drift_truth):
     assert 0.0 < corrected < dead / 3
 
 
-@pytest.mark.parametrize("cls", ["dead_reckoning", "slip_corrected"])
+def _make(name: str, pose, noise: FilterNoise | None = None, soil=None, **kwargs):
+    if name == "dead_reckoning":
+        return DeadReckoning(ROVER, pose, noise=noise, **kwargs)
+    if name == "steering_odometry":
+        return SteeringOdometry(ROVER, pose, noise=noise, **kwargs)
+    return SlipCorrectedOdometry(ROVER, soil or load_soil("drift"), pose, noise=noise, **kwargs)
+
+
+METHODS = ["dead_reckoning", "steering_odometry", "slip_corrected"]
+
+
+@pytest.mark.parametrize("cls", METHODS)
 def test_dropped_repeated_stale_and_bad_measurements(drift_truth, cls):
     ms = sample_measurements(drift_truth.trajectory, SensorNoise(), 7, ROVER.wheel_radius, ROVER.gravity)[:40]
-    estimator = DeadReckoning(ROVER, _pose(drift_truth)) if cls == "dead_reckoning" else SlipCorrectedOdometry(ROVER, load_soil("drift"), _pose(drift_truth))
+    estimator = _make(cls, _pose(drift_truth))
     for k, m in enumerate(ms):
         if k % 7 == 3:
             continue  # dropped
@@ -101,66 +124,132 @@ def test_reset_returns_to_initial_pose(drift_truth):
     assert again.x == pytest.approx(first.x, abs=1e-9) and again.y == pytest.approx(first.y, abs=1e-9)
 
 
-# --- covariance and integration, against closed forms ---------------------------------------
+# -- the filter's arithmetic ---------------------------------------------------------------------
 
-PERIOD_S = 60.0
-
-
-def _measurements(n: int, psi0: float, *, wheel_rate: float, yaw_rate: float = 0.0, heading_offset: float = 0.0, dt: float = PERIOD_S):
-    """n noise-free samples dt apart of a rover with all wheels straight at ``wheel_rate`` and a
-    constant ``yaw_rate``; the heading sample is the exact heading plus ``heading_offset``."""
-    wheels = np.full(6, wheel_rate)
-    gravity = np.array([0.0, 0.0, ROVER.gravity])
-    return [Measurement(k * dt, wheels, np.zeros(6), yaw_rate, psi0 + yaw_rate * k * dt + heading_offset, gravity) for k in range(n)]
+DT = 60.0
 
 
-def _heading_variances(n: int, dt: float, imu: ImuNoise) -> list[float]:
-    """The heading variance before step 1..n by hand: prediction adds (dt sigma_gyro)^2, the
-    update adds the information 1/sigma_heading^2 (information form: 1/P+ = 1/P- + 1/R)."""
-    q, r = (dt * imu.yaw_rate_sigma) ** 2, imu.heading_sigma**2
-    variances = [r]  # the known initial pose: the heading to one measurement's sigma
-    for _ in range(n):
-        variances.append(1.0 / (1.0 / (variances[-1] + q) + 1.0 / r))
-    return variances
+def _straight_measurements(n: int, rate: float, yaw_rate: float = 0.0, heading=None) -> list[Measurement]:
+    force = np.array([0.0, 0.0, ROVER.gravity])
+    return [Measurement(k * DT, np.full(6, rate), np.zeros(6), yaw_rate, heading, force) for k in range(n + 1)]
 
 
 def test_straight_line_covariance_equals_the_hand_derived_one():
-    """Straight line at constant speed V, heading psi0, noise-free samples (so the estimate is
-    exact). Each step of length L = V dt adds (L sigma_along)^2 along the track t = (cos, sin)
-    and L^2 P_psi (the heading variance at the step's start) across it, n = (-sin, cos):
-    P_xy(k) = P_xy(0) + sum_j (L sigma_along)^2 t t^T + L^2 P_psi(j) n n^T; no position-heading
-    correlation is kept; P_psi follows the scalar Riccati recursion in information form."""
-    psi0, steps = math.radians(30.0), 50
-    speed = ROVER.v_nominal
-    estimator = DeadReckoning(ROVER, (0.0, 0.0, psi0))
-    for m in _measurements(steps + 1, psi0, wheel_rate=speed / ROVER.wheel_radius):
-        estimate = estimator.step(m)
-    assert estimate.x == pytest.approx(speed * steps * PERIOD_S * math.cos(psi0), rel=1e-12)
-    imu, uncertainty = ImuNoise(), OdometryUncertainty()
-    heading_var = _heading_variances(steps, PERIOD_S, imu)
-    length = speed * PERIOD_S
-    along = length * math.hypot(uncertainty.speed_sigma_fraction, uncertainty.slip_sigma)
-    track, normal = np.array([math.cos(psi0), math.sin(psi0)]), np.array([-math.sin(psi0), math.cos(psi0)])
-    expected = np.zeros((3, 3))
-    expected[:2, :2] = 1e-8 * np.eye(2) + steps * along**2 * np.outer(track, track) + length**2 * sum(heading_var[:steps]) * np.outer(normal, normal)
-    expected[2, 2] = heading_var[steps]
-    np.testing.assert_allclose(estimate.covariance, expected, rtol=1e-9, atol=1e-18)
+    """Dead reckoning on a straight line at heading psi0 with known noise. Along track the
+    speed noise (white, sigma_u per period) and the unmodelled-slip bias (sigma_b of the speed)
+    add n dt^2 sigma_u^2 + (n dt u sigma_b)^2. Across track, the heading error after k periods is
+    dt (e_1 + ... + e_k) (gyro noise e, sigma_g) and the trapezoidal rule integrates it as
+    e_cross = dt^2 u sum_k (n - k + 1/2) e_k, so var = dt^4 u^2 sigma_g^2 (n^3/3 - n/12) and
+    cov(cross, psi) = dt^3 u sigma_g^2 n^2 / 2; var(psi) = n dt^2 sigma_g^2. The known initial
+    pose's tiny variances ride along (position: added; heading: times the lever n dt u), and
+    the unmodelled sideslip (white, sigma_b u) adds n dt^2 (sigma_b u)^2 across track."""
+    n, rate, psi0 = 40, 0.08, 0.5
+    noise, unc = FilterNoise(), ModelUncertainty()
+    estimator = DeadReckoning(ROVER, (3.0, -2.0, psi0), noise=noise, uncertainty=unc)
+    for m in _straight_measurements(n, rate):
+        e = estimator.step(m)
+    u = ROVER.wheel_radius * rate
+    sigma_u = ROVER.wheel_radius * noise.wheel_rim_sigma / ROVER.wheel_radius * rate / noise.nominal_wheel_rate / math.sqrt(6.0)
+    sg, sb = noise.gyro_sigma, unc.unmodelled_slip
+    s_pos, _, s_psi = INITIAL_POSE_SIGMA
+    length = n * DT * u
+    along = s_pos**2 + n * DT**2 * (sigma_u**2 + VELOCITY_FLOOR[0] ** 2) + (length * sb) ** 2
+    sigma_v = sb * u  # the sideslip dead reckoning does not model, white
+    cross = (s_pos**2 + n * DT**2 * (sigma_v**2 + VELOCITY_FLOOR[1] ** 2)
+             + DT**4 * u**2 * (sg**2 + VELOCITY_FLOOR[2] ** 2) * (n**3 / 3.0 - n / 12.0) + length**2 * s_psi**2)
+    cross_psi = DT**3 * u * (sg**2 + VELOCITY_FLOOR[2] ** 2) * n**2 / 2.0 + length * s_psi**2
+    psi = s_psi**2 + n * DT**2 * (sg**2 + VELOCITY_FLOOR[2] ** 2)
+    local = np.array([[along, 0.0, 0.0], [0.0, cross, cross_psi], [0.0, cross_psi, psi]])
+    c, s = math.cos(psi0), math.sin(psi0)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # (along, cross, psi) -> (x, y, psi)
+    np.testing.assert_allclose(e.covariance, rot @ local @ rot.T, rtol=1e-9, atol=1e-15)
+    assert e.x == pytest.approx(3.0 + length * c, rel=1e-12) and e.y == pytest.approx(-2.0 + length * s, rel=1e-12)
 
 
-def test_heading_update_is_the_inverse_variance_weighted_mean():
-    """One step with a heading sample off by 1 deg: the estimate is the mean of prediction
-    (variance P + q) and measurement (variance R) weighted by their inverse variances."""
-    imu = ImuNoise()
-    psi0, offset = 0.3, math.radians(1.0)
-    estimator = DeadReckoning(ROVER, (0.0, 0.0, psi0))
-    first, second = _measurements(2, psi0, wheel_rate=0.05, heading_offset=offset)
-    estimator.step(dataclasses.replace(first, heading=psi0))
-    estimate = estimator.step(second)
-    predicted_var = imu.heading_sigma**2 + (PERIOD_S * imu.yaw_rate_sigma) ** 2
-    weights = np.array([1.0 / predicted_var, 1.0 / imu.heading_sigma**2])
-    expected = (weights @ [psi0, psi0 + offset]) / weights.sum()
-    assert estimate.psi == pytest.approx(expected, abs=1e-12)
-    assert estimate.covariance[2, 2] == pytest.approx(1.0 / weights.sum(), rel=1e-12)
+def test_gyro_and_model_yaw_rates_fuse_by_their_variances(drift_truth):
+    """One period in the turn: the published yaw rate is the variance-weighted mean of the
+    model's and the gyro's, and its variance the harmonic combination (a scalar Kalman update)."""
+    tr = drift_truth.trajectory
+    k = int(np.argmax(np.abs(tr.r))) + 5  # in the turn (sample k holds the inputs of row k - 1)
+    ms = sample_measurements(tr, SensorNoise.perfect(), 0, ROVER.wheel_radius, ROVER.gravity)
+    estimator = SlipCorrectedOdometry(ROVER, load_soil("drift"), _pose(drift_truth))
+    for m in ms[:k]:
+        estimator.step(m)
+    prior = estimator.velocity_prior(ms[k], ms[k - 1], estimator.state[3:])
+    bias_cov = estimator.covariance[3:, 3:]
+    var_model = prior.noise[2, 2] + prior.bias_jacobian[2] @ bias_cov @ prior.bias_jacobian[2]
+    var_gyro = estimator.noise.gyro_sigma**2
+    gyro = prior.mean[2] + 3.0 * math.sqrt(var_gyro)  # a gyro reading three sigmas away
+    e = estimator.step(dataclasses.replace(ms[k], yaw_rate=gyro))
+    expected = (prior.mean[2] / var_model + gyro / var_gyro) / (1.0 / var_model + 1.0 / var_gyro)
+    assert abs(prior.mean[2]) > 1e-5  # turning: the model predicts a yaw rate
+    assert e.yaw_rate == pytest.approx(expected, rel=1e-9)
+    assert e.twist_covariance[2, 2] == pytest.approx(1.0 / (1.0 / var_model + 1.0 / var_gyro), rel=1e-9)
+    assert var_model < var_gyro  # in the paper's set the model knows the yaw rate better than the gyro
+
+
+@pytest.mark.parametrize("cls", METHODS)
+def test_no_heading_sensor_means_no_heading_can_influence(drift_truth, cls):
+    """Without a heading sensor configured, whatever heading values the measurements carry
+    change nothing (bit for bit); with one configured, they do (so this test can fail)."""
+    ms = sample_measurements(drift_truth.trajectory, SensorNoise(), 4, ROVER.wheel_radius, ROVER.gravity)[:60]
+    rng = np.random.default_rng(0)
+    junk = [dataclasses.replace(m, heading=float(rng.uniform(-math.pi, math.pi))) for m in ms]
+    for fused, expect_equal in ((FilterNoise(), True), (FilterNoise(heading_sigma=math.radians(0.1)), False)):
+        runs = []
+        for series in (ms, junk):
+            estimator = _make(cls, _pose(drift_truth), fused)
+            runs.append([estimator.step(m) for m in series])
+        same = all(a.x == b.x and a.y == b.y and a.psi == b.psi and np.array_equal(a.covariance, b.covariance) for a, b in zip(*runs))
+        assert same is expect_equal
+
+
+@pytest.mark.parametrize("sensor_set", ["paper", "paper_heading", "paper_gyro_bias"])
+@pytest.mark.parametrize("cls", METHODS)
+def test_covariance_stays_symmetric_positive_definite(drift_truth, cls, sensor_set):
+    noise = load_sensor_set(sensor_set)
+    ms = sample_measurements(drift_truth.trajectory, noise, 5, ROVER.wheel_radius, ROVER.gravity)
+    estimator = _make(cls, _pose(drift_truth), noise.filter_noise())
+    for m in ms:
+        estimator.step(m)
+        p = estimator.covariance
+        assert np.array_equal(p, p.T)
+        assert np.linalg.eigvalsh(p).min() > 0.0
+        assert np.linalg.eigvalsh(estimator.estimate.twist_covariance).min() > 0.0
+
+
+def test_monte_carlo_nees_of_the_slip_correction_on_a_short_run(drift_truth):
+    """40 noise seeds on the first 4 h (leg, turn, straight) with the exact soil: the filter
+    then knows every error source's statistics, so the mean NEES must fall in the 95 % band of
+    the mean of 40 chi-square variables, position (2 dof) and heading (1 dof), at mid-run and
+    at the end. Dead reckoning's heading (integrated gyro) must pass too."""
+    from scipy.stats import chi2
+
+    tr = drift_truth.trajectory
+    seeds = 40
+    exact = ModelUncertainty(soil_error_tolerance=1e-4)  # the soil is exact here
+    points = [len(tr.t) // 2, len(tr.t) - 1]
+    pos, head, dr_head = [], [], []
+    for seed in range(seeds):
+        ms = sample_measurements(tr, SensorNoise(), 100 + seed, ROVER.wheel_radius, ROVER.gravity)
+        slip = SlipCorrectedOdometry(ROVER, load_soil("drift"), _pose(drift_truth), uncertainty=exact)
+        dead = DeadReckoning(ROVER, _pose(drift_truth))
+        rows = [(slip.step(m), dead.step(m)) for m in ms]
+        for k in points:
+            e, d = rows[k]
+            err = np.array([e.x - tr.x[k], e.y - tr.y[k]])
+            pos.append(err @ np.linalg.solve(e.covariance[:2, :2], err))
+            head.append((e.psi - tr.psi[k]) ** 2 / e.covariance[2, 2])
+            dr_head.append((d.psi - tr.psi[k]) ** 2 / d.covariance[2, 2])
+    for values, dof in ((pos, 2), (head, 1), (dr_head, 1)):
+        means = np.array(values).reshape(seeds, len(points)).mean(axis=0)
+        low, high = chi2.ppf(0.025, seeds * dof) / seeds, chi2.ppf(0.975, seeds * dof) / seeds
+        assert np.all((means > low) & (means < high)), (dof, means, (low, high))
+
+
+# -- integration and coverage (dead reckoning) ---------------------------------------------------
+
+PERIOD_S = 60.0
 
 
 def _circle_error(dt: float, duration: float) -> float:
@@ -198,8 +287,10 @@ def test_covariance_covers_the_error_over_seeds():
     ground without slip, sensors as METHOD §7. Across the track the error comes from the heading
     alone and the covariance models it fully: the normalised squared error has mean 1
     (chi-square, 1 dof; the mean of 200 is within +-0.1 at 1 sigma). Along the track the
-    covariance also allows 5 % slip per metre that this ground does not have, so its normalised
-    error is below 1 (expected 0.1^2 / (0.1^2 + 0.05^2) = 0.8). 95 % ellipses cover >= 91 %."""
+    covariance also holds the unmodelled-slip bias (5 % of the distance) that this ground does
+    not have, so its normalised error is about the noise's share of the along-track variance,
+    n dt^2 sigma_u^2 / (n dt^2 sigma_u^2 + (5 % of the distance)^2), far below 1: conservative,
+    by design (slip is a bias dead reckoning cannot see). 95 % ellipses cover >= 95 %."""
     n, speed, psi0 = 121, ROVER.v_nominal, math.radians(30.0)
     t = np.arange(n) * PERIOD_S
     zeros, straight = np.zeros(n), np.zeros((n, 6))
@@ -217,6 +308,61 @@ def test_covariance_covers_the_error_over_seeds():
         across.append((error @ normal) ** 2 / (normal @ cov @ normal))
         along.append((error @ track) ** 2 / (track @ cov @ track))
         inside.append(error @ np.linalg.solve(cov, error) <= 5.991)  # chi-square 2 dof, 95 %
-    assert 0.7 < np.mean(across) < 1.3
-    assert 0.55 < np.mean(along) < 1.05
-    assert np.mean(inside) >= 0.91
+    noise = FilterNoise()
+    sigma_u = speed * (noise.wheel_rim_sigma / (ROVER.wheel_radius * noise.nominal_wheel_rate)) / math.sqrt(6.0)
+    white, bias = (n - 1) * (PERIOD_S * sigma_u) ** 2, (ModelUncertainty().unmodelled_slip * speed * t[-1]) ** 2
+    assert 0.8 < np.mean(across) < 1.2
+    # The noise's share is a floor: the heading error (~9 deg after 2 h) shortens the track by
+    # L (1 - cos e) ~ 0.4 m on top, a second-order term the linearised covariance leaves out.
+    assert 0.7 * white / (white + bias) < np.mean(along) < 0.5
+    assert np.mean(inside) >= 0.95
+
+
+def test_heading_update_is_the_inverse_variance_weighted_mean():
+    """With an absolute heading configured, one sample off by 1 deg: the heading estimate is the
+    mean of the prediction (its variance from the filter) and the measurement weighted by their
+    inverse variances, and the variance their harmonic combination."""
+    sigma = math.radians(0.1)
+    estimator = DeadReckoning(ROVER, (0.0, 0.0, 0.3), noise=FilterNoise(heading_sigma=sigma))
+    first, second = _straight_measurements(1, 0.05)
+    estimator.step(first)
+    predicted_var = INITIAL_POSE_SIGMA[2] ** 2 + (DT * estimator.noise.gyro_sigma) ** 2 + (DT * VELOCITY_FLOOR[2]) ** 2
+    offset = math.radians(1.0)
+    e = estimator.step(dataclasses.replace(second, heading=0.3 + offset))
+    weights = np.array([1.0 / predicted_var, 1.0 / sigma**2])
+    assert e.psi == pytest.approx((weights @ [0.3, 0.3 + offset]) / weights.sum(), abs=1e-12)
+    assert e.covariance[2, 2] == pytest.approx(1.0 / weights.sum(), rel=1e-9)
+
+
+def test_soil_error_bias_covers_a_mismodelled_soil(drift_truth):
+    """Perfect sensors, the soil 10 % off (METHOD §7): the whole error is the soil bias, which
+    the filter carries as constant bias states of 10 % (1 sigma per parameter). The error then
+    sits inside the 99 % ellipse and is not negligible against it (the bias is about 1 sigma)."""
+    tr = drift_truth.trajectory
+    ms = sample_measurements(tr, SensorNoise.perfect(), 0, ROVER.wheel_radius, ROVER.gravity)
+    noise = FilterNoise(wheel_rim_sigma=0.0, tilt_sigma=0.0, tilt_drift_sigma=1e-9)
+    estimator = SlipCorrectedOdometry(ROVER, load_soil("drift").scaled(0.1), _pose(drift_truth), noise=noise)
+    for m in ms:
+        e = estimator.step(m)
+    err = np.array([e.x - tr.x[-1], e.y - tr.y[-1]])
+    nees = err @ np.linalg.solve(e.covariance[:2, :2], err)
+    assert np.hypot(*err) > 0.3  # the soil error costs decimetres over 4 h
+    assert 0.2 < nees < 9.21  # chi-square(2) 99 %
+
+
+@pytest.mark.parametrize("cls", METHODS)
+def test_hold_bridges_a_long_gap_without_integrating_stale_rates(drift_truth, cls):
+    """After a gap of an hour the pose is held (no stale rates integrated) and its position
+    variance has grown by at least (v_max gap)^2 / 2 per axis; the filter goes on from there."""
+    ms = sample_measurements(drift_truth.trajectory, SensorNoise(), 2, ROVER.wheel_radius, ROVER.gravity)
+    estimator = _make(cls, _pose(drift_truth))
+    for m in ms[:20]:
+        before = estimator.step(m)
+    late = dataclasses.replace(ms[20], stamp=ms[19].stamp + 3600.0)
+    held = estimator.hold(late)
+    assert (held.x, held.y, held.psi) == pytest.approx((before.x, before.y, before.psi), abs=1e-12)
+    grown = np.diag(held.covariance)[:2] - np.diag(before.covariance)[:2]
+    assert np.all(grown > 0.5 * (ROVER.v_max * 3600.0) ** 2)
+    assert np.linalg.eigvalsh(estimator.covariance).min() > 0.0
+    after = estimator.step(dataclasses.replace(ms[21], stamp=late.stamp + 60.0))
+    assert math.hypot(after.x - held.x, after.y - held.y) < 1.0  # one period's drive

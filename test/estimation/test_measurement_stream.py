@@ -192,7 +192,7 @@ def test_a_long_gap_is_held_not_bridged():
     assert (after.x, after.y) == (before.x, before.y)
     grown = (load_rover().v_max * 5 * 3600.0) ** 2
     assert after.covariance[0, 0] == pytest.approx(before.covariance[0, 0] + grown, rel=1e-12)
-    assert after.psi == pytest.approx(late[0].heading, abs=1e-3)  # the measured heading takes over
+    assert after.psi == pytest.approx(before.psi, abs=1e-12)  # held too: no heading sensor is fused by default (issue 10)
     step = math.hypot(out[7][0].x - after.x, out[7][0].y - after.y)
     assert 0.0 < step < load_rover().v_max * PERIOD  # then one ordinary period again
 

@@ -48,6 +48,7 @@ OUTPUT_TOPICS = ("/odometry/slip_corrected", "/odometry/wheel_imu", "/wheel_slip
 ESTIMATOR_PARAMS = {"soil_error": SOIL_ERROR, "use_sim_time": True}
 RECORDER_PARAMS = {"output": None, "overwrite": True, "use_sim_time": True}
 SIMULATOR_PARAMS = {"seed": 1, "wait_for_subscribers": 2, "exit_at_end": True}
+EPOCHS = 661  # the reference traverse's control instants with issue 9's paper vehicle model (11.00 h at 60 s)
 
 
 def start(module: str, params: dict, params_file: Path | None = None, name: str | None = None) -> subprocess.Popen:
@@ -128,7 +129,7 @@ def reference(launched) -> dict:
 def test_launch_arrangement(launched, reference):
     out = launched["bag"]
     published = int(launched["simulator"].split("traverse published: ")[1].split()[0])
-    assert published == 689
+    assert published == EPOCHS
     counts = bags.message_counts(out)
     for topic in SENSOR_TOPICS + OUTPUT_TOPICS:
         assert counts[topic] == published, (topic, counts)
@@ -217,7 +218,7 @@ def test_bag_player_into_a_separate_estimator(launched, reference, ros_context, 
             if p is not None and p.poll() is None:
                 p.kill()
                 p.communicate()
-    assert len(listener.got) == len(reference) == 689
+    assert len(listener.got) == len(reference) == EPOCHS
     assert max_diff(reference, rows(listener.got)) < 1e-9
 
 
