@@ -20,8 +20,8 @@ from rover_sim.traverse import run_traverse
 
 DEMO_SEED, DEMO_SOIL_ERROR = 1, 0.1  # `demo`'s defaults (rover_sim/demo.py)
 README = {  # method -> (final error [m], RMSE [m], % of distance), README.md "Quick start"
-    "dead reckoning": (13.16, 8.02, 3.16),
-    "slip corrected": (2.17, 1.76, 0.52),
+    "dead reckoning": (40.16, 24.00, 10.11),
+    "slip corrected": (6.15, 3.67, 1.55),
 }
 
 
