@@ -51,3 +51,16 @@ class UnknownTopicError(BagError, KeyError):
 
     def __str__(self) -> str:  # KeyError would quote the message
         return str(self.args[0]) if self.args else ""
+
+
+class BagWriteError(BagError):
+    """Writing a bag failed on an I/O error (disk full, file size limit, ...); what reached the
+    disk is recoverable with ``bags.recover``."""
+
+
+class BagCorruptError(BagError):
+    """A bag's file is damaged (a checksum or a record does not match): see ``bags.recover``."""
+
+
+class BagUnrecoverableError(BagError):
+    """Not one intact chunk in a bag: ``bags.recover`` has nothing to write."""

@@ -1,9 +1,17 @@
-"""Reading rosbag2 directories in MCAP storage: topics, counts, raw CDR and deserialised messages."""
+"""Reading rosbag2 directories in MCAP storage: topics, counts, raw CDR and deserialised messages.
+
+Reading is rosbags' (split bags included); it checks every chunk's CRC. Damage found while
+opening or reading -- a CRC mismatch, a record that does not parse -- raises
+:class:`~rover_slip_loc.errors.BagCorruptError` naming the bag and the way to repair it, a bag
+whose writer was killed :class:`~rover_slip_loc.errors.BagIncompleteError`; nothing else
+escapes from a damaged file.
+"""
 from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +22,7 @@ from rover_slip_loc.bags.qos import (
     jazzy_typestore,
     qos_profiles_as_dicts,
 )
-from rover_slip_loc.errors import BagError, BagIncompleteError, UnknownTopicError
+from rover_slip_loc.errors import BagCorruptError, BagError, BagIncompleteError, UnknownTopicError
 
 
 
@@ -29,8 +37,18 @@ class TopicInfo:
     """The publishers' offered QoS, in metadata version 9 form (see :data:`QOS_KEYS`)."""
 
 
+_DAMAGE = (ReaderError, KeyError, ValueError, IndexError, struct.error, EOFError, RuntimeError)
+"""What rosbags may raise on damaged bytes (a CRC mismatch is a ReaderError; zstandard and lz4
+raise ValueError/RuntimeError subclasses; struct and slicing the rest)."""
+
+
 def mcap_files(path: Path) -> list[Path]:
+    """The MCAP files of a bag directory, by name."""
     return sorted(path.glob("*.mcap"))
+
+
+def _repair_hint(bag: Path) -> str:
+    return f"repair it into a new bag with `python -m rover_slip_loc.bags recover {bag}`"
 
 
 def open_reader(path: str | os.PathLike[str]) -> Reader:
@@ -49,14 +67,17 @@ def open_reader(path: str | os.PathLike[str]) -> Reader:
     try:
         reader.open()
     except ReaderError as exc:
-        hint = (
-            "; if its writer was killed, repair it with rover_slip_loc.bags.recover()"
-            if "magic" in str(exc).lower() or "footer" in str(exc).lower()
-            else ""
-        )
-        raise BagIncompleteError(f"cannot read bag {bag}: {exc}{hint}") from exc
-    except (OSError, KeyError, ValueError) as exc:
-        raise BagError(f"cannot read bag {bag}: {exc}") from exc
+        if "magic" in str(exc).lower() or "footer" in str(exc).lower():
+            raise BagIncompleteError(
+                f"cannot read bag {bag}: {exc} (its writer was killed?); {_repair_hint(bag)}"
+            ) from None
+        raise BagCorruptError(f"bag {bag} is damaged: {exc}; {_repair_hint(bag)}") from None
+    except OSError as exc:
+        raise BagError(f"cannot read bag {bag}: {exc}") from None
+    except _DAMAGE as exc:
+        raise BagCorruptError(
+            f"bag {bag} is damaged: {type(exc).__name__}: {exc}; {_repair_hint(bag)}"
+        ) from None
     return reader
 
 
@@ -147,8 +168,10 @@ def _iterate_raw(bag: Path, wanted: set[str]) -> Iterator[tuple[str, int, bytes]
         connections = [c for c in reader.connections if c.topic in wanted]
         for connection, timestamp, data in reader.messages(connections=connections):
             yield connection.topic, timestamp, bytes(data)
-    except ReaderError as exc:
-        raise BagError(f"cannot read messages of bag {bag}: {exc}") from exc
+    except _DAMAGE as exc:
+        raise BagCorruptError(
+            f"bag {bag} is damaged: {type(exc).__name__}: {exc}; {_repair_hint(bag)}"
+        ) from None
     finally:
         reader.close()
 
@@ -159,10 +182,28 @@ def read_messages(
     """Yield ``(topic, timestamp_ns, message)``, deserialised with the Jazzy type store; as
     :func:`read_raw_messages`, and any topic of a type the store lacks raises at once."""
     bag, types, wanted = _plan_reading(path, topics, known_types=True)
+    return _deserialise(bag, types, _iterate_raw(bag, wanted))
+
+
+def _deserialise(
+    bag: Path, types: dict[str, str], raw: Iterator[tuple[str, int, bytes]]
+) -> Iterator[tuple[str, int, object]]:
     store = jazzy_typestore()
-    return (
-        (topic, stamp, store.deserialize_cdr(data, types[topic]))
-        for topic, stamp, data in _iterate_raw(bag, wanted)
-    )
+    for topic, stamp, data in raw:
+        try:
+            msg = store.deserialize_cdr(data, types[topic])
+        except _DAMAGE as exc:  # a chunk written without CRC can hide damaged bytes
+            raise BagCorruptError(
+                f"bag {bag}: a {types[topic]} message of {topic} at {stamp} ns does not "
+                f"deserialise ({type(exc).__name__}: {exc}); {_repair_hint(bag)}"
+            ) from None
+        yield topic, stamp, msg
 
 
+def is_complete(path: str | os.PathLike[str]) -> bool:
+    """Whether the bag at ``path`` has its ``metadata.yaml`` and a readable MCAP summary."""
+    try:
+        open_reader(path).close()
+    except BagError:
+        return False
+    return True

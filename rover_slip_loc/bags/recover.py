@@ -1,104 +1,502 @@
-"""Repair of a bag whose writer was killed (no metadata.yaml, MCAP file without summary)."""
+"""Recovery of damaged or unfinished bags into a new bag; the input is only ever read.
+
+A bag whose writer was killed has MCAP files without summary and no ``metadata.yaml``; a bag
+damaged on disk has chunks that no longer match their CRC. :func:`recover` scans every MCAP
+file of the bag byte-wise (read-only memory map) and keeps exactly the messages of the chunks
+that prove intact:
+
+* every record length is bounded by what is left of the file, every decompressed size by
+  :data:`MAX_CHUNK_BYTES`, so a damaged length field costs nothing but the record;
+* a chunk is kept when its uncompressed CRC matches (a chunk written without CRC, CRC 0, is
+  kept when it parses whole and is reported as unverified);
+* after a damaged record the scan resynchronises on the next byte that starts a chunk whose
+  framing is consistent and whose CRC matches: nothing outside CRC-checked chunks is taken
+  for a message, so no message is invented;
+* channel and schema definitions come from the intact chunks, else from the CRC-checked
+  summary section, else from the per-topic metadata records our writer repeats outside the
+  chunks (each checked against the Jazzy type store).
+
+The result is written with :class:`~rover_slip_loc.bags.writer.BagWriter` into a new
+directory (``out``, by default ``<bag>_recovered`` beside the input), never over an existing
+path. :class:`RecoveryReport` says per topic what was recovered and dropped, with time ranges.
+"""
 from __future__ import annotations
 
-import os
-import shutil
+import io
+import re
 import struct
+import zlib
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.exceptions import EndOfFile, InvalidMagic, McapError
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
-from rover_slip_loc.bags.qos import absolute_topic
-from rover_slip_loc.bags.reader import mcap_files, message_counts, open_reader
-from rover_slip_loc.bags.writer import BagWriter
-from rover_slip_loc.errors import BagError
+import yaml
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.records import Channel, Chunk, Message, MessageIndex, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, breakup_chunk
+
+from rover_slip_loc.bags.qos import METADATA_FILE, absolute_topic, jazzy_typestore
+from rover_slip_loc.bags.writer import CHANNEL_METADATA_NAME, BagWriter
+from rover_slip_loc.errors import BagError, BagUnrecoverableError
+
+MAGIC = b"\x89MCAP0\r\n"
+OPCODE_FOOTER, OPCODE_SCHEMA, OPCODE_CHANNEL, OPCODE_CHUNK = 0x02, 0x03, 0x04, 0x06
+OPCODE_MESSAGE_INDEX, OPCODE_METADATA = 0x07, 0x0C
+FRAME = 9  # opcode (1 byte) + record length (8 bytes)
+CHUNK_FIXED = 8 + 8 + 8 + 4 + 4 + 8  # start, end, uncompressed size, CRC, compression, data length
+FOOTER_LENGTH = 8 + 8 + 4
+COMPRESSIONS = ("", "zstd", "lz4")
+MAX_CHUNK_BYTES = 1 << 30
+"""Largest decompressed chunk accepted (a damaged size field must not exhaust the memory)."""
+_DAMAGE = (McapError, ValueError, struct.error, EOFError, KeyError, IndexError, RuntimeError)
+"""What parsing damaged bytes may raise (zstandard and lz4 raise ValueError/RuntimeError
+subclasses, mcap its own McapError, struct and slicing the rest)."""
 
 
+@dataclass
+class TimeRange:
+    """Message counts and log-time range [ns] of one topic."""
 
-def is_complete(path: str | os.PathLike[str]) -> bool:
-    """Whether the bag at ``path`` has its ``metadata.yaml`` and a readable MCAP summary."""
+    count: int = 0
+    first_ns: int | None = None
+    last_ns: int | None = None
+
+    def add(self, stamp_ns: int, count: int = 1) -> None:
+        """Count ``count`` messages at ``stamp_ns``."""
+        self.count += count
+        self.first_ns = stamp_ns if self.first_ns is None else min(self.first_ns, stamp_ns)
+        self.last_ns = stamp_ns if self.last_ns is None else max(self.last_ns, stamp_ns)
+
+    def __str__(self) -> str:
+        if self.first_ns is None or self.last_ns is None:
+            return f"{self.count}"
+        return f"{self.count} [{self.first_ns / 1e9:.3f} s .. {self.last_ns / 1e9:.3f} s]"
+
+
+@dataclass
+class DamagedRegion:
+    """Bytes of one MCAP file that were skipped, and why."""
+
+    file: str
+    start: int
+    end: int
+    reason: str
+
+    def __str__(self) -> str:
+        return f"{self.file} bytes {self.start}..{self.end}: {self.reason}"
+
+
+@dataclass
+class RecoveryReport:
+    """What :func:`recover` kept and dropped."""
+
+    source: Path
+    output: Path | None
+    recovered: dict[str, TimeRange] = field(default_factory=dict)
+    dropped: dict[str, TimeRange] = field(default_factory=dict)
+    """Per topic, messages known to be lost: from the message indexes beside damaged chunks
+    and, for a closed bag, from the counts in its ``metadata.yaml``."""
+    damaged: list[DamagedRegion] = field(default_factory=list)
+    chunks_kept: int = 0
+    chunks_unverified: int = 0
+    unknown_channel_messages: int = 0
+
+    @property
+    def message_count(self) -> int:
+        """Messages written to the recovered bag."""
+        return sum(r.count for r in self.recovered.values())
+
+    def lines(self) -> list[str]:
+        """The report as printed by ``python -m rover_slip_loc.bags recover``."""
+        out = [
+            f"recovered {self.message_count} messages from {self.source} into {self.output} "
+            f"({self.chunks_kept} chunks kept, {self.chunks_unverified} of them without CRC; "
+            f"{len(self.damaged)} damaged regions skipped)"
+        ]
+        for topic in sorted(set(self.recovered) | set(self.dropped)):
+            kept = self.recovered.get(topic, TimeRange())
+            lost = self.dropped.get(topic)
+            out.append(f"  {topic}: recovered {kept}" + (f", dropped {lost}" if lost else ""))
+        if self.unknown_channel_messages:
+            out.append(
+                f"  {self.unknown_channel_messages} intact messages dropped: their channel is "
+                "defined nowhere intact"
+            )
+        out.extend(f"  skipped {region}" for region in self.damaged)
+        return out
+
+
+@dataclass(frozen=True)
+class _Definition:
+    topic: str
+    msgtype: str
+    qos: str
+    type_hash: str | None
+
+
+@dataclass
+class _FileScan:
+    """What one MCAP file holds that can be trusted."""
+
+    name: str
+    messages: list[Message] = field(default_factory=list)
+    chunk_channels: dict[int, _Definition] = field(default_factory=dict)
+    fallback_channels: dict[int, _Definition] = field(default_factory=dict)
+    lost_indexes: list[MessageIndex] = field(default_factory=list)
+
+
+def default_output(bag: Path) -> Path:
+    """``<bag>_recovered`` beside ``bag``."""
+    return bag.parent / f"{bag.name}_recovered"
+
+
+def _split_index(path: Path) -> tuple[int, str]:
+    match = re.search(r"_(\d+)\.mcap$", path.name)
+    return (int(match.group(1)) if match else -1, path.name)
+
+
+def recover(path: str | Path, out: str | Path | None = None) -> RecoveryReport:
+    """Write what can be trusted of the bag at ``path`` into a new bag at ``out``.
+
+    ``path`` is a bag directory (or one ``.mcap`` file); it is never modified. ``out`` must not
+    exist (default :func:`default_output`). Raises :class:`~rover_slip_loc.errors.BagError` for
+    an unusable path and :class:`~rover_slip_loc.errors.BagUnrecoverableError` when not one
+    intact chunk is found (nothing is written then)."""
+    source = Path(path)
+    if source.is_dir():
+        files = sorted(source.glob("*.mcap"), key=_split_index)
+    elif source.is_file() and source.suffix == ".mcap":
+        files = [source]
+    else:
+        raise BagError(f"{source} is not a bag directory or an .mcap file")
+    if not files:
+        raise BagUnrecoverableError(f"{source} holds no .mcap file: nothing to recover")
+    target = Path(out) if out is not None else default_output(source.with_suffix("") if source.is_file() else source)
+    if target.exists() or target.is_symlink():
+        raise BagError(f"{target} exists; recover writes a new bag and overwrites nothing")
+    report = RecoveryReport(source=source, output=None)
+    scans = [_scan_file(file, report) for file in files]
+    if not report.chunks_kept:
+        raise BagUnrecoverableError(
+            f"{source}: no intact chunk in {', '.join(f.name for f in files)}; nothing to recover"
+        )
+    _write(target, scans, report)
+    report.output = target
+    _count_dropped(source, scans, report)
+    return report
+
+
+def _write(target: Path, scans: list[_FileScan], report: RecoveryReport) -> None:
+    with BagWriter(target) as writer:
+        for scan in scans:
+            channels = {**scan.fallback_channels, **scan.chunk_channels}
+            for message in scan.messages:
+                definition = channels.get(message.channel_id)
+                if definition is None:
+                    report.unknown_channel_messages += 1
+                    continue
+                if definition.topic not in writer.topics:
+                    writer.add_topic(definition.topic, definition.msgtype, definition.qos or ())
+                writer.write_raw(definition.topic, message.log_time, message.data)
+                report.recovered.setdefault(definition.topic, TimeRange()).add(message.log_time)
+
+
+def _count_dropped(source: Path, scans: list[_FileScan], report: RecoveryReport) -> None:
+    """Per-topic losses: the message indexes of damaged chunks, else the metadata counts."""
+    for scan in scans:
+        channels = {**scan.fallback_channels, **scan.chunk_channels}
+        for index in scan.lost_indexes:
+            definition = channels.get(index.channel_id)
+            if definition is not None and index.records:
+                lost = report.dropped.setdefault(definition.topic, TimeRange())
+                for stamp, _ in index.records:
+                    lost.add(stamp)
+    expected = _metadata_counts(source)
+    for topic, count in expected.items():
+        missing = count - report.recovered.get(topic, TimeRange()).count
+        known = report.dropped.get(topic, TimeRange()).count
+        if missing > known:
+            report.dropped.setdefault(topic, TimeRange()).count = missing
+
+
+def _metadata_counts(source: Path) -> dict[str, int]:
+    """Topic -> message count of the bag's ``metadata.yaml`` if it is readable, else empty."""
     try:
-        open_reader(path).close()
-    except BagError:
-        return False
-    return True
+        info = yaml.safe_load((source / METADATA_FILE).read_text())["rosbag2_bagfile_information"]
+        return {
+            str(t["topic_metadata"]["name"]): int(t["message_count"])
+            for t in info["topics_with_message_count"]
+        }
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
+        return {}
 
 
-def _stream_records(mcap_file: Path) -> Iterator[Schema | Channel | Message]:
-    """Schemas, channels and messages of an MCAP file, read sequentially up to its last whole
-    chunk or record (a truncated tail, as a killed writer leaves it, ends the stream)."""
-    with mcap_file.open("rb") as stream:
-        reader = StreamReader(stream, record_size_limit=None)
-        records = reader.records
-        while True:
-            try:
-                record = next(records)
-            except StopIteration:
+# -- scanning ---------------------------------------------------------------------------------
+
+
+def _scan_file(file: Path, report: RecoveryReport) -> _FileScan:
+    scan = _FileScan(file.name)
+    data = file.read_bytes()  # read only; one split file at a time is in memory
+    if not data:
+        report.damaged.append(DamagedRegion(file.name, 0, 0, "empty file"))
+    else:
+        _scan(memoryview(data), scan, report)
+    return scan
+
+
+_DATA_SECTION_OPCODES = frozenset(
+    (0x01, 0x03, 0x04, 0x05, 0x07, 0x08, 0x09, 0x0A, 0x0B, OPCODE_METADATA, 0x0D, 0x0E, 0x0F)
+)
+"""Record kinds other than chunks, metadata and the footer that may follow each other in an
+MCAP file; in step with the file they are skipped by their length."""
+
+
+def _scan(data: memoryview, scan: _FileScan, report: RecoveryReport) -> None:
+    """Walk the records of one file; keep intact chunks, resynchronise after damage.
+
+    In step with the file, each record is skipped by its length; a record whose length or kind
+    is damaged puts the walk out of step, and it continues at the next intact chunk. Since a
+    damaged length may also look fine, the bytes a record claims are searched for an intact
+    chunk first (an intact chunk never lies inside another record)."""
+    size = len(data)
+    _read_summary(data, scan)
+    pos = len(MAGIC) if bytes(data[: len(MAGIC)]) == MAGIC else 0
+    if pos == 0:
+        report.damaged.append(DamagedRegion(scan.name, 0, 0, "no MCAP magic at the start"))
+    after_damaged_chunk = False
+    while pos + FRAME <= size:
+        opcode = data[pos]
+        length = int.from_bytes(data[pos + 1 : pos + FRAME], "little")
+        end = pos + FRAME + length
+        failure = ""
+        if end > size:  # every length is bounded by the file size
+            failure = "record longer than the rest of the file (truncated or damaged length)"
+        elif opcode == OPCODE_CHUNK:
+            kept, framed, failure = _take_chunk(data[pos + FRAME : end], scan, report)
+            if kept:
+                pos, after_damaged_chunk = end, False
+                continue
+            if not framed:
+                end = size  # its length cannot be trusted
+        elif opcode == OPCODE_FOOTER:
+            return  # the summary was read above; the closing magic follows
+        elif opcode not in _DATA_SECTION_OPCODES:
+            failure, end = f"unknown record kind 0x{opcode:02x}", size
+        # Damaged (failure) or a record to skip: is there an intact chunk inside it?
+        found = _find_intact_chunk(data, pos + 1, end, scan, report)
+        if found is not None:
+            report.damaged.append(DamagedRegion(
+                scan.name, pos, found[0], failure or "record with a damaged length"))
+            pos, after_damaged_chunk = found[1], False
+            continue
+        if failure:
+            report.damaged.append(DamagedRegion(scan.name, pos, min(end, size), failure))
+            if end >= size:
                 return
-            except (EndOfFile, struct.error, ValueError):
-                return  # the writer died while writing this record
-            except InvalidMagic as exc:
-                if mcap_file.stat().st_size == 0:
-                    return
-                raise BagError(f"{mcap_file} is not an MCAP file: {exc}") from exc
-            if isinstance(record, Schema | Channel | Message):
-                yield record
+            pos, after_damaged_chunk = end, opcode == OPCODE_CHUNK
+            continue
+        if opcode == OPCODE_METADATA:
+            _take_channel_metadata(data[pos + FRAME : end], scan)
+        elif opcode == OPCODE_MESSAGE_INDEX and after_damaged_chunk:
+            index = _parse(MessageIndex, data[pos + FRAME : end])
+            if isinstance(index, MessageIndex):
+                scan.lost_indexes.append(index)
+        else:
+            after_damaged_chunk = False
+        pos = end
+    if pos < size:
+        report.damaged.append(DamagedRegion(scan.name, pos, size, "truncated record at the end"))
 
 
-def _rewrite(source: Path, bag: Path) -> dict[str, int]:
-    """Write the readable content of the MCAP file ``source`` into a new bag at ``bag``."""
-    schemas: dict[int, Schema] = {}
-    topics_by_channel: dict[int, str] = {}
-    with BagWriter(bag) as writer:
-        for record in _stream_records(source):
-            if isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                schema = schemas.get(record.schema_id)
-                if schema is None:
-                    raise BagError(f"{source}: channel {record.topic} refers to a missing schema")
-                qos = record.metadata.get("offered_qos_profiles", "")
-                writer.add_topic(record.topic, schema.name, qos)
-                topics_by_channel[record.id] = absolute_topic(record.topic)
-            else:
-                topic = topics_by_channel.get(record.channel_id)
-                if topic is None:
-                    raise BagError(f"{source}: a message refers to an unknown channel")
-                writer.write_raw(topic, record.log_time, record.data)
-        return writer.message_counts
+def _find_intact_chunk(
+    data: memoryview, start: int, stop: int, scan: _FileScan, report: RecoveryReport
+) -> tuple[int, int] | None:
+    """Take the first intact chunk that starts in ``[start, stop)``; its (start, end)."""
+    pos = _next_chunk_candidate(data, start, stop)
+    while pos < stop:
+        length = int.from_bytes(data[pos + 1 : pos + FRAME], "little")
+        end = pos + FRAME + length
+        kept, _, _ = _take_chunk(data[pos + FRAME : end], scan, report)
+        if kept:
+            return pos, end
+        pos = _next_chunk_candidate(data, pos + 1, stop)
+    return None
 
 
-def recover(path: str | os.PathLike[str], *, keep_original: bool = False) -> dict[str, int]:
-    """Repair a bag whose writer was killed; returns topic -> message count of the result.
+def _next_chunk_candidate(data: memoryview, start: int, stop: int) -> int:
+    """The first offset in ``[start, stop)`` whose bytes frame a chunk consistently: record
+    length within the file, a compression name of at most 4 bytes, and a data length that
+    agrees with the record length (``stop`` if there is none)."""
+    size = len(data)
+    pos = start
+    while True:
+        pos = data.obj.find(b"\x06", pos, stop)  # type: ignore[union-attr]
+        if pos < 0 or pos + FRAME + CHUNK_FIXED > size:
+            return stop
+        length = int.from_bytes(data[pos + 1 : pos + FRAME], "little")
+        head = pos + FRAME
+        if CHUNK_FIXED <= length <= size - head:
+            name_length = int.from_bytes(data[head + 28 : head + 32], "little")
+            if name_length <= 4 and CHUNK_FIXED + name_length <= length:
+                body = head + 32 + name_length
+                data_length = int.from_bytes(data[body : body + 8], "little")
+                if data_length == length - CHUNK_FIXED - name_length:
+                    return pos
+        pos += 1
 
-    The messages of every chunk that reached the MCAP file are rewritten, in file order, into a
-    complete bag at the same path (summary, index and ``metadata.yaml`` with the true message
-    counts). A bag that is already complete is left alone. The damaged directory is deleted
-    afterwards unless ``keep_original``, in which case it is kept beside the bag as
-    ``.<name>.damaged``.
-    """
-    bag = Path(path)
-    if not bag.is_dir():
-        raise BagError(f"{bag} is not a rosbag2 directory (no such directory)")
-    if is_complete(bag):
-        return message_counts(bag)
-    files = mcap_files(bag)
-    if len(files) != 1:
-        raise BagError(f"{bag} must hold exactly one .mcap file to recover, not {len(files)}")
-    damaged = bag.with_name(f".{bag.name}.damaged")
-    if damaged.exists():
-        raise BagError(f"{damaged} exists (an earlier recovery?); move it away first")
-    bag.rename(damaged)
+
+def _take_chunk(
+    record: memoryview, scan: _FileScan, report: RecoveryReport
+) -> tuple[bool, bool, str]:
+    """Check one chunk record's content; keep its messages if it is intact.
+
+    Returns (kept, framed, why not): ``framed`` when the record's lengths agree with each
+    other, so that the damage lies inside it."""
+    if len(record) < CHUNK_FIXED:
+        return False, False, "chunk shorter than its fixed fields"
+    uncompressed_size, crc, name_length = struct.unpack_from("<QII", record, 16)
+    if name_length > 4 or CHUNK_FIXED + name_length > len(record):
+        return False, False, "chunk with a damaged compression field"
+    (data_length,) = struct.unpack_from("<Q", record, 32 + name_length)
+    if data_length != len(record) - CHUNK_FIXED - name_length:
+        return False, False, "chunk whose data length disagrees with its record length"
+    compression = bytes(record[32 : 32 + name_length])
+    if compression not in (c.encode() for c in COMPRESSIONS):
+        return False, True, f"chunk with unknown compression {compression!r}"
+    if uncompressed_size > MAX_CHUNK_BYTES or (
+        not compression and uncompressed_size != data_length
+    ):
+        return False, True, "chunk with a damaged uncompressed size"
+    if compression == b"zstd" and not _zstd_size_matches(
+        record[CHUNK_FIXED + name_length :], uncompressed_size
+    ):
+        return False, True, "chunk whose zstd frame disagrees with its uncompressed size"
+    chunk = _parse(Chunk, record)
+    if not isinstance(chunk, Chunk):
+        return False, True, "chunk that does not parse"
     try:
-        counts = _rewrite(damaged / files[0].name, bag)
-    except (BagError, McapError, OSError) as exc:
-        shutil.rmtree(bag, ignore_errors=True)
-        damaged.rename(bag)
-        raise BagError(f"cannot recover bag {bag}: {exc}") from exc
-    if not keep_original:
-        shutil.rmtree(damaged)
-    return counts
+        records = breakup_chunk(chunk, validate_crc=True)
+    except CRCValidationError:
+        return False, True, "chunk CRC mismatch"
+    except _DAMAGE as exc:
+        return False, True, f"chunk content that does not parse ({type(exc).__name__})"
+    channels: dict[int, _Definition] = {}
+    schemas: dict[int, Schema] = {}
+    messages = []
+    for item in records:
+        if isinstance(item, Schema):
+            schemas[item.id] = item
+        elif isinstance(item, Channel):
+            definition = _definition(item, schemas)
+            if definition is not None:
+                channels[item.id] = definition
+        elif isinstance(item, Message):
+            if not chunk.message_start_time <= item.log_time <= chunk.message_end_time:
+                return False, True, "chunk with a message outside its time range"
+            messages.append(item)
+    scan.chunk_channels.update(channels)
+    scan.messages.extend(messages)
+    report.chunks_kept += 1
+    report.chunks_unverified += crc == 0
+    return True, True, ""
 
 
+def _zstd_size_matches(data: memoryview, uncompressed_size: int) -> bool:
+    import zstandard  # a dependency of mcap
+
+    try:
+        declared = zstandard.frame_content_size(bytes(data[:18]))
+    except zstandard.ZstdError:
+        return False
+    return declared in (uncompressed_size, -1) and (declared != -1 or uncompressed_size <= MAX_CHUNK_BYTES)
+
+
+def _parse(kind: type, content: memoryview) -> object | None:
+    """``kind.read`` of one record's content, or ``None`` if it does not parse."""
+    try:
+        if kind is Metadata or kind is MessageIndex or kind is Chunk:
+            return kind.read(ReadDataStream(io.BytesIO(bytes(content))))
+    except _DAMAGE:
+        return None
+    return None
+
+
+def _definition(channel: Channel, schemas: dict[int, Schema]) -> _Definition | None:
+    schema = schemas.get(channel.schema_id)
+    if schema is None or channel.message_encoding != "cdr":
+        return None
+    return _checked_definition(
+        channel.topic, schema.name, channel.metadata.get("offered_qos_profiles", ""),
+        channel.metadata.get("topic_type_hash"),
+    )
+
+
+def _checked_definition(topic: str, msgtype: str, qos: str, type_hash: str | None) -> _Definition | None:
+    """A definition whose type is in the Jazzy store and whose hash (if given) is its hash."""
+    store = jazzy_typestore()
+    try:
+        name = absolute_topic(topic)
+    except BagError:
+        return None
+    if msgtype not in store.fielddefs:
+        return None
+    if type_hash and type_hash != store.hash_rihs01(msgtype):
+        return None
+    return _Definition(name, msgtype, qos, type_hash)
+
+
+def _take_channel_metadata(content: memoryview, scan: _FileScan) -> None:
+    record = _parse(Metadata, content)
+    if not isinstance(record, Metadata) or record.name != CHANNEL_METADATA_NAME:
+        return
+    fields = record.metadata
+    try:
+        channel_id = int(fields["channel_id"])
+        definition = _checked_definition(
+            fields["topic"], fields["type"], fields.get("offered_qos_profiles", ""),
+            fields.get("topic_type_hash"),
+        )
+    except (KeyError, ValueError):
+        return
+    if definition is not None:
+        scan.fallback_channels.setdefault(channel_id, definition)
+
+
+def _read_summary(data: memoryview, scan: _FileScan) -> None:
+    """Channel definitions of the summary section, if the footer and its CRC are intact."""
+    size = len(data)
+    footer = size - len(MAGIC) - FRAME - FOOTER_LENGTH
+    if footer < len(MAGIC) or bytes(data[size - len(MAGIC) :]) != MAGIC:
+        return
+    if data[footer] != OPCODE_FOOTER:
+        return
+    summary_start, summary_offset_start, summary_crc = struct.unpack_from("<QQI", data, footer + FRAME)
+    if not (len(MAGIC) <= summary_start < footer) or summary_crc == 0:
+        return
+    if zlib.crc32(data[summary_start : footer + FRAME + 16]) != summary_crc:
+        return
+    schemas: dict[int, Schema] = {}
+    for opcode, content in _records(data[summary_start:footer]):
+        stream = ReadDataStream(io.BytesIO(bytes(content)))
+        try:
+            if opcode == OPCODE_SCHEMA:
+                schema = Schema.read(stream)
+                schemas[schema.id] = schema
+            elif opcode == OPCODE_CHANNEL:
+                channel = Channel.read(stream)
+                definition = _definition(channel, schemas)
+                if definition is not None:
+                    scan.fallback_channels[channel.id] = definition
+        except _DAMAGE:
+            return
+
+
+def _records(section: memoryview) -> Iterator[tuple[int, memoryview]]:
+    pos = 0
+    while pos + FRAME <= len(section):
+        length = int.from_bytes(section[pos + 1 : pos + FRAME], "little")
+        if pos + FRAME + length > len(section):
+            return
+        yield section[pos], section[pos + FRAME : pos + FRAME + length]
+        pos += FRAME + length

@@ -1,53 +1,87 @@
-"""Writing rosbag2 directories in MCAP storage.
+"""Writing rosbag2 directories in MCAP storage, on the public API of the ``mcap`` library.
 
-Pure Python (``rosbags`` and ``mcap``; no rclpy, no rosbag2_py), so that bags can be written
-and analysed without a ROS installation, yet are read by Jazzy's ``ros2 bag``:
+What is written (the fields, and how each was checked against rosbag2, are in docs/bags.md):
 
-* storage ``mcap``, ``metadata.yaml`` version :data:`METADATA_VERSION` (9, Jazzy's own: the
-  ``offered_qos_profiles`` of each topic are a YAML list of dictionaries);
-* messages are CDR bytes, types and definitions come from the rosbags ROS 2 Jazzy type store
-  (:func:`jazzy_typestore`).
+* one MCAP file per split, ``<bag>_0.mcap``, ``<bag>_1.mcap``, ... (profile ``ros2``, schemas in
+  ``ros2msg`` encoding from the rosbags ROS 2 Jazzy type store, CDR messages, channel metadata
+  ``offered_qos_profiles`` and ``topic_type_hash``, a ``rosbag2`` metadata record);
+* chunk CRCs and the data-section CRC, optional zstd chunk compression;
+* ``metadata.yaml`` (version :data:`~rover_slip_loc.bags.qos.METADATA_VERSION`, ``ros_distro:
+  jazzy``) when the writer is closed.
+
+Splitting, like ``ros2 bag record -b/-d``: before a message is written, a new file is started
+when the current file holds ``max_bagfile_size`` bytes or more, or when the message is more than
+``max_bagfile_duration_s`` after the first message of the current file.
 
 Durability policy (what survives a SIGKILL)
 -------------------------------------------
-The MCAP file is only indexed and summarised, and ``metadata.yaml`` only written, when the
-writer is closed. Until then messages go into *chunks*; a chunk is written out and flushed to
-the operating system (so that it survives the death of the process, not a power cut unless
-``fsync=True``) when
+The MCAP summary and ``metadata.yaml`` are written on close. Until then messages are collected
+in a *chunk* in memory; the chunk is written to the file and flushed to the operating system
+(so that it survives the death of the process; a power cut only with ``fsync=True``) when
 
-* a message arrives whose timestamp is ``chunk_interval_ns`` (default 1 s) or more away from
-  the first message of the pending chunk -- with the rover's 60 s sensor cadence every epoch
-  gets its own chunk, and the next epoch closes the previous one;
+* a message arrives whose timestamp is ``chunk_interval_ns`` (default 1 s) or more away from the
+  first message of the pending chunk -- with the rover's 60 s sensor cadence every epoch gets its
+  own chunk, and the next epoch writes the previous one out;
 * :meth:`BagWriter.flush` is called (the ``bag_recorder`` node does so on a wall-clock timer);
-* the pending chunk exceeds 1 MiB (rosbags' own limit).
+* the pending chunk holds ``chunk_size`` bytes of messages (default 1 MiB).
 
-So a killed writer loses at most the messages of the pending chunk: the last sensor epoch,
-or what arrived since the last :meth:`BagWriter.flush`. Topics that never had a message
-flushed are lost too. A killed bag has no ``metadata.yaml`` and an MCAP file without summary;
-:func:`recover` rewrites it into a complete bag from the chunks that reached the file
-(read with the ``mcap`` library's sequential, non-seeking stream reader).
+So a killed writer loses at most the pending chunk: the last sensor epoch, or what arrived since
+the last :meth:`BagWriter.flush`. Each topic's definition is also written, outside any chunk, as
+an MCAP metadata record when it is added, so that :func:`~rover_slip_loc.bags.recover.recover`
+can still decode later chunks when the chunk that carried the channel record is damaged.
+
+An I/O error (disk full, file size limit, ...) raises :class:`~rover_slip_loc.errors.BagWriteError`
+naming the file, the error and how much reached the disk; the writer then refuses further
+writes, and what reached the disk is recoverable.
 """
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import threading
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, BinaryIO
 
-from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+import yaml
+from mcap.writer import CompressionType, Writer
+
 from rover_slip_loc.bags.qos import (
     DEFAULT_CHUNK_INTERVAL_NS,
     METADATA_FILE,
     METADATA_VERSION,
+    STORAGE_IDENTIFIER,
     QosProfiles,
     absolute_topic,
     jazzy_typestore,
     parse_qos_profiles,
+    qos_profiles_as_dicts,
 )
-from rover_slip_loc.errors import BagError, UnknownTopicError
+from rover_slip_loc.errors import BagError, BagWriteError, UnknownTopicError
 
+ROS_DISTRO = "jazzy"
+"""The ``ros_distro`` written: the type store is Jazzy's, so the bag is a Jazzy bag."""
+MCAP_PROFILE = "ros2"
+SCHEMA_ENCODING = "ros2msg"
+MESSAGE_ENCODING = "cdr"
+CHANNEL_METADATA_NAME = "rover_slip_loc.channel"
+"""Name of the MCAP metadata record that repeats a channel's definition outside the chunks."""
+ROSBAG2_METADATA_NAME = "rosbag2"
+"""Name of the MCAP metadata record holding the serialised bag metadata, as rosbag2 writes it."""
+DEFAULT_CHUNK_SIZE = 1024 * 1024
+MIN_SPLIT_SIZE = 1024
+"""Smallest ``max_bagfile_size`` (rosbag2's MCAP storage refuses smaller ones too)."""
+COMPRESSIONS = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD}
+_MESSAGE_OVERHEAD = 31  # opcode, record length, channel id, sequence, log and publish time
+_NO_SIZE_LIMIT = 2**62  # the mcap Writer's own chunk limit, never reached: the chunks are ours
+
+
+def mcap_file_name(bag: Path, index: int) -> str:
+    """The name rosbag2 gives the ``index``-th file of the bag directory ``bag``."""
+    return f"{bag.name}_{index}.mcap"
 
 
 def _remove_existing_bag(path: Path) -> None:
@@ -63,12 +97,34 @@ def _remove_existing_bag(path: Path) -> None:
     shutil.rmtree(path)
 
 
+@dataclass
+class _Topic:
+    """A declared topic and its counts."""
+
+    name: str
+    msgtype: str
+    qos_yaml: str
+    type_hash: str
+    channel_id: int = 0
+    count: int = 0
+
+
+@dataclass
+class _File:
+    """One MCAP file of the bag."""
+
+    path: Path
+    start_ns: int | None = None
+    end_ns: int | None = None
+    count: int = 0
+
+
 class BagWriter:
     """Writes one rosbag2 directory (MCAP storage, metadata version 9).
 
     Use as a context manager, ``with BagWriter(path) as bag: ...``, or call :meth:`open` and
     :meth:`close`. Thread-safe: callbacks of a multi-threaded executor may write concurrently.
-    See the module docstring for what survives a SIGKILL (``chunk_interval_ns``, :meth:`flush`).
+    See the module docstring for splitting and for what survives a SIGKILL.
     """
 
     def __init__(
@@ -77,6 +133,10 @@ class BagWriter:
         *,
         overwrite: bool = False,
         chunk_interval_ns: int = DEFAULT_CHUNK_INTERVAL_NS,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        compression: str = "none",
+        max_bagfile_size: int = 0,
+        max_bagfile_duration_s: float = 0.0,
         fsync: bool = False,
     ) -> None:
         """Prepare a writer (nothing is created before :meth:`open`).
@@ -86,19 +146,48 @@ class BagWriter:
             overwrite: replace an existing bag directory at ``path``.
             chunk_interval_ns: bag-time span of a chunk before it is written out (>= 0; 0 writes
                 every message out at once).
+            chunk_size: bytes of messages in a chunk before it is written out (> 0).
+            compression: chunk compression, ``none`` or ``zstd``.
+            max_bagfile_size: start a new file once the current one has this many bytes
+                (``ros2 bag record -b``); 0 = never, else >= :data:`MIN_SPLIT_SIZE`.
+            max_bagfile_duration_s: start a new file for a message more than this many seconds
+                (bag time) after the first message of the current file (``-d``); 0 = never.
             fsync: also ``fsync`` each written chunk (survives a power cut; slower).
         """
         if not isinstance(chunk_interval_ns, int) or chunk_interval_ns < 0:
             raise BagError(f"chunk_interval_ns must be an integer >= 0, not {chunk_interval_ns!r}")
+        if not isinstance(chunk_size, int) or chunk_size <= 0:
+            raise BagError(f"chunk_size must be an integer > 0, not {chunk_size!r}")
+        if compression not in COMPRESSIONS:
+            raise BagError(f"compression {compression!r} is not one of: {', '.join(COMPRESSIONS)}")
+        if not isinstance(max_bagfile_size, int) or not (
+            max_bagfile_size == 0 or max_bagfile_size >= MIN_SPLIT_SIZE
+        ):
+            raise BagError(
+                f"max_bagfile_size must be 0 (no split) or an integer >= {MIN_SPLIT_SIZE} bytes, "
+                f"not {max_bagfile_size!r}"
+            )
+        if not max_bagfile_duration_s >= 0.0:  # also refuses NaN
+            raise BagError(
+                f"max_bagfile_duration_s must be >= 0 (0: no split), not {max_bagfile_duration_s!r}"
+            )
         self._path = Path(path)
         self._overwrite = overwrite
         self._chunk_interval_ns = chunk_interval_ns
+        self._chunk_size = chunk_size
+        self._compression = compression
+        self._max_size = max_bagfile_size
+        self._max_duration_ns = round(max_bagfile_duration_s * 1e9)
         self._fsync = fsync
         self._lock = threading.RLock()
-        self._writer: Writer | None = None
-        self._connections: dict[str, Any] = {}
-        self._counts: dict[str, int] = {}
+        self._topics: dict[str, _Topic] = {}
+        self._files: list[_File] = []
+        self._stream: BinaryIO | None = None
+        self._mcap: Writer | None = None
+        self._failure: BagWriteError | None = None
         self._chunk_start_ns: int | None = None
+        self._pending_bytes = 0
+        self._pending_counts: dict[str, int] = {}
 
     # -- state --------------------------------------------------------------------------------
 
@@ -109,67 +198,71 @@ class BagWriter:
 
     @property
     def is_open(self) -> bool:
-        """Whether messages can be written."""
-        return self._writer is not None
+        """Whether messages can be written (open and no I/O error so far)."""
+        return self._mcap is not None and self._failure is None
+
+    @property
+    def failure(self) -> BagWriteError | None:
+        """The I/O error that stopped the writer, if any."""
+        return self._failure
 
     @property
     def topics(self) -> dict[str, str]:
         """Topic name -> message type of the topics added so far."""
         with self._lock:
-            return {name: conn.msgtype for name, conn in self._connections.items()}
+            return {name: topic.msgtype for name, topic in self._topics.items()}
 
     @property
     def message_counts(self) -> dict[str, int]:
-        """Topic name -> number of messages written so far."""
+        """Topic name -> number of messages accepted so far (pending ones included)."""
         with self._lock:
-            return dict(self._counts)
+            return {name: topic.count for name, topic in self._topics.items()}
+
+    @property
+    def files(self) -> list[Path]:
+        """The MCAP files of the bag so far, in order."""
+        with self._lock:
+            return [file.path for file in self._files]
 
     # -- life cycle ---------------------------------------------------------------------------
 
     def open(self) -> BagWriter:
-        """Create the bag directory and its MCAP file; returns ``self``."""
+        """Create the bag directory and its first MCAP file; returns ``self``."""
         with self._lock:
             bag = self._path
-            if self._writer is not None:
+            if self._mcap is not None:
                 raise BagError(f"bag {bag} is already open")
             if bag.exists() or bag.is_symlink():
                 if not self._overwrite:
                     raise BagError(f"{bag} exists already; choose another path or overwrite it")
                 _remove_existing_bag(bag)
-            bag.parent.mkdir(parents=True, exist_ok=True)
-            writer = Writer(bag, version=METADATA_VERSION, storage_plugin=StoragePlugin.MCAP)
             try:
-                writer.open()
-            except (WriterError, OSError) as exc:
-                raise BagError(f"cannot create bag {bag}: {exc}") from exc
-            if not all(hasattr(writer.storage, a) for a in ("close_chunk", "chunk", "bio")):
-                writer.abort()
-                raise BagError(
-                    "this rosbags version's MCAP writer cannot write chunks out early; "
-                    "pin rosbags as requirements.txt does"
-                )
-            self._writer = writer
-            self._connections.clear()
-            self._counts.clear()
-            self._chunk_start_ns = None
-            self._flush_file()  # the MCAP header: even an empty killed bag is recognisable
+                bag.mkdir(parents=True)
+            except OSError as exc:
+                raise BagError(f"cannot create bag {bag}: {exc.strerror or exc}") from None
+            self._topics.clear()
+            self._files.clear()
+            self._failure = None
+            self._guarded(self._start_file)
             return self
 
     def close(self) -> None:
-        """Write the MCAP summary and ``metadata.yaml``. Idempotent."""
+        """Write the MCAP summary and ``metadata.yaml``. Idempotent.
+
+        After an I/O error nothing more is written (the file is only closed): the bag is left
+        as a killed writer leaves it, for :func:`~rover_slip_loc.bags.recover.recover`."""
         with self._lock:
-            writer, self._writer = self._writer, None
-            if writer is None:
+            if self._mcap is None:
                 return
-            try:
-                writer.close()
-            except BaseException as exc:
-                writer.abort()
-                raise BagError(f"cannot close bag {self._path}: {exc}") from exc
+            if self._failure is not None:
+                self._abandon()
+                return
+            self._guarded(self._finish_file)
+            self._guarded(self._write_metadata_yaml)
 
     def __enter__(self) -> BagWriter:
         """Open (if not open yet) on entering the context."""
-        if not self.is_open:
+        if self._mcap is None:
             self.open()
         return self
 
@@ -198,7 +291,8 @@ class BagWriter:
             name: topic name (a leading ``/`` is added if missing).
             msgtype: ROS 2 type, e.g. ``sensor_msgs/msg/JointState``; must be in the Jazzy store.
             offered_qos_profiles: the publishers' offered QoS, as rosbag2 records them (YAML
-                string or list of dictionaries, see :func:`parse_qos_profiles`).
+                string or list of dictionaries, see
+                :func:`~rover_slip_loc.bags.qos.parse_qos_profiles`).
             type_hash: the publishers' ``RIHS01_...`` type hash, if known; a hash that differs
                 from the Jazzy store's means another definition of the type and is refused.
 
@@ -211,7 +305,9 @@ class BagWriter:
                 f"type {msgtype!r} of topic {topic} is not in the ROS 2 Jazzy type store "
                 "(expected e.g. 'sensor_msgs/msg/JointState')"
             )
-        qos = parse_qos_profiles(offered_qos_profiles)
+        qos_yaml = yaml.safe_dump(
+            qos_profiles_as_dicts(parse_qos_profiles(offered_qos_profiles)), sort_keys=False
+        )
         expected_hash = store.hash_rihs01(msgtype)
         if type_hash and type_hash not in {"INVALID", expected_hash}:
             raise BagError(
@@ -219,8 +315,8 @@ class BagWriter:
                 f"definition's {expected_hash}; the publisher uses another definition"
             )
         with self._lock:
-            writer = self._require_open()
-            existing = self._connections.get(topic)
+            self._require_open()
+            existing = self._topics.get(topic)
             if existing is not None:
                 if existing.msgtype != msgtype:
                     raise BagError(
@@ -228,94 +324,228 @@ class BagWriter:
                         f"{existing.msgtype}, not {msgtype}"
                     )
                 return
-            try:
-                self._connections[topic] = writer.add_connection(
-                    topic, msgtype, typestore=store, offered_qos_profiles=qos
-                )
-            except WriterError as exc:
-                raise BagError(f"cannot add topic {topic} to bag {self._path}: {exc}") from exc
-            self._counts[topic] = 0
+            entry = _Topic(topic, msgtype, qos_yaml, expected_hash)
+            self._guarded(self._register, entry)
+            self._topics[topic] = entry
 
     def write_raw(self, topic: str, timestamp_ns: int, cdr_bytes: bytes | memoryview) -> None:
-        """Write one serialised (CDR) message of a declared topic at ``timestamp_ns``."""
-        _check_timestamp(timestamp_ns)
+        """Write one serialised (CDR) message of a declared topic at ``timestamp_ns``
+        (the log time, and the publish time as rosbag2 has no other)."""
+        if not isinstance(timestamp_ns, int) or isinstance(timestamp_ns, bool) or not (
+            0 <= timestamp_ns < 2**63
+        ):
+            raise BagError(f"timestamp_ns must be an integer in [0, 2**63), not {timestamp_ns!r}")
         with self._lock:
-            self._write(self._connection(topic), timestamp_ns, bytes(cdr_bytes))
+            entry = self._topic(topic)
+            self._guarded(self._write, entry, timestamp_ns, bytes(cdr_bytes))
 
     def write(self, topic: str, timestamp_ns: int, msg: object) -> None:
         """Serialise a rosbags message object of the topic's type and write it."""
         with self._lock:
-            connection = self._connection(topic)
+            entry = self._topic(topic)
             msgtype = getattr(msg, "__msgtype__", None)
-            if msgtype != connection.msgtype:
+            if msgtype != entry.msgtype:
                 raise BagError(
-                    f"topic {connection.topic} carries {connection.msgtype}, "
-                    f"not {msgtype or type(msg)!r}"
+                    f"topic {entry.name} carries {entry.msgtype}, not {msgtype or type(msg)!r}"
                 )
-            data = jazzy_typestore().serialize_cdr(msg, msgtype)
-            _check_timestamp(timestamp_ns)
-            self._write(connection, timestamp_ns, bytes(data))
+            self.write_raw(topic, timestamp_ns, jazzy_typestore().serialize_cdr(msg, msgtype))
 
     def flush(self) -> None:
         """Write the pending chunk out now (a no-op without pending messages or when closed)."""
         with self._lock:
-            if self._writer is not None:
-                self._write_out_chunk()
+            if self.is_open:
+                self._guarded(self._write_out_chunk)
 
     # -- internals (called with the lock held) ------------------------------------------------
 
     def _require_open(self) -> Writer:
-        if self._writer is None:
+        if self._failure is not None:
+            raise self._failure
+        if self._mcap is None:
             raise BagError(f"bag {self._path} is not open")
-        return self._writer
+        return self._mcap
 
-    def _connection(self, topic: str) -> Any:
+    def _topic(self, topic: str) -> _Topic:
         name = absolute_topic(topic)
         self._require_open()
-        connection = self._connections.get(name)
-        if connection is None:
+        entry = self._topics.get(name)
+        if entry is None:
             raise UnknownTopicError(
                 f"topic {name} was not added to bag {self._path}; "
-                f"known: {', '.join(sorted(self._connections)) or 'none'}"
+                f"known: {', '.join(sorted(self._topics)) or 'none'}"
             )
-        return connection
+        return entry
 
-    def _write(self, connection: Any, timestamp_ns: int, data: bytes) -> None:
-        """Write one message and apply the chunk policy of the module docstring."""
-        if self._chunk_start_ns is not None and (
+    def _guarded(self, action: Any, *args: Any) -> None:
+        """Run ``action``; an ``OSError`` becomes the writer's :class:`BagWriteError`."""
+        try:
+            action(*args)
+        except OSError as exc:
+            self._failure = self._write_error(exc)
+            self._abandon()
+            raise self._failure from None
+
+    def _write_error(self, exc: OSError) -> BagWriteError:
+        what = errno.errorcode.get(exc.errno or 0, "I/O error")
+        file = self._files[-1].path if self._files else self._path
+        on_disk = sum(f.path.stat().st_size for f in self._files if f.path.exists())
+        pending = sum(self._pending_counts.values())
+        written = sum(t.count for t in self._topics.values()) - pending
+        return BagWriteError(
+            f"cannot write bag {self._path}: {exc.strerror or exc} ({what}) writing {file}; "
+            f"{on_disk} bytes and {written} messages are on disk, the {pending} pending are "
+            f"lost; repair it with `python -m rover_slip_loc.bags recover {self._path}`"
+        )
+
+    def _abandon(self) -> None:
+        """Close the file without writing anything more (after an I/O error)."""
+        stream, self._stream, self._mcap = self._stream, None, None
+        if stream is not None:
+            try:
+                stream.close()
+            except OSError:
+                pass  # what the buffer held is lost, as the error message says
+
+    def _start_file(self) -> None:
+        path = self._path / mcap_file_name(self._path, len(self._files))
+        self._files.append(_File(path))
+        self._stream = path.open("xb")
+        self._mcap = Writer(
+            self._stream,
+            chunk_size=_NO_SIZE_LIMIT,
+            compression=COMPRESSIONS[self._compression],
+            enable_crcs=True,
+            enable_data_crcs=True,
+        )
+        self._mcap.start(profile=MCAP_PROFILE, library="rover_slip_loc (mcap-python)")
+        for entry in self._topics.values():
+            self._register(entry)
+        self._sync()  # the MCAP header: even an empty killed bag is recognisable
+
+    def _register(self, entry: _Topic) -> None:
+        assert self._mcap is not None
+        definition, _ = jazzy_typestore().generate_msgdef(entry.msgtype, ros_version=2)
+        schema_id = self._mcap.register_schema(
+            entry.msgtype, SCHEMA_ENCODING, definition.encode()
+        )
+        metadata = {"offered_qos_profiles": entry.qos_yaml, "topic_type_hash": entry.type_hash}
+        entry.channel_id = self._mcap.register_channel(
+            entry.name, MESSAGE_ENCODING, schema_id, metadata
+        )
+        self._mcap.add_metadata(
+            CHANNEL_METADATA_NAME,
+            {"channel_id": str(entry.channel_id), "topic": entry.name, "type": entry.msgtype,
+             **metadata},
+        )
+
+    def _write(self, entry: _Topic, timestamp_ns: int, data: bytes) -> None:
+        """Write one message and apply the split and chunk policies of the module docstring."""
+        file = self._files[-1]
+        if file.start_ns is not None and self._should_split(file, timestamp_ns):
+            self._finish_file()
+            self._start_file()
+            file = self._files[-1]
+        elif self._chunk_start_ns is not None and (
             abs(timestamp_ns - self._chunk_start_ns) >= self._chunk_interval_ns
         ):
             self._write_out_chunk()
-        self._require_open().write(connection, timestamp_ns, data)
-        self._counts[connection.topic] += 1
-        if not self._pending_messages():  # rosbags wrote the chunk out on its size limit
-            self._chunk_start_ns = None
-            self._flush_file()
-        elif self._chunk_interval_ns == 0:
+        assert self._mcap is not None
+        self._mcap.add_message(entry.channel_id, timestamp_ns, data, timestamp_ns)
+        entry.count += 1
+        self._pending_counts[entry.name] = self._pending_counts.get(entry.name, 0) + 1
+        file.count += 1
+        if file.start_ns is None:
+            file.start_ns = file.end_ns = timestamp_ns
+        else:
+            file.start_ns = min(file.start_ns, timestamp_ns)
+            file.end_ns = max(file.end_ns, timestamp_ns)  # type: ignore[type-var]
+        self._pending_bytes += len(data) + _MESSAGE_OVERHEAD
+        if self._chunk_interval_ns == 0 or self._pending_bytes >= self._chunk_size:
             self._write_out_chunk()
         elif self._chunk_start_ns is None:
             self._chunk_start_ns = timestamp_ns
 
-    def _pending_messages(self) -> bool:
-        return bool(self._require_open().storage.chunk.msgs)  # type: ignore[union-attr]
+    def _should_split(self, file: _File, timestamp_ns: int) -> bool:
+        assert self._stream is not None and file.start_ns is not None
+        return bool(
+            (self._max_size and self._stream.tell() >= self._max_size)
+            or (self._max_duration_ns and timestamp_ns - file.start_ns > self._max_duration_ns)
+        )
 
     def _write_out_chunk(self) -> None:
-        if self._pending_messages():
-            self._require_open().storage.close_chunk()  # type: ignore[union-attr]
-            self._flush_file()
+        if self._pending_counts:
+            assert self._mcap is not None
+            self._mcap.flush()  # the chunk, its message indexes, and the stream to the OS
+            self._sync()
+            self._pending_counts.clear()
+            self._pending_bytes = 0
         self._chunk_start_ns = None
 
-    def _flush_file(self) -> None:
-        bio = self._require_open().storage.bio  # type: ignore[union-attr]
-        bio.flush()
+    def _sync(self) -> None:
+        assert self._stream is not None
+        self._stream.flush()
         if self._fsync:
-            os.fsync(bio.fileno())
+            os.fsync(self._stream.fileno())
+
+    def _finish_file(self) -> None:
+        """Write the pending chunk, the ``rosbag2`` metadata record and the summary; close."""
+        assert self._mcap is not None and self._stream is not None
+        self._write_out_chunk()
+        self._mcap.add_metadata(
+            ROSBAG2_METADATA_NAME, {"serialized_metadata": yaml.safe_dump(self._metadata())}
+        )
+        self._mcap.finish()
+        self._sync()
+        stream, self._stream, self._mcap = self._stream, None, None
+        stream.close()
+
+    def _write_metadata_yaml(self) -> None:
+        """``metadata.yaml``, written to a temporary file first so that it is whole or absent."""
+        target = self._path / METADATA_FILE
+        temporary = target.with_suffix(".yaml.part")
+        temporary.write_text(
+            yaml.safe_dump({"rosbag2_bagfile_information": self._metadata()}, sort_keys=False)
+        )
+        os.replace(temporary, target)
+
+    def _metadata(self) -> dict[str, Any]:
+        """The bag's metadata in rosbag2's version 9 layout (see docs/bags.md)."""
+        starts = [f.start_ns for f in self._files if f.start_ns is not None]
+        ends = [f.end_ns for f in self._files if f.end_ns is not None]
+        start = min(starts) if starts else 0
+        return {
+            "version": METADATA_VERSION,
+            "storage_identifier": STORAGE_IDENTIFIER,
+            "duration": {"nanoseconds": max(ends) - start if ends else 0},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": sum(t.count for t in self._topics.values()),
+            "topics_with_message_count": [
+                {
+                    "topic_metadata": {
+                        "name": t.name,
+                        "type": t.msgtype,
+                        "serialization_format": MESSAGE_ENCODING,
+                        "offered_qos_profiles": yaml.safe_load(t.qos_yaml) or [],
+                        "type_description_hash": t.type_hash,
+                    },
+                    "message_count": t.count,
+                }
+                for t in self._topics.values()
+            ],
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [f.path.name for f in self._files],
+            "files": [_file_metadata(f) for f in self._files],
+            "custom_data": {},
+            "ros_distro": ROS_DISTRO,
+        }
 
 
-def _check_timestamp(timestamp_ns: Any) -> None:
-    if not isinstance(timestamp_ns, int) or isinstance(timestamp_ns, bool) or not (
-        0 <= timestamp_ns < 2**63
-    ):
-        raise BagError(f"timestamp_ns must be an integer in [0, 2**63), not {timestamp_ns!r}")
-
-
+def _file_metadata(file: _File) -> Mapping[str, Any]:
+    start = file.start_ns or 0
+    return {
+        "path": file.path.name,
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "duration": {"nanoseconds": (file.end_ns or 0) - start},
+        "message_count": file.count,
+    }

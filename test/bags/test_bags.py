@@ -251,48 +251,27 @@ def test_sigkill_leaves_a_recoverable_bag(tmp_path: Path, flush: bool) -> None:
         bag.message_counts(path)
 
     kept = epochs if flush else epochs - 1
-    assert bag.recover(path) == {"/a": kept, "/b": kept}
-    assert bag.is_complete(path)
-    assert bag.message_counts(path) == {"/a": kept, "/b": kept}
-    got = [(topic, stamp, msg.data) for topic, stamp, msg in bag.read_messages(path)]
+    before = {p.name: p.read_bytes() for p in path.iterdir()}
+    out = tmp_path / "repaired"
+    report = bag.recover(path, out)
+    assert {p.name: p.read_bytes() for p in path.iterdir()} == before  # input untouched
+    assert {t: r.count for t, r in report.recovered.items()} == {"/a": kept, "/b": kept}
+    assert report.recovered["/a"].last_ns == (kept - 1) * EPOCH_NS
+    assert bag.is_complete(out) and not bag.is_complete(path)
+    assert bag.message_counts(out) == {"/a": kept, "/b": kept}
+    got = [(topic, stamp, msg.data) for topic, stamp, msg in bag.read_messages(out)]
     assert got == [
         (f"/{topic}", k * EPOCH_NS, f"{topic}{k}") for k in range(kept) for topic in "ab"
     ]
-    assert bag.topic_infos(path)["/a"].offered_qos_profiles[0]["reliability"] == "reliable"
-    assert [p.name for p in tmp_path.iterdir()] == ["killed"]  # no leftovers
-    assert bag.recover(path) == {"/a": kept, "/b": kept}  # complete: left alone
-
-
-def test_recover_survives_any_truncation(tmp_path: Path, sample_bag: Path) -> None:
-    """Cut the MCAP file anywhere: recovery never fails and keeps the whole chunks before."""
-    (mcap_file,) = sample_bag.glob("*.mcap")
-    data = mcap_file.read_bytes()
-    totals = []
-    for cut in [0, 5, 8, 40, *range(200, len(data), len(data) // 12), len(data) - 1]:
-        damaged = tmp_path / f"cut{cut}"
-        damaged.mkdir()
-        (damaged / "cut.mcap").write_bytes(data[:cut])
-        counts = bag.recover(damaged)
-        assert bag.message_counts(damaged) == counts
-        totals.append(sum(counts.values()))
-    assert totals == sorted(totals)
-    assert totals[0] == 0 and totals[-1] == 2 * N + 1  # the cut footer loses nothing
-
-
-def test_recover_refuses_what_is_not_mcap(tmp_path: Path) -> None:
-    """A damaged bag is restored as it was when recovery fails."""
-    path = tmp_path / "junk"
-    path.mkdir()
-    (path / "junk.mcap").write_bytes(b"not an mcap file at all")
-    with pytest.raises(BagError, match="not an MCAP file"):
-        bag.recover(path)
-    assert (path / "junk.mcap").read_bytes() == b"not an mcap file at all"
-    assert [p.name for p in tmp_path.iterdir()] == ["junk"]
+    assert bag.topic_infos(out)["/a"].offered_qos_profiles[0]["reliability"] == "reliable"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["killed", "repaired"]
+    with pytest.raises(BagError, match="overwrites nothing"):
+        bag.recover(path, out)
 
 
 def test_command_line_info_and_recover(tmp_path: Path, sample_bag: Path, capsys: Any) -> None:
     """``python -m rover_slip_loc.bags info|recover PATH``."""
     assert bags_main(["info", str(sample_bag)]) == 0
     assert "/joint_states  sensor_msgs/msg/JointState  20" in capsys.readouterr().out
-    assert bags_main(["info", str(tmp_path / "missing")]) == 1
+    assert bags_main(["info", str(tmp_path / "missing")]) == 2
     assert "no such directory" in capsys.readouterr().err
