@@ -53,7 +53,8 @@ def run_pipeline(out: Path, *, seed: int = 1, soil_error: float = 0.1, max_epoch
     if out.exists():
         shutil.rmtree(out)
     recorder_node = BagRecorderNode(context=context, parameter_overrides=[
-        Parameter("output", value=str(out)), Parameter("overwrite", value=True)])
+        Parameter("output", value=str(out)), Parameter("overwrite", value=True),
+        Parameter("use_sim_time", value=True)])  # log times in simulation time, as launch/demo.launch.py records
     recorder = recorder_node.recorder
     executor = SingleThreadedExecutor(context=context)
     for node in (simulator, estimator, recorder_node):

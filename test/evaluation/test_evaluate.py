@@ -248,7 +248,7 @@ def test_default_output_dir_and_summary(scenario, capsys) -> None:
     assert "odometry/slip_corrected" in printed and "RMSE" in printed and str(default.resolve()) in printed
     assert (default / "metrics.json").is_file()
     assert "rerun/odometry/slip_corrected" not in json.loads((default / "metrics.json").read_text())
-    assert {p.name for p in scenario.bag.iterdir()} == {"metadata.yaml", "run.mcap"}  # bag untouched
+    assert {p.name for p in scenario.bag.iterdir()} == {"metadata.yaml", "run_0.mcap"}  # bag untouched
 
 
 @pytest.mark.parametrize("case", ["missing", "not_a_bag", "no_ground_truth", "unknown_soil", "bad_option", "bad_scenario"])
