@@ -55,7 +55,12 @@ class UnknownTopicError(BagError, KeyError):
 
 class BagWriteError(BagError):
     """Writing a bag failed on an I/O error (disk full, file size limit, ...); what reached the
-    disk is recoverable with ``bags.recover``."""
+    disk is recoverable with ``bags.recover``. ``details`` names the bag, the file, the error
+    and how much reached the disk (strings, as a diagnostics status carries them)."""
+
+    def __init__(self, message: str, details: dict[str, str]) -> None:
+        super().__init__(message)
+        self.details = details
 
 
 class BagCorruptError(BagError):

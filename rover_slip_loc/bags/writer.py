@@ -386,15 +386,21 @@ class BagWriter:
             raise self._failure from None
 
     def _write_error(self, exc: OSError) -> BagWriteError:
-        what = errno.errorcode.get(exc.errno or 0, "I/O error")
+        what = errno.errorcode.get(exc.errno or 0, "EIO")
         file = self._files[-1].path if self._files else self._path
         on_disk = sum(f.path.stat().st_size for f in self._files if f.path.exists())
         pending = sum(self._pending_counts.values())
         written = sum(t.count for t in self._topics.values()) - pending
+        reason = f"{exc.strerror or exc} ({what})"
         return BagWriteError(
-            f"cannot write bag {self._path}: {exc.strerror or exc} ({what}) writing {file}; "
-            f"{on_disk} bytes and {written} messages are on disk, the {pending} pending are "
-            f"lost; repair it with `python -m rover_slip_loc.bags recover {self._path}`"
+            f"cannot write bag {self._path}: {reason} writing {file}; {on_disk} bytes with "
+            f"{written} messages are on disk, {pending} pending messages are lost; repair it "
+            f"with `python -m rover_slip_loc.bags recover {self._path}`",
+            {
+                "bag": str(self._path), "file": str(file), "error": reason,
+                "bytes_on_disk": str(on_disk), "messages_on_disk": str(written),
+                "messages_lost": str(pending),
+            },
         )
 
     def _abandon(self) -> None:
