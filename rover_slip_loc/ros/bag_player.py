@@ -20,6 +20,10 @@ At the end of the bag the player waits (at most 5 s) until reliable subscribers 
 everything, then finishes (the node process exits); with ``loop`` it starts again (``/clock``
 jumps back to the start of the bag).
 
+A bag that cannot be played -- missing, not a bag, damaged (a chunk CRC mismatch, found when
+the player reaches it) -- stops the player with one error line and exit status 2; what came
+before the damage has been published. ``python -m rover_slip_loc.bags recover`` repairs it.
+
 In-process use: :class:`BagPlayer` plays through any node; :class:`BagPlayerNode` is the
 node with parameters, to add to an executor; both have ``finished``.
 """
@@ -374,7 +378,7 @@ def main(args: list[str] | None = None) -> int:
     """Run ``bag_player`` until the bag is played (or SIGINT/SIGTERM); returns the exit code."""
     return run_node(
         NODE_NAME, BagPlayerNode, args, until=lambda node: node.finished, errors=(BagError,),
-        error_status=1, fatal=False, own_signals=True, help_text=HELP,
+        error_status=2, fatal=False, own_signals=True, help_text=HELP,
     )
 
 

@@ -17,6 +17,11 @@ SIGKILL at most the last sensor epoch, or the last ``flush_period`` seconds, are
 ``python -m rover_slip_loc.bags recover <bag>`` repairs the bag (see
 :mod:`rover_slip_loc.bags`).
 
+I/O errors (disk full, file size limit): the recorder publishes one ERROR status on
+``/diagnostics`` naming the bag, the file, the error and how much reached the disk, then stops:
+the error propagates out of the executor, ``main()`` logs it in one line and exits 1. What
+reached the disk is recoverable as after a SIGKILL.
+
 In-process use: :class:`BagRecorder` records through any node;
 :class:`BagRecorderNode` is the node with parameters, to add to an executor.
 """
@@ -25,13 +30,16 @@ from __future__ import annotations
 import importlib
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterType
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -42,7 +50,7 @@ from rclpy.qos import (
 from rclpy.subscription import Subscription
 
 from rover_slip_loc.bags import BagWriter
-from rover_slip_loc.errors import BagError
+from rover_slip_loc.errors import BagError, BagWriteError
 from rover_slip_loc.ros.run import declare_read_only, run_node
 
 NODE_NAME = "bag_recorder"
@@ -59,6 +67,10 @@ DEFAULT_TOPICS = (
 DEFAULT_OUTPUT = "bags/recording"
 DEFAULT_FLUSH_PERIOD_S = 1.0
 DISCOVERY_PERIOD_S = 0.1
+DIAGNOSTICS_TOPIC = "/diagnostics"
+DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+REPORT_WAIT_S = 2.0
+"""How long a failing recorder waits for a /diagnostics subscriber and its acknowledgement."""
 
 
 def message_class(msgtype: str) -> type:
@@ -136,8 +148,9 @@ class BagRecorder:
         self._writer = BagWriter(Path(output), overwrite=overwrite).open()
         self._callback_group = ReentrantCallbackGroup()
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._failure_reported = False
         self._flush_timer = node.create_timer(
-            flush_period_s, self._writer.flush, clock=self._steady_clock
+            flush_period_s, self._flush, clock=self._steady_clock
         )
         self._discovery_timer = node.create_timer(
             DISCOVERY_PERIOD_S, self._discover, clock=self._steady_clock
@@ -226,10 +239,39 @@ class BagRecorder:
         stamp = self._node.get_clock().now().nanoseconds
         try:
             self._writer.write_raw(topic, stamp, data)
+        except BagWriteError as exc:
+            self._stop_on_write_error(exc)
         except BagError:
             if not self._writer.is_open:  # closed under our feet: shutting down
                 return
             raise
+
+    def _flush(self) -> None:
+        try:
+            self._writer.flush()
+        except BagWriteError as exc:
+            self._stop_on_write_error(exc)
+
+    def _stop_on_write_error(self, error: BagWriteError) -> None:
+        """Report an I/O error on /diagnostics, then raise it (once: later writes are dropped,
+        the writer refuses them while the error is on its way out of the executor)."""
+        if self._failure_reported:
+            return
+        self._failure_reported = True
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.ERROR, name=f"{self._node.get_name()}: bag",
+            message=f"recording stopped: {error.details['error']}",
+            values=[KeyValue(key=key, value=value) for key, value in error.details.items()],
+        )
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self._node.get_clock().now().to_msg()
+        publisher = self._node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        deadline = time.monotonic() + REPORT_WAIT_S  # a new publisher needs its subscribers
+        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        publisher.publish(array)
+        publisher.wait_for_all_acked(Duration(seconds=REPORT_WAIT_S))
+        raise error
 
     def _drain(self) -> None:
         """Write the messages that DDS has received but the executor has not handled yet."""
@@ -259,8 +301,11 @@ class BagRecorder:
         for subscription in self._subscriptions.values():
             self._node.destroy_subscription(subscription)
         self._writer.close()
-        counts = ", ".join(f"{name}: {n}" for name, n in sorted(self.message_counts.items()))
-        self._logger.info(f"closed bag {self._writer.path} ({counts or 'no messages'})")
+        if self._writer.failure is not None:
+            self._logger.info(f"left {self._writer.path} as the I/O error left it (recoverable)")
+        else:
+            counts = ", ".join(f"{name}: {n}" for name, n in sorted(self.message_counts.items()))
+            self._logger.info(f"closed bag {self._writer.path} ({counts or 'no messages'})")
         if self._pending:
             self._logger.warning(f"never saw a publisher of {', '.join(sorted(self._pending))}")
 
