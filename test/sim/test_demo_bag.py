@@ -118,6 +118,8 @@ def test_replay_at_rate_one_runs_in_simulation_time(
         assert wall1 - wall0 > 2.0
         assert [s for _, s in clocks] == sorted(s for _, s in clocks)
 
+        settle = time.monotonic() + 1.0  # the first player's last messages may still arrive
+        spin_until(executor, lambda: time.monotonic() > settle, 3.0)
         clocks.clear()
         joints.clear()
         _play(demo_bag, 60.0, None, executor, clocks, spin_until, tmp_path)
