@@ -187,7 +187,7 @@ class BagWriter:
         self._failure: BagWriteError | None = None
         self._chunk_start_ns: int | None = None
         self._pending_bytes = 0
-        self._pending_counts: dict[str, int] = {}
+        self._pending_messages = 0
 
     # -- state --------------------------------------------------------------------------------
 
@@ -331,13 +331,16 @@ class BagWriter:
     def write_raw(self, topic: str, timestamp_ns: int, cdr_bytes: bytes | memoryview) -> None:
         """Write one serialised (CDR) message of a declared topic at ``timestamp_ns``
         (the log time, and the publish time as rosbag2 has no other)."""
-        if not isinstance(timestamp_ns, int) or isinstance(timestamp_ns, bool) or not (
-            0 <= timestamp_ns < 2**63
-        ):
+        if type(timestamp_ns) is not int or not 0 <= timestamp_ns < 2**63:  # bool is no int here
             raise BagError(f"timestamp_ns must be an integer in [0, 2**63), not {timestamp_ns!r}")
         with self._lock:
-            entry = self._topic(topic)
-            self._guarded(self._write, entry, timestamp_ns, bytes(cdr_bytes))
+            entry = self._topics.get(topic)
+            if entry is None or self._failure is not None or self._mcap is None:
+                entry = self._topic(topic)  # the checks, with their errors
+            try:
+                self._write(entry, timestamp_ns, bytes(cdr_bytes))
+            except OSError as exc:
+                self._fail(exc)
 
     def write(self, topic: str, timestamp_ns: int, msg: object) -> None:
         """Serialise a rosbags message object of the topic's type and write it."""
@@ -381,15 +384,19 @@ class BagWriter:
         try:
             action(*args)
         except OSError as exc:
-            self._failure = self._write_error(exc)
-            self._abandon()
-            raise self._failure from None
+            self._fail(exc)
+
+    def _fail(self, exc: OSError) -> None:
+        """Record the I/O error, close the file without writing more, raise the error."""
+        self._failure = self._write_error(exc)
+        self._abandon()
+        raise self._failure from None
 
     def _write_error(self, exc: OSError) -> BagWriteError:
         what = errno.errorcode.get(exc.errno or 0, "EIO")
         file = self._files[-1].path if self._files else self._path
         on_disk = sum(f.path.stat().st_size for f in self._files if f.path.exists())
-        pending = sum(self._pending_counts.values())
+        pending = self._pending_messages
         written = sum(t.count for t in self._topics.values()) - pending
         reason = f"{exc.strerror or exc} ({what})"
         return BagWriteError(
@@ -447,7 +454,7 @@ class BagWriter:
     def _write(self, entry: _Topic, timestamp_ns: int, data: bytes) -> None:
         """Write one message and apply the split and chunk policies of the module docstring."""
         file = self._files[-1]
-        if file.start_ns is not None and self._should_split(file, timestamp_ns):
+        if (self._max_size or self._max_duration_ns) and self._should_split(file, timestamp_ns):
             self._finish_file()
             self._start_file()
             file = self._files[-1]
@@ -455,16 +462,14 @@ class BagWriter:
             abs(timestamp_ns - self._chunk_start_ns) >= self._chunk_interval_ns
         ):
             self._write_out_chunk()
-        assert self._mcap is not None
-        self._mcap.add_message(entry.channel_id, timestamp_ns, data, timestamp_ns)
+        self._mcap.add_message(entry.channel_id, timestamp_ns, data, timestamp_ns)  # type: ignore[union-attr]
         entry.count += 1
-        self._pending_counts[entry.name] = self._pending_counts.get(entry.name, 0) + 1
+        self._pending_messages += 1
         file.count += 1
-        if file.start_ns is None:
-            file.start_ns = file.end_ns = timestamp_ns
-        else:
-            file.start_ns = min(file.start_ns, timestamp_ns)
-            file.end_ns = max(file.end_ns, timestamp_ns)  # type: ignore[type-var]
+        if file.start_ns is None or timestamp_ns < file.start_ns:
+            file.start_ns = timestamp_ns
+        if file.end_ns is None or timestamp_ns > file.end_ns:
+            file.end_ns = timestamp_ns
         self._pending_bytes += len(data) + _MESSAGE_OVERHEAD
         if self._chunk_interval_ns == 0 or self._pending_bytes >= self._chunk_size:
             self._write_out_chunk()
@@ -472,18 +477,18 @@ class BagWriter:
             self._chunk_start_ns = timestamp_ns
 
     def _should_split(self, file: _File, timestamp_ns: int) -> bool:
-        assert self._stream is not None and file.start_ns is not None
-        return bool(
+        assert self._stream is not None
+        return file.start_ns is not None and bool(
             (self._max_size and self._stream.tell() >= self._max_size)
             or (self._max_duration_ns and timestamp_ns - file.start_ns > self._max_duration_ns)
         )
 
     def _write_out_chunk(self) -> None:
-        if self._pending_counts:
+        if self._pending_messages:
             assert self._mcap is not None
             self._mcap.flush()  # the chunk, its message indexes, and the stream to the OS
             self._sync()
-            self._pending_counts.clear()
+            self._pending_messages = 0
             self._pending_bytes = 0
         self._chunk_start_ns = None
 
