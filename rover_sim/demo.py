@@ -22,6 +22,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
+from rover_slip_loc.errors import BagWriteError
 from rover_slip_loc.evaluation import evaluate
 from rover_sim.evaluate_cli import load_scene
 from rover_slip_loc.ros.bag_recorder import BagRecorderNode
@@ -101,6 +102,9 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(context=context)
     try:
         stages = run_pipeline(args.out, seed=args.seed, soil_error=args.soil_error, max_epochs=args.max_epochs, context=context)
+    except BagWriteError as exc:  # disk full while recording: one line (the bag is recoverable)
+        print(f"demo: {exc}", file=sys.stderr)
+        return 1
     finally:
         rclpy.try_shutdown(context=context)
     started = time.perf_counter()

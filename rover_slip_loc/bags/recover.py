@@ -31,12 +31,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
+import zstandard  # a dependency of mcap (its zstd chunks)
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, breakup_chunk
 
-from rover_slip_loc.bags.qos import METADATA_FILE, absolute_topic, jazzy_typestore
+from rover_slip_loc.bags.qos import METADATA_FILE, absolute_topic, jazzy_typestore, parse_qos_profiles
 from rover_slip_loc.bags.writer import CHANNEL_METADATA_NAME, BagWriter
 from rover_slip_loc.errors import BagError, BagUnrecoverableError
 
@@ -120,8 +121,8 @@ class RecoveryReport:
             out.append(f"  {topic}: recovered {kept}" + (f", dropped {lost}" if lost else ""))
         if self.unknown_channel_messages:
             out.append(
-                f"  {self.unknown_channel_messages} intact messages dropped: their channel is "
-                "defined nowhere intact"
+                f"  {self.unknown_channel_messages} intact messages dropped: no intact definition "
+                "of their channel (or a log time beyond 2**63 ns)"
             )
         out.extend(f"  skipped {region}" for region in self.damaged)
         return out
@@ -172,7 +173,10 @@ def recover(path: str | Path, out: str | Path | None = None) -> RecoveryReport:
         raise BagError(f"{source} is not a bag directory or an .mcap file")
     if not files:
         raise BagUnrecoverableError(f"{source} holds no .mcap file: nothing to recover")
-    target = Path(out) if out is not None else default_output(source.with_suffix("") if source.is_file() else source)
+    if out is not None:
+        target = Path(out)
+    else:
+        target = default_output(source.with_suffix("") if source.is_file() else source)
     if target.exists() or target.is_symlink():
         raise BagError(f"{target} exists; recover writes a new bag and overwrites nothing")
     report = RecoveryReport(source=source, output=None)
@@ -193,7 +197,7 @@ def _write(target: Path, scans: list[_FileScan], report: RecoveryReport) -> None
             channels = {**scan.fallback_channels, **scan.chunk_channels}
             for message in scan.messages:
                 definition = channels.get(message.channel_id)
-                if definition is None:
+                if definition is None or message.log_time >= 2**63:  # no rosbag2 time
                     report.unknown_channel_messages += 1
                     continue
                 if definition.topic not in writer.topics:
@@ -403,8 +407,8 @@ def _take_chunk(
 
 
 def _zstd_size_matches(data: memoryview, uncompressed_size: int) -> bool:
-    import zstandard  # a dependency of mcap
-
+    """Whether a zstd frame header declares ``uncompressed_size`` (or no size), so that
+    decompressing it cannot allocate more than a chunk may hold."""
     try:
         declared = zstandard.frame_content_size(bytes(data[:18]))
     except zstandard.ZstdError:
@@ -413,13 +417,12 @@ def _zstd_size_matches(data: memoryview, uncompressed_size: int) -> bool:
 
 
 def _parse(kind: type, content: memoryview) -> object | None:
-    """``kind.read`` of one record's content, or ``None`` if it does not parse."""
+    """``kind.read`` of one record's content (an mcap record class), or ``None`` if it does
+    not parse."""
     try:
-        if kind is Metadata or kind is MessageIndex or kind is Chunk:
-            return kind.read(ReadDataStream(io.BytesIO(bytes(content))))
+        return kind.read(ReadDataStream(io.BytesIO(bytes(content))))
     except _DAMAGE:
         return None
-    return None
 
 
 def _definition(channel: Channel, schemas: dict[int, Schema]) -> _Definition | None:
@@ -443,6 +446,10 @@ def _checked_definition(topic: str, msgtype: str, qos: str, type_hash: str | Non
         return None
     if type_hash and type_hash != store.hash_rihs01(msgtype):
         return None
+    try:
+        parse_qos_profiles(qos)
+    except BagError:
+        qos = ""  # the profiles are lost, the messages are not
     return _Definition(name, msgtype, qos, type_hash)
 
 
