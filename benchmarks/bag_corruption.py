@@ -226,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
         for title, bag, damages in plans:
             size = next(bag.glob("*.mcap")).stat().st_size
             result = run_campaign(bag, damages, work / "trials")
-            print(f"{title} ({size} bytes, seed {SEED}): {result.summary()}")
+            print(f"{title} ({size} bytes, seed {SEED}): {result.summary()}", flush=True)
             for line in result.exceptions[:5]:
                 print(f"  {line}")
             ok = ok and result.ok
