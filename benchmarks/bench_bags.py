@@ -9,7 +9,7 @@ written 10 times over (stamps shifted so that time runs on), by
 * the bare ``mcap`` Writer with the same CRC options writing the same records into the same
   chunks (``flush()`` at the same epoch boundaries), as the baseline.
 
-Each is timed 5 times, alternating; the best run of each is reported, and their ratio.
+Each is timed 9 times, alternating; the best run of each is reported, and their ratio.
 
     .venv/bin/python benchmarks/bench_bags.py [--bag BAG]
 """
@@ -29,7 +29,7 @@ from rover_slip_loc import bags
 from rover_slip_loc.bags.writer import MESSAGE_ENCODING, SCHEMA_ENCODING
 
 REPLAYS = 10
-RUNS = 5
+RUNS = 9
 Record = tuple[str, int, bytes]
 
 
