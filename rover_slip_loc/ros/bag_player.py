@@ -371,6 +371,8 @@ parameters:
   loop                  start again at the end, default false
   publish_clock         publish /clock from the bag timestamps, default true
   wait_for_subscribers  subscriptions per topic to wait for before playing, default 0
+
+exit status: 0 at the end of the bag; 2 when the bag cannot be played (missing, damaged).
 """
 
 

@@ -367,6 +367,10 @@ parameters:
   overwrite     replace an existing bag directory, default false
   flush_period  wall-clock seconds between writes to the file, default {DEFAULT_FLUSH_PERIOD_S}
   use_sim_time  stamp messages with the /clock time, default false
+
+exit status: 0 after SIGINT/SIGTERM (bag closed); 1 on an error, e.g. a full disk (reported
+on /diagnostics first; the bag on disk is then repaired with
+`python -m rover_slip_loc.bags recover BAG`).
 """
 
 
