@@ -14,8 +14,8 @@ The timestamp of a bag message is its *receive* time on the node clock: with
 Durability: the bag is closed cleanly (summary, index, ``metadata.yaml``) on SIGINT and
 SIGTERM; messages already received by DDS but not yet handled are written first. After a
 SIGKILL at most the last sensor epoch, or the last ``flush_period`` seconds, are lost and
-``python -m rover_slip_loc.bags recover <bag>`` repairs the bag (see
-:mod:`rover_slip_loc.bags`).
+``python -m rover_slip_loc.bags recover <bag>`` writes the rest into a new, complete bag (see
+:mod:`rover_slip_loc.bags.recover`).
 
 I/O errors (disk full, file size limit): the recorder publishes one ERROR status on
 ``/diagnostics`` naming the bag, the file, the error and how much reached the disk, then stops:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib.util
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -76,8 +77,6 @@ def test_the_campaign_can_fail(tmp_path: Path, small_bag: Path, monkeypatch: Any
             for topic, stamp, data in messages[1:]:  # loses one
                 writer.write_raw(topic, stamp, data)
             writer.write_raw(messages[0][0], 1, messages[0][2])  # invents one (new stamp)
-        import shutil
-
         shutil.rmtree(out)
         bad.rename(out)
         return report
