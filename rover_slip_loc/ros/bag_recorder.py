@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, ParameterType
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterType
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -133,8 +133,11 @@ class BagRecorder:
         *,
         overwrite: bool = False,
         flush_period_s: float = DEFAULT_FLUSH_PERIOD_S,
+        **writer_options: Any,
     ) -> None:
-        """Open the bag and start looking for the topics' publishers."""
+        """Open the bag and start looking for the topics' publishers; ``writer_options``
+        (``compression``, ``max_bagfile_size``, ``max_bagfile_duration_s``, ...) go to
+        :class:`~rover_slip_loc.bags.BagWriter`."""
         if isinstance(topics, str) or not topics:
             raise BagError(f"topics must be a non-empty list of topic names, not {topics!r}")
         if not flush_period_s > 0.0:
@@ -145,7 +148,7 @@ class BagRecorder:
         self._closed = False
         self._pending = {node.resolve_topic_name(name): name for name in topics}
         self._subscriptions: dict[str, Subscription] = {}
-        self._writer = BagWriter(Path(output), overwrite=overwrite).open()
+        self._writer = BagWriter(Path(output), overwrite=overwrite, **writer_options).open()
         self._callback_group = ReentrantCallbackGroup()
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._failure_reported = False
@@ -314,7 +317,8 @@ class BagRecorderNode(Node):
     """The ``bag_recorder`` node: a :class:`BagRecorder` configured by parameters.
 
     Parameters: ``topics`` (string array), ``output`` (bag directory), ``overwrite`` (bool),
-    ``flush_period`` (s, wall clock). Destroying the node closes the bag.
+    ``flush_period`` (s, wall clock), ``max_bagfile_size`` (bytes), ``max_bagfile_duration``
+    (s, bag time), ``compression`` (``none``/``zstd``). Destroying the node closes the bag.
     """
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
@@ -342,9 +346,29 @@ class BagRecorderNode(Node):
             type=ParameterType.PARAMETER_DOUBLE,
             floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
         )
+        max_size = declare_read_only(
+            self, "max_bagfile_size", 0,
+            "Start a new MCAP file once the current one has this many bytes, like "
+            "`ros2 bag record -b`; 0 = never, else >= 1024.",
+            type=ParameterType.PARAMETER_INTEGER,
+            integer_range=[IntegerRange(from_value=0, to_value=2**62, step=1)],
+        )
+        max_duration = declare_read_only(
+            self, "max_bagfile_duration", 0.0,
+            "Start a new MCAP file for a message more than this many seconds (bag time) after "
+            "the first one of the current file, like `ros2 bag record -d`; 0 = never.",
+            type=ParameterType.PARAMETER_DOUBLE,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0e9)],
+        )
+        compression = declare_read_only(
+            self, "compression", "none", "MCAP chunk compression: none or zstd.",
+            type=ParameterType.PARAMETER_STRING,
+        )
         try:
             self.recorder = BagRecorder(
-                self, output, list(topics), overwrite=overwrite, flush_period_s=flush_period
+                self, output, list(topics), overwrite=overwrite, flush_period_s=flush_period,
+                compression=compression, max_bagfile_size=max_size,
+                max_bagfile_duration_s=max_duration,
             )
         except BagError:
             super().destroy_node()
@@ -367,6 +391,9 @@ parameters:
   overwrite     replace an existing bag directory, default false
   flush_period  wall-clock seconds between writes to the file, default {DEFAULT_FLUSH_PERIOD_S}
   use_sim_time  stamp messages with the /clock time, default false
+  max_bagfile_size      bytes per MCAP file before a new one (like -b), default 0 (no split)
+  max_bagfile_duration  seconds of bag time per MCAP file (like -d), default 0 (no split)
+  compression   MCAP chunk compression, none or zstd, default none
 
 exit status: 0 after SIGINT/SIGTERM (bag closed); 1 on an error, e.g. a full disk (reported
 on /diagnostics first; the bag on disk is then repaired with

@@ -285,3 +285,31 @@ def test_player_process_exits_at_the_end(tmp_path: Path) -> None:
     assert process.returncode == 0, err
     assert "finished" in err and "3 messages, 3 clock" in err, err
     assert "Traceback" not in err and "WARN" not in err, err
+
+
+def test_recorder_splits_and_compresses_like_ros2_bag_record(
+    ros_context: Any, spin_until: Any, tmp_path: Path
+) -> None:
+    """`max_bagfile_size` (like -b) and `compression`: several zstd files, nothing lost."""
+    output = tmp_path / "split"
+    executor = SingleThreadedExecutor(context=ros_context)
+    source = rclpy.create_node("split_source", context=ros_context)
+    publisher = source.create_publisher(JointState, "joint_states", RELIABLE)
+    recorder = recorder_node(ros_context, output, ["joint_states"], max_bagfile_size=1024,
+                             compression="zstd", flush_period=0.01)
+    for node in (source, recorder):
+        executor.add_node(node)
+    spin_until(executor, lambda: publisher.get_subscription_count() == 1, what="the recorder")
+    for k in range(N):
+        publisher.publish(joint_state(k))
+        spin_until(executor, lambda k=k: recorder.recorder.message_counts["/joint_states"] > k)
+        time.sleep(0.02)  # the flush timer writes each message's chunk out
+        executor.spin_once(timeout_sec=0.01)
+    destroy(executor, recorder, source)
+    files = sorted(output.glob("*.mcap"))
+    assert len(files) >= 3 and files[0].name == "split_0.mcap"
+    assert bag.message_counts(output) == {"/joint_states": N}
+    assert [deserialize_message(data, JointState) for _, _, data in
+            bag.read_raw_messages(output)] == [joint_state(k) for k in range(N)]
+    with pytest.raises(BagError, match="none, zstd"):
+        recorder_node(ros_context, tmp_path / "bad", ["joint_states"], compression="lz5")
