@@ -179,6 +179,8 @@ def recover(path: str | Path, out: str | Path | None = None) -> RecoveryReport:
         target = default_output(source.with_suffix("") if source.is_file() else source)
     if target.exists() or target.is_symlink():
         raise BagError(f"{target} exists; recover writes a new bag and overwrites nothing")
+    if source.is_dir() and target.resolve().is_relative_to(source.resolve()):
+        raise BagError(f"{target} is inside {source}; recover writes nothing into its input")
     report = RecoveryReport(source=source, output=None)
     scans = [_scan_file(file, report) for file in files]
     if not report.chunks_kept:
@@ -241,7 +243,8 @@ def _metadata_counts(source: Path) -> dict[str, int]:
 
 def _scan_file(file: Path, report: RecoveryReport) -> _FileScan:
     scan = _FileScan(file.name)
-    data = file.read_bytes()  # read only; one split file at a time is in memory
+    data = file.read_bytes()  # read only; one file's bytes at a time (the intact messages of
+    # all files are held until they are written)
     if not data:
         report.damaged.append(DamagedRegion(file.name, 0, 0, "empty file"))
     else:

@@ -99,6 +99,9 @@ def test_flip_in_the_header_loses_nothing(tmp_path: Path, small_bag: Path) -> No
     assert report.dropped == {}
     with pytest.raises(BagError, match="overwrites nothing"):
         bags.recover(damaged)
+    with pytest.raises(BagError, match="writes nothing into its input"):
+        bags.recover(damaged, damaged / "inside")
+    assert {p.name: p.read_bytes() for p in damaged.iterdir()} == before
 
 
 @pytest.mark.parametrize("field", ["length", "data"])
