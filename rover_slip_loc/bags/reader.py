@@ -12,9 +12,13 @@ import os
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 import struct
+import zlib
+from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from mcap.opcode import Opcode
 from rosbags.rosbag2 import Reader, ReaderError
 from rover_slip_loc.bags.qos import (
     METADATA_FILE,
@@ -37,9 +41,54 @@ class TopicInfo:
     """The publishers' offered QoS, in metadata version 9 form (see :data:`QOS_KEYS`)."""
 
 
-_DAMAGE = (ReaderError, KeyError, ValueError, IndexError, struct.error, EOFError, RuntimeError)
-"""What rosbags may raise on damaged bytes (a CRC mismatch is a ReaderError; zstandard and lz4
-raise ValueError/RuntimeError subclasses; struct and slicing the rest)."""
+_DAMAGE = Exception
+"""What reading damaged bytes may raise. rosbags reports a CRC mismatch as ReaderError, but
+other damage surfaces as its decompressors' own errors (backports.zstd's ZstdError, lz4's
+RuntimeError), as struct/index errors, or as MemoryError/OSError from a damaged size or
+offset (seen in a campaign of bit flips on zstd bags): at this boundary every one of them
+means a damaged file."""
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_RECORD = 9 + 8 + 8 + 4  # opcode, length; summary start, summary offset start, CRC
+
+
+def summary_section(
+    read: Callable[[int, int], bytes], size: int, *, require_crc: bool = False
+) -> tuple[int, int] | str:
+    """The byte range (start, end) of an MCAP file's summary section, checked against the CRC
+    in its footer; or why it cannot be trusted. ``read(offset, length)`` reads the file of
+    ``size`` bytes. A summary written without CRC (0) is returned unchecked unless
+    ``require_crc``; (0, 0) means the file has no summary."""
+    footer = size - len(MCAP_MAGIC) - _FOOTER_RECORD
+    if footer < len(MCAP_MAGIC) or read(size - len(MCAP_MAGIC), len(MCAP_MAGIC)) != MCAP_MAGIC:
+        return "no footer (the file ends without the closing magic)"
+    record = read(footer, _FOOTER_RECORD)
+    if record[0] != Opcode.FOOTER:
+        return "no footer record before the closing magic"
+    start, _, crc = struct.unpack_from("<QQI", record, 9)
+    covered_from = start or footer  # no summary: the CRC covers the footer's fields only
+    if not len(MCAP_MAGIC) <= covered_from <= footer:
+        return f"summary start {start} outside the file"
+    if not crc and require_crc:
+        return "summary written without CRC"
+    if crc and zlib.crc32(read(covered_from, footer + _FOOTER_RECORD - 4 - covered_from)) != crc:
+        return "summary CRC mismatch"
+    return (start, footer) if start else (0, 0)
+
+
+def _check_summaries(bag: Path) -> None:
+    """Raise BagCorruptError if an MCAP file's summary (the index rosbags reads by) is damaged."""
+    for file in mcap_files(bag):
+        with file.open("rb") as stream:
+
+            def read(offset: int, length: int) -> bytes:
+                stream.seek(offset)
+                return stream.read(length)
+
+            found = summary_section(read, file.stat().st_size)
+        if isinstance(found, str):
+            raise BagCorruptError(f"bag {bag} is damaged: {file.name}: {found}; {_repair_hint(bag)}")
 
 
 def mcap_files(path: Path) -> list[Path]:
@@ -72,12 +121,17 @@ def open_reader(path: str | os.PathLike[str]) -> Reader:
                 f"cannot read bag {bag}: {exc} (its writer was killed?); {_repair_hint(bag)}"
             ) from None
         raise BagCorruptError(f"bag {bag} is damaged: {exc}; {_repair_hint(bag)}") from None
-    except OSError as exc:
+    except (FileNotFoundError, PermissionError) as exc:
         raise BagError(f"cannot read bag {bag}: {exc}") from None
     except _DAMAGE as exc:
         raise BagCorruptError(
             f"bag {bag} is damaged: {type(exc).__name__}: {exc}; {_repair_hint(bag)}"
         ) from None
+    try:
+        _check_summaries(bag)
+    except BagError:
+        reader.close()
+        raise
     return reader
 
 
@@ -166,7 +220,12 @@ def _iterate_raw(bag: Path, wanted: set[str]) -> Iterator[tuple[str, int, bytes]
     reader = open_reader(bag)
     try:
         connections = [c for c in reader.connections if c.topic in wanted]
+        expected = Counter[str]()
+        for connection in connections:
+            expected[connection.topic] += connection.msgcount
+        read = Counter[str]()
         for connection, timestamp, data in reader.messages(connections=connections):
+            read[connection.topic] += 1
             yield connection.topic, timestamp, bytes(data)
     except _DAMAGE as exc:
         raise BagCorruptError(
@@ -174,6 +233,9 @@ def _iterate_raw(bag: Path, wanted: set[str]) -> Iterator[tuple[str, int, bytes]
         ) from None
     finally:
         reader.close()
+    if read != expected:  # what the indexes led to is not what metadata.yaml counts
+        short = ", ".join(f"{t}: {read[t]} of {n}" for t, n in sorted(expected.items()) if read[t] != n)
+        raise BagCorruptError(f"bag {bag} is damaged: read {short} messages; {_repair_hint(bag)}")
 
 
 def read_messages(

@@ -25,7 +25,6 @@ from __future__ import annotations
 import io
 import re
 import struct
-import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,25 +33,26 @@ import yaml
 import zstandard  # a dependency of mcap (its zstd chunks)
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, breakup_chunk
 
 from rover_slip_loc.bags.qos import METADATA_FILE, absolute_topic, jazzy_typestore, parse_qos_profiles
+from rover_slip_loc.bags.reader import MCAP_MAGIC, summary_section
 from rover_slip_loc.bags.writer import CHANNEL_METADATA_NAME, BagWriter
 from rover_slip_loc.errors import BagError, BagUnrecoverableError
 
-MAGIC = b"\x89MCAP0\r\n"
-OPCODE_FOOTER, OPCODE_SCHEMA, OPCODE_CHANNEL, OPCODE_CHUNK = 0x02, 0x03, 0x04, 0x06
-OPCODE_MESSAGE_INDEX, OPCODE_METADATA = 0x07, 0x0C
 FRAME = 9  # opcode (1 byte) + record length (8 bytes)
 CHUNK_FIXED = 8 + 8 + 8 + 4 + 4 + 8  # start, end, uncompressed size, CRC, compression, data length
-FOOTER_LENGTH = 8 + 8 + 4
 COMPRESSIONS = ("", "zstd", "lz4")
 MAX_CHUNK_BYTES = 1 << 30
 """Largest decompressed chunk accepted (a damaged size field must not exhaust the memory)."""
-_DAMAGE = (McapError, ValueError, struct.error, EOFError, KeyError, IndexError, RuntimeError)
-"""What parsing damaged bytes may raise (zstandard and lz4 raise ValueError/RuntimeError
-subclasses, mcap its own McapError, struct and slicing the rest)."""
+_DAMAGE = (
+    McapError, zstandard.ZstdError, ValueError, struct.error, EOFError, KeyError, IndexError,
+    RuntimeError,
+)
+"""What parsing damaged bytes may raise (zstandard its ZstdError, lz4 RuntimeError, mcap its
+McapError or ValueError, struct and slicing the rest)."""
 
 
 @dataclass
@@ -252,11 +252,9 @@ def _scan_file(file: Path, report: RecoveryReport) -> _FileScan:
     return scan
 
 
-_DATA_SECTION_OPCODES = frozenset(
-    (0x01, 0x03, 0x04, 0x05, 0x07, 0x08, 0x09, 0x0A, 0x0B, OPCODE_METADATA, 0x0D, 0x0E, 0x0F)
-)
-"""Record kinds other than chunks, metadata and the footer that may follow each other in an
-MCAP file; in step with the file they are skipped by their length."""
+_DATA_SECTION_OPCODES = frozenset(Opcode) - {Opcode.CHUNK, Opcode.FOOTER}
+"""Record kinds besides chunks and the footer; in step with the file they are skipped by their
+length (metadata records are read for channel definitions)."""
 
 
 def _scan(data: memoryview, scan: _FileScan, report: RecoveryReport) -> None:
@@ -268,7 +266,7 @@ def _scan(data: memoryview, scan: _FileScan, report: RecoveryReport) -> None:
     chunk first (an intact chunk never lies inside another record)."""
     size = len(data)
     _read_summary(data, scan)
-    pos = len(MAGIC) if bytes(data[: len(MAGIC)]) == MAGIC else 0
+    pos = len(MCAP_MAGIC) if bytes(data[: len(MCAP_MAGIC)]) == MCAP_MAGIC else 0
     if pos == 0:
         report.damaged.append(DamagedRegion(scan.name, 0, 0, "no MCAP magic at the start"))
     after_damaged_chunk = False
@@ -279,14 +277,14 @@ def _scan(data: memoryview, scan: _FileScan, report: RecoveryReport) -> None:
         failure = ""
         if end > size:  # every length is bounded by the file size
             failure = "record longer than the rest of the file (truncated or damaged length)"
-        elif opcode == OPCODE_CHUNK:
+        elif opcode == Opcode.CHUNK:
             kept, framed, failure = _take_chunk(data[pos + FRAME : end], scan, report)
             if kept:
                 pos, after_damaged_chunk = end, False
                 continue
             if not framed:
                 end = size  # its length cannot be trusted
-        elif opcode == OPCODE_FOOTER:
+        elif opcode == Opcode.FOOTER:
             return  # the summary was read above; the closing magic follows
         elif opcode not in _DATA_SECTION_OPCODES:
             failure, end = f"unknown record kind 0x{opcode:02x}", size
@@ -301,11 +299,11 @@ def _scan(data: memoryview, scan: _FileScan, report: RecoveryReport) -> None:
             report.damaged.append(DamagedRegion(scan.name, pos, min(end, size), failure))
             if end >= size:
                 return
-            pos, after_damaged_chunk = end, opcode == OPCODE_CHUNK
+            pos, after_damaged_chunk = end, opcode == Opcode.CHUNK
             continue
-        if opcode == OPCODE_METADATA:
+        if opcode == Opcode.METADATA:
             _take_channel_metadata(data[pos + FRAME : end], scan)
-        elif opcode == OPCODE_MESSAGE_INDEX and after_damaged_chunk:
+        elif opcode == Opcode.MESSAGE_INDEX and after_damaged_chunk:
             index = _parse(MessageIndex, data[pos + FRAME : end])
             if isinstance(index, MessageIndex):
                 scan.lost_indexes.append(index)
@@ -331,6 +329,9 @@ def _find_intact_chunk(
     return None
 
 
+_CHUNK_OPCODE = bytes((Opcode.CHUNK,))
+
+
 def _next_chunk_candidate(data: memoryview, start: int, stop: int) -> int:
     """The first offset in ``[start, stop)`` whose bytes frame a chunk consistently: record
     length within the file, a compression name of at most 4 bytes, and a data length that
@@ -338,7 +339,7 @@ def _next_chunk_candidate(data: memoryview, start: int, stop: int) -> int:
     size = len(data)
     pos = start
     while True:
-        pos = data.obj.find(b"\x06", pos, stop)  # type: ignore[union-attr]
+        pos = data.obj.find(_CHUNK_OPCODE, pos, stop)  # type: ignore[union-attr]
         if pos < 0 or pos + FRAME + CHUNK_FIXED > size:
             return stop
         length = int.from_bytes(data[pos + 1 : pos + FRAME], "little")
@@ -475,25 +476,19 @@ def _take_channel_metadata(content: memoryview, scan: _FileScan) -> None:
 
 def _read_summary(data: memoryview, scan: _FileScan) -> None:
     """Channel definitions of the summary section, if the footer and its CRC are intact."""
-    size = len(data)
-    footer = size - len(MAGIC) - FRAME - FOOTER_LENGTH
-    if footer < len(MAGIC) or bytes(data[size - len(MAGIC) :]) != MAGIC:
+    found = summary_section(lambda offset, length: bytes(data[offset : offset + length]),
+                            len(data), require_crc=True)
+    if isinstance(found, str) or found == (0, 0):
         return
-    if data[footer] != OPCODE_FOOTER:
-        return
-    summary_start, summary_offset_start, summary_crc = struct.unpack_from("<QQI", data, footer + FRAME)
-    if not (len(MAGIC) <= summary_start < footer) or summary_crc == 0:
-        return
-    if zlib.crc32(data[summary_start : footer + FRAME + 16]) != summary_crc:
-        return
+    summary_start, footer = found
     schemas: dict[int, Schema] = {}
     for opcode, content in _records(data[summary_start:footer]):
         stream = ReadDataStream(io.BytesIO(bytes(content)))
         try:
-            if opcode == OPCODE_SCHEMA:
+            if opcode == Opcode.SCHEMA:
                 schema = Schema.read(stream)
                 schemas[schema.id] = schema
-            elif opcode == OPCODE_CHANNEL:
+            elif opcode == Opcode.CHANNEL:
                 channel = Channel.read(stream)
                 definition = _definition(channel, schemas)
                 if definition is not None:
