@@ -1,12 +1,24 @@
-"""Reading rosbag2 directories in MCAP storage: topics, counts, raw CDR and deserialised messages."""
+"""Reading rosbag2 directories in MCAP storage: topics, counts, raw CDR and deserialised messages.
+
+Reading is rosbags' (split bags included); it checks every chunk's CRC. Damage found while
+opening or reading -- a CRC mismatch, a record that does not parse -- raises
+:class:`~rover_slip_loc.errors.BagCorruptError` naming the bag and the way to repair it, a bag
+whose writer was killed :class:`~rover_slip_loc.errors.BagIncompleteError`; nothing else
+escapes from a damaged file.
+"""
 from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+import struct
+import zlib
+from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from mcap.opcode import Opcode
 from rosbags.rosbag2 import Reader, ReaderError
 from rover_slip_loc.bags.qos import (
     METADATA_FILE,
@@ -14,7 +26,7 @@ from rover_slip_loc.bags.qos import (
     jazzy_typestore,
     qos_profiles_as_dicts,
 )
-from rover_slip_loc.errors import BagError, BagIncompleteError, UnknownTopicError
+from rover_slip_loc.errors import BagCorruptError, BagError, BagIncompleteError, UnknownTopicError
 
 
 
@@ -29,8 +41,63 @@ class TopicInfo:
     """The publishers' offered QoS, in metadata version 9 form (see :data:`QOS_KEYS`)."""
 
 
+_DAMAGE = Exception
+"""What reading damaged bytes may raise. rosbags reports a CRC mismatch as ReaderError, but
+other damage surfaces as its decompressors' own errors (backports.zstd's ZstdError, lz4's
+RuntimeError), as struct/index errors, or as MemoryError/OSError from a damaged size or
+offset (seen in a campaign of bit flips on zstd bags): at this boundary every one of them
+means a damaged file."""
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_RECORD = 9 + 8 + 8 + 4  # opcode, length; summary start, summary offset start, CRC
+
+
+def summary_section(
+    read: Callable[[int, int], bytes], size: int, *, require_crc: bool = False
+) -> tuple[int, int] | str:
+    """The byte range (start, end) of an MCAP file's summary section, checked against the CRC
+    in its footer; or why it cannot be trusted. ``read(offset, length)`` reads the file of
+    ``size`` bytes. A summary written without CRC (0) is returned unchecked unless
+    ``require_crc``; (0, 0) means the file has no summary."""
+    footer = size - len(MCAP_MAGIC) - _FOOTER_RECORD
+    if footer < len(MCAP_MAGIC) or read(size - len(MCAP_MAGIC), len(MCAP_MAGIC)) != MCAP_MAGIC:
+        return "no footer (the file ends without the closing magic)"
+    record = read(footer, _FOOTER_RECORD)
+    if record[0] != Opcode.FOOTER:
+        return "no footer record before the closing magic"
+    start, _, crc = struct.unpack_from("<QQI", record, 9)
+    covered_from = start or footer  # no summary: the CRC covers the footer's fields only
+    if not len(MCAP_MAGIC) <= covered_from <= footer:
+        return f"summary start {start} outside the file"
+    if not crc and require_crc:
+        return "summary written without CRC"
+    if crc and zlib.crc32(read(covered_from, footer + _FOOTER_RECORD - 4 - covered_from)) != crc:
+        return "summary CRC mismatch"
+    return (start, footer) if start else (0, 0)
+
+
+def _check_summaries(bag: Path) -> None:
+    """Raise BagCorruptError if an MCAP file's summary (the index rosbags reads by) is damaged."""
+    for file in mcap_files(bag):
+        with file.open("rb") as stream:
+
+            def read(offset: int, length: int) -> bytes:
+                stream.seek(offset)
+                return stream.read(length)
+
+            found = summary_section(read, file.stat().st_size)
+        if isinstance(found, str):
+            raise BagCorruptError(f"bag {bag} is damaged: {file.name}: {found}; {_repair_hint(bag)}")
+
+
 def mcap_files(path: Path) -> list[Path]:
+    """The MCAP files of a bag directory, by name."""
     return sorted(path.glob("*.mcap"))
+
+
+def _repair_hint(bag: Path) -> str:
+    return f"repair it into a new bag with `python -m rover_slip_loc.bags recover {bag}`"
 
 
 def open_reader(path: str | os.PathLike[str]) -> Reader:
@@ -49,14 +116,22 @@ def open_reader(path: str | os.PathLike[str]) -> Reader:
     try:
         reader.open()
     except ReaderError as exc:
-        hint = (
-            "; if its writer was killed, repair it with rover_slip_loc.bags.recover()"
-            if "magic" in str(exc).lower() or "footer" in str(exc).lower()
-            else ""
-        )
-        raise BagIncompleteError(f"cannot read bag {bag}: {exc}{hint}") from exc
-    except (OSError, KeyError, ValueError) as exc:
-        raise BagError(f"cannot read bag {bag}: {exc}") from exc
+        if "magic" in str(exc).lower() or "footer" in str(exc).lower():
+            raise BagIncompleteError(
+                f"cannot read bag {bag}: {exc} (its writer was killed?); {_repair_hint(bag)}"
+            ) from None
+        raise BagCorruptError(f"bag {bag} is damaged: {exc}; {_repair_hint(bag)}") from None
+    except (FileNotFoundError, PermissionError) as exc:
+        raise BagError(f"cannot read bag {bag}: {exc}") from None
+    except _DAMAGE as exc:
+        raise BagCorruptError(
+            f"bag {bag} is damaged: {type(exc).__name__}: {exc}; {_repair_hint(bag)}"
+        ) from None
+    try:
+        _check_summaries(bag)
+    except BagError:
+        reader.close()
+        raise
     return reader
 
 
@@ -145,12 +220,22 @@ def _iterate_raw(bag: Path, wanted: set[str]) -> Iterator[tuple[str, int, bytes]
     reader = open_reader(bag)
     try:
         connections = [c for c in reader.connections if c.topic in wanted]
+        expected = Counter[str]()
+        for connection in connections:
+            expected[connection.topic] += connection.msgcount
+        read = Counter[str]()
         for connection, timestamp, data in reader.messages(connections=connections):
+            read[connection.topic] += 1
             yield connection.topic, timestamp, bytes(data)
-    except ReaderError as exc:
-        raise BagError(f"cannot read messages of bag {bag}: {exc}") from exc
+    except _DAMAGE as exc:
+        raise BagCorruptError(
+            f"bag {bag} is damaged: {type(exc).__name__}: {exc}; {_repair_hint(bag)}"
+        ) from None
     finally:
         reader.close()
+    if read != expected:  # what the indexes led to is not what metadata.yaml counts
+        short = ", ".join(f"{t}: {read[t]} of {n}" for t, n in sorted(expected.items()) if read[t] != n)
+        raise BagCorruptError(f"bag {bag} is damaged: read {short} messages; {_repair_hint(bag)}")
 
 
 def read_messages(
@@ -159,10 +244,28 @@ def read_messages(
     """Yield ``(topic, timestamp_ns, message)``, deserialised with the Jazzy type store; as
     :func:`read_raw_messages`, and any topic of a type the store lacks raises at once."""
     bag, types, wanted = _plan_reading(path, topics, known_types=True)
+    return _deserialise(bag, types, _iterate_raw(bag, wanted))
+
+
+def _deserialise(
+    bag: Path, types: dict[str, str], raw: Iterator[tuple[str, int, bytes]]
+) -> Iterator[tuple[str, int, object]]:
     store = jazzy_typestore()
-    return (
-        (topic, stamp, store.deserialize_cdr(data, types[topic]))
-        for topic, stamp, data in _iterate_raw(bag, wanted)
-    )
+    for topic, stamp, data in raw:
+        try:
+            msg = store.deserialize_cdr(data, types[topic])
+        except _DAMAGE as exc:  # a chunk written without CRC can hide damaged bytes
+            raise BagCorruptError(
+                f"bag {bag}: a {types[topic]} message of {topic} at {stamp} ns does not "
+                f"deserialise ({type(exc).__name__}: {exc}); {_repair_hint(bag)}"
+            ) from None
+        yield topic, stamp, msg
 
 
+def is_complete(path: str | os.PathLike[str]) -> bool:
+    """Whether the bag at ``path`` has its ``metadata.yaml`` and a readable MCAP summary."""
+    try:
+        open_reader(path).close()
+    except BagError:
+        return False
+    return True
