@@ -40,7 +40,9 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 def _steer_text(run: DriveRun) -> str:
     s = run.scenario
     wheels = "front wheels" if s.steering_mode == "front" else "front and rear wheels (opposite)"
-    return f"{wheels} at {math.degrees(s.steer):g}°"
+    if s.steered_axles == "all":
+        wheels = "all six wheels (Ackermann about the " + ("rear-axle" if s.steering_mode == "front" else "mid") + " centre)"
+    return f"{wheels} at {math.degrees(s.steer):g}°, {s.vehicle_model} model"
 
 
 def _speed_text(run: DriveRun) -> str:

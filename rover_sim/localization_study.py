@@ -23,7 +23,7 @@ import numpy as np
 from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, SlipCorrectedOdometry
-from rover_slip_loc.physics.rover_model import wrap_angle
+from rover_slip_loc.physics.rover_model import PAPER, VEHICLE_MODELS, wrap_angle
 from rover_sim.sensors import SensorNoise, sample_measurements
 from rover_sim.traverse import TraverseRun, run_traverse
 
@@ -95,6 +95,9 @@ def summarise(truth: TraverseRun, runs: list[SeedRun]) -> dict:
     )
     tr = truth.trajectory
     return {
+        # The world's vehicle model; the slip-corrected estimator always assumes "paper", so
+        # "per_wheel" truth is a structural model error on top of the soil error.
+        "truth_model": truth.config.vehicle_model,
         "traverse": {
             "length_m": float(distance),
             "duration_h": float(tr.t[-1] / 3600.0),
@@ -106,10 +109,14 @@ def summarise(truth: TraverseRun, runs: list[SeedRun]) -> dict:
     }
 
 
-def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, executor: Executor | None = None, rover: Rover | None = None) -> tuple[TraverseRun, list[SeedRun]]:
-    """The truth once, then every seed (in ``executor``, default a process pool of the CPUs)."""
+def run_study(
+    seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, executor: Executor | None = None, rover: Rover | None = None,
+    truth_model: str = PAPER,
+) -> tuple[TraverseRun, list[SeedRun]]:
+    """The truth once, simulated with the vehicle model ``truth_model`` (``paper`` or
+    ``per_wheel``), then every seed (in ``executor``, default a process pool of the CPUs)."""
     rover = rover or load_rover()
-    truth = run_traverse(rover)
+    truth = run_traverse(rover, vehicle_model=truth_model)
     own = executor is None
     executor = executor or ProcessPoolExecutor()
     try:
@@ -133,6 +140,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--soil-error", type=float, default=0.1, help="relative mis-modelling of the assumed soil: c up, phi and rho down (default 0.1)")
     parser.add_argument("--slope-noise-deg", type=float, default=0.1, help="white noise of the slope the accelerometer sees [deg] (default 0.1)")
     parser.add_argument("--slope-drift-deg", type=float, default=0.1, help="amplitude of its slow drift [deg] (default 0.1)")
+    parser.add_argument("--truth-model", choices=VEHICLE_MODELS, default=PAPER,
+                        help="vehicle model of the simulated world (default paper); the slip-corrected estimator "
+                             "always assumes paper, so per_wheel adds a structural model error to the soil error")
     parser.add_argument("--workers", type=int, default=None, help="processes in the pool (default: the CPU count)")
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     args = parser.parse_args(argv)
@@ -159,13 +169,13 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        truth, runs = run_study(seeds, noise, mismodel, executor=pool)
+        truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model)
     results = summarise(truth, runs)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     (args.out / "study_config.json").write_text(json.dumps({
         "seeds": seeds, "hazard_seed": truth.hazards.seed, "sensor_noise": noise.__dict__,
-        "assumed_soil": args.assumed_soil, "soil_error": args.soil_error,
+        "assumed_soil": args.assumed_soil, "soil_error": args.soil_error, "truth_model": args.truth_model,
     }, indent=2) + "\n")
     if not args.no_figures:
         from rover_sim.localization_figures import write_figures
@@ -173,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
         write_figures(args.out, truth, runs, mismodel, noise)
     s = results["summary"]
     distance = results["traverse"]["length_m"]
-    print(f"traverse: {distance:.1f} m in {results['traverse']['duration_h']:.2f} h, target reached: {results['traverse']['target_reached']}")
+    print(f"traverse ({results['truth_model']} truth): {distance:.1f} m in {results['traverse']['duration_h']:.2f} h, target reached: {results['traverse']['target_reached']}")
     print(f"{'method':<16} {'median final error [m]':>24} {'p95 [m]':>9} {'% of distance':>14}")
     for method in METHODS:
         e = s[method]

@@ -27,6 +27,8 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from rover_slip_loc.physics.config import MH, load_rover, load_soils
+from rover_slip_loc.physics.rover_model import VEHICLE_MODELS
+from rover_slip_loc.physics.steering import STEERED_AXLES
 from rover_slip_loc.errors import ConfigError
 from rover_sim.progress import ProgressBar
 from rover_sim.scenarios import (
@@ -91,20 +93,39 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--slope-deg", type=float, metavar="DEG", help="override the slope [deg]")
     parser.add_argument("--steer-deg", type=float, metavar="DEG", help="override the bicycle steering angle [deg]")
     parser.add_argument("--hours", type=float, metavar="H", help="override the duration of every drive run [h]")
+    parser.add_argument("--vehicle-model", choices=VEHICLE_MODELS,
+                        help="override every run's vehicle model: paper (one wheel rate, one slip against the rover's "
+                             "speed; the files' default) or per_wheel (per-wheel slip, electronic differential)")
+    parser.add_argument("--steered-axles", choices=STEERED_AXLES,
+                        help="override every drive run's steered axles: the steering mode's own (front or front_rear, "
+                             "middle wheels at 0) or all (six-wheel Ackermann, with --vehicle-model per_wheel only)")
     parser.add_argument("--workers", type=int, default=DEFAULT_WORKERS, metavar="N", help="worker processes for the paper's set (default 2)")
     parser.add_argument("--list", action="store_true", help="list the scenarios and exit")
     return parser
 
 
+def _model_overrides(args: argparse.Namespace, scenario_kind_: object, name: str) -> dict[str, Any]:
+    """The YAML keys --vehicle-model and --steered-axles replace (every kind has a vehicle model;
+    only drive runs steer)."""
+    keys: dict[str, Any] = {} if args.vehicle_model is None else {"vehicle_model": args.vehicle_model}
+    if args.steered_axles is not None:
+        if scenario_kind_ != DRIVE and not args.paper_set:
+            raise UsageError(f"--steered-axles does not apply to scenario {name!r} (kind {scenario_kind_}); it applies to drive scenarios")
+        if scenario_kind_ == DRIVE:
+            keys["steering.steered_axles"] = args.steered_axles
+    return keys
+
+
 def _overrides(args: argparse.Namespace, scenario_kind_: object, name: str) -> dict[str, Any]:
     """The YAML keys the options replace for a scenario of the given kind."""
+    models = _model_overrides(args, scenario_kind_, name)
     if scenario_kind_ == DRIVE:
         keys = {"soil": args.soil, "slope_deg": args.slope_deg, "steering.steer_deg": args.steer_deg, "duration_h": args.hours}
-        return {k: v for k, v in keys.items() if v is not None}
+        return {**{k: v for k, v in keys.items() if v is not None}, **models}
     for option, value in (("--slope-deg", args.slope_deg), ("--steer-deg", args.steer_deg), ("--hours", args.hours)):
         if value is not None:
             raise UsageError(f"{option} does not apply to scenario {name!r} (kind {scenario_kind_}); it applies to drive scenarios")
-    return {"soils": [args.soil]} if args.soil is not None else {}
+    return {**({"soils": [args.soil]} if args.soil is not None else {}), **models}
 
 
 def resolve_scenarios(args: argparse.Namespace) -> tuple[list[Scenario], bool]:
@@ -117,6 +138,7 @@ def resolve_scenarios(args: argparse.Namespace) -> tuple[list[Scenario], bool]:
     single = args.scenario
     if single is None and any(v is not None for v in (args.soil, args.slope_deg, args.steer_deg)):
         single = CUSTOM
+    args.paper_set = single is None
     if single is not None:
         if single not in known and single in all_scenario_names():
             raise UsageError(f"--scenario: {single!r} is a scenario of kind {scenario_kind(single)!r}, which reproduce "
@@ -128,7 +150,8 @@ def resolve_scenarios(args: argparse.Namespace) -> tuple[list[Scenario], bool]:
     if missing:
         raise UsageError(f"the paper's scenario files are missing: {', '.join(missing)} (known scenarios: {', '.join(known)})")
     hours = {"duration_h": args.hours} if args.hours is not None else {}
-    return [_load(name, hours if scenario_kind(name) == DRIVE else {}) for name in paper_names()], True
+    return [_load(name, {**(hours if scenario_kind(name) == DRIVE else {}), **_model_overrides(args, scenario_kind(name), name)})
+            for name in paper_names()], True
 
 
 def _load(name: str, overrides: Mapping[str, Any]) -> Scenario:
@@ -254,11 +277,21 @@ def build_results(results: Mapping[str, Result]) -> dict[str, Any]:
         for soil in SLOPE_SOILS:
             run = results[f"slope_{deg}_{soil}"]
             slopes.setdefault(slope_key(run.scenario), {})[soil] = drive_metrics(run.trajectory).as_dict()
+    slope_runs = [results[f"slope_{deg}_{soil}"].scenario for deg in SLOPE_DEGREES for soil in SLOPE_SOILS]
+    slope_axles = {s.steered_axles for s in slope_runs}
+    models = {loop.scenario.name: loop.scenario.vehicle_model, **{s.name: s.vehicle_model for s in slope_runs},
+              TRAFFICABILITY_STUDY: study_limits[0].vehicle_model}
     return {
         "loop": loop_summary(loop),
         "slopes": slopes,
         "trafficability_deg": {limit.soil: float(math.degrees(limit.limit)) for limit in study_limits},
         "trafficability_slip_threshold": float(study_limits[0].threshold),
+        # One model for the whole set (per run only if the files were edited to mix them).
+        "vehicle_model": next(iter(models.values())) if len(set(models.values())) == 1 else models,
+        "steered_axles": {
+            "loop": loop.scenario.steered_axles,
+            "slopes": slope_axles.pop() if len(slope_axles) == 1 else {s.name: s.steered_axles for s in slope_runs},
+        },
     }
 
 
@@ -270,7 +303,10 @@ def drive_details(run: DriveRun) -> dict[str, Any]:
         "description": s.description,
         "soil": s.soil,
         "slope_deg": s.slope_deg,
+        "vehicle_model": s.vehicle_model,
         "steering_mode": s.steering_mode,
+        "steered_axles": s.steered_axles,
+        "pair_angles": s.pair_angles,
         "steer_deg": math.degrees(s.steer),
         "speed_control": s.speed.mode,
         "duration_h": s.duration_h,
@@ -308,6 +344,7 @@ def trafficability_details(limits: Sequence[TrafficabilityLimit], study: Traffic
             "commanded speed above v_max, at the v_max hold; no balance with uphill motion = untrafficable; "
             "bisection on the slope"
         ),
+        "vehicle_model": limits[0].vehicle_model,
         "slip_threshold": study.slip_threshold,
         "target_speed_mh": study.target_speed / MH,
         "tolerance_deg": math.degrees(study.tolerance),

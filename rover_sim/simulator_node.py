@@ -39,6 +39,8 @@ from rover_slip_loc.physics.config import load_rover
 from rover_slip_loc.errors import RoverSlipLocError
 from rover_slip_loc.ros.run import run_node
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, quaternion_from_euler, time_from_seconds
+from rover_slip_loc.physics.rover_model import VEHICLE_MODELS
+from rover_slip_loc.physics.steering import check_choice
 from rover_sim.sensors import SensorNoise, sample_measurements
 from rover_sim.traverse import TraverseConfig, run_traverse
 
@@ -82,6 +84,9 @@ class SimulatorNode(Node):
             description="publish at most this many epochs (0 = the whole traverse), for short runs",
             integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)]))
         d("exit_at_end", True, ParameterDescriptor(description="exit when the traverse is published (else idle)"))
+        d("truth_model", "paper", ParameterDescriptor(
+            description="vehicle model of the simulated world: paper (one wheel rate, slip against the rover's speed) "
+                        "or per_wheel (per-wheel slip, electronic differential); the slip estimator assumes paper"))
         d("odom_frame", "odom", ParameterDescriptor(description="frame_id of ground_truth/odom"))
         d("base_frame", "base_link", ParameterDescriptor(description="child_frame_id of ground_truth/odom and frame_id of the sensors"))
         p = self.get_parameter
@@ -95,7 +100,8 @@ class SimulatorNode(Node):
 
         rover = load_rover()
         cfg = TraverseConfig.load(scenario or None)
-        self.run = run_traverse(rover, cfg)
+        truth_model = check_choice("truth_model", p("truth_model").value, VEHICLE_MODELS)
+        self.run = run_traverse(rover, cfg, vehicle_model=truth_model)
         self.trajectory = self.run.trajectory
         noise = SensorNoise()
         self.measurements = sample_measurements(self.trajectory, noise, self.seed, rover.wheel_radius, rover.gravity)

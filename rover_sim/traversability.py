@@ -243,6 +243,7 @@ class TrafficabilityLimit:
     beyond: SteadyUphill  # steady state at the upper end of the final bracket (untrafficable)
     bracket_note: str  # "" or why the limit sits at an end of the bracket
     sweep: tuple[SteadyUphill, ...]  # slip-versus-slope curve for the figure
+    vehicle_model: str  # "paper" or "per_wheel"
 
 
 def is_trafficable(state: SteadyUphill, threshold: float) -> bool:
@@ -282,7 +283,7 @@ def trafficability_limit(soil_name: str, study: TrafficabilityScenario, rover: R
                 high, beyond = middle, at_middle
     n_sweep = int(math.floor((study.slope_high - study.slope_low) / study.sweep_step + 1e-9)) + 1
     sweep = tuple(state(study.slope_low + k * study.sweep_step) for k in range(n_sweep))
-    return TrafficabilityLimit(soil_name, low, threshold, at_limit, beyond, note, sweep)
+    return TrafficabilityLimit(soil_name, low, threshold, at_limit, beyond, note, sweep, study.vehicle_model)
 
 
 def run_trafficability(study: TrafficabilityScenario, rover: Rover | None = None, *, progress: Progress | None = None) -> list[TrafficabilityLimit]:

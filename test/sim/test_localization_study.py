@@ -13,7 +13,8 @@ FIGURES = ["fig10_traverse.png", "fig11_speed.png", "fig12_steering_1R.png", "fi
 def test_short_study(tmp_path, capsys):
     assert main(["--seeds", "2", "--workers", "2", "--out", str(tmp_path)]) == 0
     results = json.loads((tmp_path / "results.json").read_text())
-    assert set(results) == {"traverse", "runs", "summary"}
+    assert set(results) == {"truth_model", "traverse", "runs", "summary"}
+    assert results["truth_model"] == "paper"
     assert set(results["traverse"]) == {"length_m", "duration_h", "target_reached", "final_distance_to_target_m"}
     assert results["traverse"]["target_reached"] is True
     assert 380 < results["traverse"]["length_m"] < 460
@@ -34,10 +35,26 @@ def test_short_study(tmp_path, capsys):
     assert "improvement ratio" in capsys.readouterr().out
 
 
+def test_per_wheel_truth_is_a_structural_model_error(tmp_path):
+    """--truth-model per_wheel simulates the world with per-wheel slip and the electronic
+    differential while the slip-corrected estimator keeps the paper model: it still runs to
+    the target, and the report says which truth it had."""
+    assert main(["--seeds", "1", "--workers", "1", "--no-figures", "--truth-model", "per_wheel", "--out", str(tmp_path / "pw")]) == 0
+    assert main(["--seeds", "1", "--workers", "1", "--no-figures", "--out", str(tmp_path / "paper")]) == 0
+    per_wheel, paper = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("pw", "paper"))
+    assert per_wheel["truth_model"] == "per_wheel" and paper["truth_model"] == "paper"
+    assert json.loads((tmp_path / "pw" / "study_config.json").read_text())["truth_model"] == "per_wheel"
+    assert per_wheel["traverse"]["target_reached"] is True
+    assert per_wheel["traverse"]["length_m"] != paper["traverse"]["length_m"]  # another world
+    for method in ("dead_reckoning", "slip_corrected"):
+        assert math.isfinite(per_wheel["runs"][0][method]["final_error_m"])
+
+
 def test_bad_arguments_exit_2(capsys):
     import pytest
 
-    for argv, word in ((["--seeds", "0"], "--seeds"), (["--assumed-soil", "mud"], "known soils"), (["--soil-error", "5"], "allowed range")):
+    for argv, word in ((["--seeds", "0"], "--seeds"), (["--assumed-soil", "mud"], "known soils"), (["--soil-error", "5"], "allowed range"),
+                       (["--truth-model", "rigid"], "choose from 'paper', 'per_wheel'")):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2

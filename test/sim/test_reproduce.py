@@ -45,7 +45,9 @@ def quick_study(tmp_path_factory) -> Path:
 
 def test_shortened_study_writes_results_with_exactly_the_keys(quick_study: Path):
     results = json.loads((quick_study / "results.json").read_text())
-    assert set(results) == {"loop", "slopes", "trafficability_deg", "trafficability_slip_threshold"}
+    assert set(results) == {"loop", "slopes", "trafficability_deg", "trafficability_slip_threshold", "vehicle_model", "steered_axles"}
+    assert results["vehicle_model"] == "paper"  # the default everywhere
+    assert results["steered_axles"] == {"loop": "front", "slopes": "front_rear"}  # METHOD §6.1, §6.2
     assert set(results["loop"]) == {"duration_h", "kinematic_radius_m", "dx_m", "dy_m", "dpsi_deg"}
     for key, value in results["loop"].items():
         _assert_float(value, f"loop.{key}")
@@ -88,6 +90,22 @@ def test_single_scenario_with_overrides(tmp_path: Path):
         assert (tmp_path / f"slope_10_cloddy{suffix}").is_file()
 
 
+def test_vehicle_model_and_steered_axles_options(tmp_path: Path):
+    """--vehicle-model and --steered-axles replace the files' keys; per_wheel with all six
+    steered is the six-wheel-Ackermann rover with the differential: its inner and outer wheels
+    turn at different rates, the paper's all at one."""
+    assert reproduce.main(["--out", str(tmp_path / "pw"), "--scenario", "slope_10_drift", "--hours", "0.05",
+                           "--vehicle-model", "per_wheel", "--steered-axles", "all"]) == 0
+    assert reproduce.main(["--out", str(tmp_path / "paper"), "--scenario", "slope_10_drift", "--hours", "0.05"]) == 0
+    per_wheel, paper = (json.loads((tmp_path / d / "slope_10_drift.json").read_text()) for d in ("pw", "paper"))
+    assert (per_wheel["vehicle_model"], per_wheel["steered_axles"]) == ("per_wheel", "all")
+    assert (paper["vehicle_model"], paper["steered_axles"], paper["pair_angles"]) == ("paper", "front_rear", "ackermann")
+    assert per_wheel["final_pose"] != paper["final_pose"]
+    assert reproduce.main(["--out", str(tmp_path / "t"), "--scenario", "trafficability", "--vehicle-model", "per_wheel"]) == 0
+    data = json.loads((tmp_path / "t" / "trafficability.json").read_text())
+    assert data["vehicle_model"] == "per_wheel"
+
+
 def test_overrides_without_scenario_run_the_custom_template(tmp_path: Path):
     assert reproduce.main(["--out", str(tmp_path), "--soil", "drift", "--hours", "0.05"]) == 0
     data = json.loads((tmp_path / "custom.json").read_text())
@@ -105,6 +123,12 @@ def test_overrides_without_scenario_run_the_custom_template(tmp_path: Path):
         (["--scenario", "slope_10_cloddy", "--hours", "nan"], ["duration_h = nan", "finite number"]),
         (["--scenario", "trafficability", "--hours", "1"], ["--hours does not apply", "trafficability"]),
         (["--slope-deg", "ten"], ["--slope-deg", "invalid float value"]),
+        (["--vehicle-model", "rigid"], ["--vehicle-model", "invalid choice: 'rigid'", "'paper', 'per_wheel'"]),
+        (["--steered-axles", "middle"], ["--steered-axles", "invalid choice: 'middle'", "'front', 'front_rear', 'all'"]),
+        (["--steered-axles", "all"], ["loop_cloddy.steering.steered_axles = 'all'", "vehicle_model 'paper' the allowed values are front"]),
+        (["--scenario", "slope_10_cloddy", "--steered-axles", "front"],
+         ["steering.steered_axles = 'front'", "mode 'front_rear'", "allowed values are front_rear"]),
+        (["--scenario", "trafficability", "--steered-axles", "all"], ["--steered-axles does not apply", "trafficability"]),
     ],
 )
 def test_bad_names_and_values_exit_2_with_one_line(argv, expected, tmp_path: Path, capsys):

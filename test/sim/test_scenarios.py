@@ -42,16 +42,19 @@ def test_paper_scenarios_are_the_method_section_6_ones():
     assert loop.steer == pytest.approx(math.radians(2.0))
     assert loop.speed.commanded_speed == pytest.approx(40.0 * MH)
     assert loop.psi0 == pytest.approx(math.pi / 2) and loop.kinematic_reference
+    assert (loop.vehicle_model, loop.steered_axles, loop.pair_angles) == ("paper", "front", "ackermann")
     for deg in (10, 20):
         for soil in ("cloddy", "mixed", "drift"):
             s = load_scenario(f"slope_{deg}_{soil}")
             assert s.soil == soil and s.slope_deg == pytest.approx(deg)
             assert s.steering_mode == "front_rear" and s.steer == pytest.approx(math.radians(4.0))
+            assert (s.vehicle_model, s.steered_axles) == ("paper", "front_rear")  # middle wheels at 0
             assert s.speed.mode == "pd" and s.speed.target_speed == pytest.approx(40.0 * MH)
             assert s.duration == pytest.approx(3 * 3600.0) and s.psi0 == pytest.approx(math.pi / 2)
     study = load_scenario("trafficability")
     assert isinstance(study, TrafficabilityScenario)
     assert study.soils == ("cloddy", "mixed", "drift") and study.slip_threshold == pytest.approx(0.9)
+    assert study.vehicle_model == "paper"
 
 
 def test_every_key_is_documented_inline():
@@ -81,6 +84,13 @@ def test_every_key_is_documented_inline():
         ({"kinematic_reference": "yes"}, "kinematic_reference"),
         ({"colour": "red"}, "colour"),
         ({"soil": "mud"}, "soil"),
+        ({"vehicle_model": "rigid"}, "vehicle_model = 'rigid': allowed values are paper, per_wheel"),
+        ({"steering.steered_axles": "middle"}, "steering.steered_axles = 'middle'"),
+        ({"steering.steered_axles": "all"}, "steering.steered_axles = 'all': with mode 'front_rear' and vehicle_model 'paper' "
+                                            "the allowed values are front_rear"),
+        ({"steering.steered_axles": "front"}, "the allowed values are front_rear"),
+        ({"steering.steered_axles": "front", "vehicle_model": "per_wheel"}, "the allowed values are front_rear, all"),
+        ({"steering.pair_angles": "parallel"}, "steering.pair_angles = 'parallel': allowed values are ackermann, equal"),
     ],
 )
 def test_bad_drive_values_raise_config_error_naming_the_key(overrides, key):
@@ -144,3 +154,15 @@ def test_files_of_other_kinds_are_tolerated(tmp_path: Path, monkeypatch: pytest.
         load_scenario("reference_traverse")
     assert load_scenario("loop_cloddy").kind == DRIVE
     assert load_scenario("trafficability").kind == TRAFFICABILITY
+
+
+def test_vehicle_keys_are_optional_with_the_paper_defaults():
+    """Without vehicle_model, steered_axles, pair_angles a file means the paper's rover: one
+    wheel rate, the mode's own axles steered (middle at 0), Ackermann pair angles."""
+    data = load_yaml(scenarios.scenario_dir() / "slope_10_cloddy.yaml")
+    del data["vehicle_model"]
+    data["steering"] = {k: v for k, v in data["steering"].items() if k in ("mode", "steer_deg")}
+    s = scenarios.parse_scenario("bare", data)
+    assert (s.vehicle_model, s.steered_axles, s.pair_angles) == ("paper", "front_rear", "ackermann")
+    six = load_scenario("slope_10_cloddy", {"vehicle_model": "per_wheel", "steering.steered_axles": "all"})
+    assert (six.vehicle_model, six.steered_axles) == ("per_wheel", "all")

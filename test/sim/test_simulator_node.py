@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
@@ -88,3 +89,24 @@ def test_timer_mode_waits_for_subscribers(ros_context, spin_until):
     finally:
         executor.shutdown()
         sim.destroy_node()
+
+
+def test_truth_model_parameter(ros_context):
+    """truth_model picks the world's vehicle model (default paper); a bad one is refused with
+    the parameter's name and the allowed values."""
+    from rover_slip_loc.errors import ConfigError
+
+    paper = SimulatorNode(context=ros_context, autostart=False)
+    per_wheel = SimulatorNode(node_name="simulator_pw", context=ros_context, autostart=False,
+                              parameter_overrides=[Parameter("truth_model", value="per_wheel")])
+    try:
+        assert paper.run.config.vehicle_model == "paper" and per_wheel.run.config.vehicle_model == "per_wheel"
+        assert per_wheel.trajectory.x[-1] != paper.trajectory.x[-1]
+        rates = per_wheel.trajectory.wheel_rates[100]
+        assert rates[0] != rates[1]  # the differential: inner and outer wheels at different rates
+        np.testing.assert_array_equal(paper.trajectory.wheel_rates[100], paper.trajectory.wheel_rates[100, 0])  # one rate
+    finally:
+        paper.destroy_node()
+        per_wheel.destroy_node()
+    with pytest.raises(ConfigError, match="truth_model = 'rigid': allowed values are paper, per_wheel"):
+        SimulatorNode(node_name="simulator_bad", context=ros_context, autostart=False, parameter_overrides=[Parameter("truth_model", value="rigid")])

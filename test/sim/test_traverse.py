@@ -19,3 +19,29 @@ def test_hazards_are_fixed_by_their_seed_and_clear_the_route():
     a, b = make_hazards(cfg, route), make_hazards(cfg, route)
     assert (a.centres == b.centres).all() and a.seed == cfg.hazard_seed
     assert a.clearance(route[:, 0], route[:, 1]) > cfg.hazard_clearance - 0.5  # route sampled at 0.5 m
+
+
+def test_reference_traverse_steers_front_and_rear_with_the_paper_model():
+    """METHOD §6.4: front_rear steering in every phase (middle wheels at 0, rear opposite to
+    front), the paper's one wheel rate; per_wheel truth drives the same guidance with the
+    differential."""
+    import numpy as np
+    import pytest
+
+    from rover_slip_loc.errors import ConfigError
+
+    cfg = TraverseConfig.load()
+    assert (cfg.vehicle_model, cfg.steering_mode, cfg.steered_axles) == ("paper", "front_rear", "front_rear")
+    rover = load_rover()
+    run = run_traverse(rover, cfg)
+    steer, rates = run.trajectory.steer, run.trajectory.wheel_rates
+    turning = np.abs(steer[:, 0]) > 1e-3
+    assert turning.sum() > 10
+    np.testing.assert_array_equal(steer[:, 2:4], 0.0)
+    assert np.all(np.sign(steer[turning, 4]) == -np.sign(steer[turning, 0]))
+    np.testing.assert_array_equal(rates, rates[:, :1] * np.ones((1, 6)))  # one commanded rate
+    per_wheel = run_traverse(rover, cfg, vehicle_model="per_wheel")
+    assert per_wheel.target_reached and per_wheel.config.vehicle_model == "per_wheel"
+    assert np.any(per_wheel.trajectory.wheel_rates[:, 0] != per_wheel.trajectory.wheel_rates[:, 1])
+    with pytest.raises(ConfigError, match="vehicle_model = 'rigid': allowed values are paper, per_wheel"):
+        run_traverse(rover, cfg, vehicle_model="rigid")
