@@ -1,5 +1,8 @@
 # ESA ExoMars-like six-wheel rover (paper Table 1; METHOD.md §2).
 # SI units unless the key names another unit. Body frame: x forward, y left, z up (REP-103).
+# How the wheels are driven and slip is not a rover key: each scenario names its vehicle_model
+# (paper: one wheel rate for all six, Eq. 5 slip against the rover's speed; per_wheel: an
+# electronic differential, per-wheel slip) and its steered axles (config/scenarios/*.yaml).
 rover:
   mass_kg: 310.0                 # total mass m
   yaw_inertia_kgm2: 93.0         # yaw inertia Jz about the centre of mass

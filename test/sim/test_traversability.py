@@ -108,3 +108,17 @@ def test_bicycle_and_no_slip_references_differ_by_the_reference_point_only():
     r_turn = ROVER.wheelbase / math.tan(scenario.steer)
     centre = np.array([-r_turn, x_rear])
     assert np.allclose(np.hypot(no_slip[:, 0] - centre[0], no_slip[:, 1] - centre[1]), math.hypot(r_turn, x_rear))
+
+
+@pytest.mark.parametrize("soil", ["cloddy", "mixed", "drift"])
+def test_straight_uphill_is_the_same_in_both_vehicle_models(soil):
+    """Straight uphill every wheel centre moves at u (no steering, no yaw, no sideslip), so the
+    paper's one slip against hypot(u, v) and the per-wheel slips are the same: the steady
+    states of the trafficability study agree to the solvers' tolerance at every slope."""
+    models = [RoverModel(ROVER, load_soil(soil), vehicle_model=m) for m in ("paper", "per_wheel")]
+    for slope_deg in (0.0, 10.0, 20.0, 25.0):
+        paper, per_wheel = (steady_uphill(m, math.radians(slope_deg), 40.0 * MH, 3.6 * MH) for m in models)
+        assert paper.balanced == per_wheel.balanced
+        if paper.balanced:
+            assert paper.slip == pytest.approx(per_wheel.slip, rel=1e-9)
+            assert paper.commanded_speed == pytest.approx(per_wheel.commanded_speed, rel=1e-9)
