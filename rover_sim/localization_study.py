@@ -128,8 +128,15 @@ def run_study(
     return truth, runs
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """Bad arguments: one line naming what is wrong and what is allowed, exit status 2 (as reproduce)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
+    parser = _OneLineParser(
         prog="localization_study",
         description="Wheel-odometry/IMU dead reckoning against the model-based slip correction on the reference traverse, over many noise seeds.",
     )

@@ -58,4 +58,5 @@ def test_bad_arguments_exit_2(capsys):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2
-        assert word in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert word in err and err.count("\n") == 1  # one line
