@@ -3,7 +3,8 @@ of one 3 h slope run, and that run's accuracy against tighter, independent integ
 
 Not a test: it reports honest numbers, whatever they are, against the goals
 
-* ``reproduce --out DIR`` (the whole paper set) in at most 60 s on the 2-core machine;
+* ``reproduce --out DIR`` (the whole paper set, paper vehicle model) and
+  ``reproduce --vehicle-model per_wheel --out DIR2`` each in at most 60 s on the 2-core machine;
 * one 3 h slope run at least 10,000x faster than real time (simulated s per wall s);
 * its final position within 0.1 % of the distance travelled of a reference integration.
 
@@ -37,11 +38,11 @@ GOAL_REAL_TIME_FACTOR = 10_000.0
 GOAL_ERROR_PERCENT = 0.1
 
 
-def time_reproduce() -> float:
+def time_reproduce(*options: str) -> float:
     """Wall time of a fresh ``reproduce --out DIR`` process (imports, pool, runs, figures) [s]."""
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "rover_sim.reproduce", "--out", out], check=True,
+        subprocess.run([sys.executable, "-m", "rover_sim.reproduce", *options, "--out", out], check=True,
                        stdout=subprocess.DEVNULL, env={**os.environ, "MPLBACKEND": "Agg"})
         return time.perf_counter() - start
 
@@ -64,11 +65,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stiff-rtol", type=float, default=1e-8, help="rtol of the stiff reference")
     parser.add_argument("--skip-stiff", action="store_true", help="skip the (slow) stiff reference")
     parser.add_argument("--skip-reproduce", action="store_true", help="skip timing the whole `reproduce`")
+    parser.add_argument("--vehicle-model", choices=("paper", "per_wheel"), default="paper", help="vehicle model of the timed slope run")
+    parser.add_argument("--hours", type=float, default=None, help="shorten the timed slope run (default: the scenario's duration)")
     parser.add_argument("--markdown", type=Path, help="also write the report to this file")
     args = parser.parse_args(argv)
 
     rover = load_rover()
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, {"vehicle_model": args.vehicle_model, **({} if args.hours is None else {"duration_h": args.hours})})
     if not isinstance(scenario, DriveScenario):
         parser.error(f"--scenario {args.scenario}: must be a drive scenario")
     lines = [
@@ -87,9 +90,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name}: {value}  {goal}", flush=True)
 
     if not args.skip_reproduce:
-        wall = time_reproduce()
-        row("`reproduce --out DIR` (all 8 runs, 2 workers, figures) wall time", f"{wall:.1f} s",
-            f"<= {GOAL_REPRODUCE_S:g} s: {'met' if wall <= GOAL_REPRODUCE_S else 'NOT met'}")
+        for options in ((), ("--vehicle-model", "per_wheel")):
+            wall = time_reproduce(*options)
+            row(f"`reproduce {' '.join((*options, '--out DIR'))}` (all 8 runs, 2 workers, figures) wall time", f"{wall:.1f} s",
+                f"<= {GOAL_REPRODUCE_S:g} s: {'met' if wall <= GOAL_REPRODUCE_S else 'NOT met'}")
 
     walls = []
     run = None
@@ -101,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     factor = scenario.duration / best
     traj = run.trajectory
     distance = traj.distance
-    row(f"`{scenario.name}` ({scenario.duration_h:g} h, {len(traj.t) - 1} periods of {scenario.control_period:g} s) wall time",
+    row(f"`{scenario.name}` ({scenario.vehicle_model} model, {scenario.duration_h:g} h, {len(traj.t) - 1} periods of {scenario.control_period:g} s) wall time",
         f"best {best:.3f} s of {', '.join(f'{w:.3f}' for w in walls)}")
     row("real-time factor (simulated s per wall s)", f"{factor:,.0f}x",
         f">= {GOAL_REAL_TIME_FACTOR:,.0f}x: {'met' if factor >= GOAL_REAL_TIME_FACTOR else 'NOT met'}")
