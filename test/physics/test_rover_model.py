@@ -11,7 +11,7 @@ import pytest
 
 from rover_slip_loc.physics.config import load_rover, load_soil
 from rover_slip_loc.physics.quasi_static import kinematic_velocity
-from rover_slip_loc.physics.rover_model import SPEED_EPS, RoverModel, gravity_in_body, rover_speed, sideslip_angle, slip_ratio, world_velocity
+from rover_slip_loc.physics.rover_model import SPEED_EPS, RoverModel, gravity_in_body, sideslip_angle, slip_ratio, world_velocity
 from rover_slip_loc.physics.steering import Turn, bicycle_rates, front_rear_turn, front_turn
 
 ROVER = load_rover()
