@@ -197,8 +197,15 @@ def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, execu
     return truth, runs
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """Bad arguments: one line naming what is wrong and what is allowed, exit status 2 (as reproduce)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
+    parser = _OneLineParser(
         prog="localization_study",
         description="Gyro dead reckoning and steering odometry against the model-based slip correction on the reference traverse, over many noise seeds.",
     )

@@ -44,6 +44,8 @@ from rover_slip_loc.errors import RoverSlipLocError
 from rover_slip_loc.ros.pacing import DEFAULT_ACK_TOPIC, DEFAULT_MAX_IN_FLIGHT, InFlightWindow
 from rover_slip_loc.ros.run import run_node
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, quaternion_from_euler, time_from_seconds
+from rover_slip_loc.physics.rover_model import VEHICLE_MODELS
+from rover_slip_loc.physics.steering import check_choice
 from rover_sim.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.traverse import TraverseConfig, run_traverse
 
@@ -94,6 +96,9 @@ class SimulatorNode(Node):
         d("sensor_set", DEFAULT_SENSOR_SET, ParameterDescriptor(
             description="sensor set of config/sensor_sets.yaml (paper: no heading sensor, Imu.orientation_covariance[0] = -1)"))
         d("exit_at_end", True, ParameterDescriptor(description="exit when the traverse is published (else idle)"))
+        d("truth_model", "paper", ParameterDescriptor(
+            description="vehicle model of the simulated world: paper (one wheel rate, slip against the rover's speed) "
+                        "or per_wheel (per-wheel slip, electronic differential); the slip estimator assumes paper"))
         d("odom_frame", "odom", ParameterDescriptor(description="frame_id of ground_truth/odom"))
         d("base_frame", "base_link", ParameterDescriptor(description="child_frame_id of ground_truth/odom and frame_id of the sensors"))
         p = self.get_parameter
@@ -107,7 +112,8 @@ class SimulatorNode(Node):
 
         rover = load_rover()
         cfg = TraverseConfig.load(scenario or None)
-        self.run = run_traverse(rover, cfg)
+        truth_model = check_choice("truth_model", p("truth_model").value, VEHICLE_MODELS)
+        self.run = run_traverse(rover, cfg, vehicle_model=truth_model)
         self.trajectory = self.run.trajectory
         noise = load_sensor_set(str(p("sensor_set").value))
         self.measurements = sample_measurements(self.trajectory, noise, self.seed, rover.wheel_radius, rover.gravity)

@@ -39,6 +39,7 @@ def test_published_study(tmp_path, capsys):
     assert set(results) == {"sensor_set", "truth_model", "mismodel", "traverse", "runs", "summary"}
     assert (results["sensor_set"], results["truth_model"]) == ("paper", "paper")
     assert results["mismodel"] == {"assumed_soil": "drift", "soil_error": 0.1, "soil_error_draw": False}
+    assert set(results["traverse"]) == {"length_m", "duration_h", "target_reached", "final_distance_to_target_m"}
     assert results["traverse"]["target_reached"] is True
     for key, (published, tolerance) in PUBLISHED_TRAVERSE.items():
         assert results["traverse"][key] == pytest.approx(published, abs=tolerance), key
@@ -86,4 +87,5 @@ def test_bad_arguments_exit_2(capsys):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2
-        assert word in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert word in err and err.count("\n") == 1  # one line
