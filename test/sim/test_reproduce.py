@@ -41,10 +41,10 @@ def _assert_float(value, where: str) -> None:
 # docs/traversability.md, "Results", as printed there (`reproduce --out out`), with the half unit
 # of the last digit printed as the tolerance: the study is deterministic (no noise, fixed
 # steps), so beyond rounding only floating-point differences between machines (~1e-12) remain.
-PUBLISHED_LOOP = {"dx_m": (-2.816, 5e-4), "dy_m": (-4.282, 5e-4), "dpsi_deg": (-7.762, 5e-4)}
-PUBLISHED_SLOPES = {  # slope -> soil -> (max slip, min slip, heading change [deg], max Vbar [m/h])
-    "10": {"cloddy": (0.094, -0.030, 709.7, 44.08), "mixed": (0.113, -0.035, 708.5, 45.00), "drift": (0.155, -0.044, 705.3, 47.23)},
-    "20": {"cloddy": (0.227, -0.106, 682.6, 51.49), "mixed": (0.298, -0.128, 657.8, 56.58), "drift": (0.562, -0.176, 556.5, 90.58)},
+PUBLISHED_LOOP = {"dx_m": (-7.966, 5e-4), "dy_m": (-9.582, 5e-4), "dpsi_deg": (-17.208, 5e-4)}
+PUBLISHED_SLOPES = {  # slope -> soil -> (max slip, min slip, heading change [deg], max Vbar [m/h]); paper model
+    "10": {"cloddy": (0.093, -0.028, 695.2, 44.08), "mixed": (0.111, -0.033, 686.5, 44.99), "drift": (0.153, -0.042, 659.2, 47.23)},
+    "20": {"cloddy": (0.223, -0.102, 468.7, 51.48), "mixed": (0.293, 0.025, 93.1, 56.57), "drift": (0.558, 0.193, 56.2, 90.56)},
 }
 PUBLISHED_LIMITS_DEG = {"cloddy": 30.23, "mixed": 26.87, "drift": 21.76}
 
@@ -84,8 +84,9 @@ def test_loop_heading_lag_is_that_of_one_force_balance(study: Path):
     rover = load_rover()
     scenario = load_scenario("loop_cloddy")
     command = scenario_command(scenario, rover)
-    balance = QuasiStaticSolver(RoverModel(rover, load_soil(scenario.soil))).solve(
-        command.turn.wheel_rate_ratios(rover) * command.wheel_rate, command.turn.wheel_angles(rover),
+    model = RoverModel(rover, load_soil(scenario.soil), vehicle_model=scenario.vehicle_model)
+    balance = QuasiStaticSolver(model).solve(
+        model.rate_ratios(command.turn) * command.wheel_rate, command.turn.wheel_angles(rover),
         gravity_in_body(0.0, 0.0, rover.gravity))
     lag = (balance.r - kinematic_speed(scenario) / kinematic_radius(scenario, rover)) * scenario.duration
     results = json.loads((study / "results.json").read_text())
