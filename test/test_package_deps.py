@@ -16,6 +16,7 @@ ROSDEP_KEY = {
     "rosgraph_msgs": "rosgraph_msgs", "std_msgs": "std_msgs", "geometry_msgs": "geometry_msgs",
     "sensor_msgs": "sensor_msgs", "nav_msgs": "nav_msgs", "diagnostic_msgs": "diagnostic_msgs",
     "ament_index_python": "ament_index_python", "launch": "launch", "launch_ros": "launch_ros",
+    "tf2_ros": "tf2_ros",  # geometry2; optional at run time (publish_tf), present on every Jazzy install
     # rosdep/python.yaml
     "numpy": "python3-numpy", "scipy": "python3-scipy", "numba": "python3-numba",
     "yaml": "python3-yaml", "matplotlib": "python3-matplotlib", "rosbags": "python3-rosbags-pip",

@@ -146,6 +146,10 @@ class BagPlayer:
         if publish_clock:
             selected = [name for name in selected if name != CLOCK_TOPIC]
         self._topics = selected
+        # Read the bag once before waiting for subscribers: a damaged bag (a CRC mismatch, a record
+        # that does not parse) is refused with BagError now, not after half of it was published.
+        for _ in read_raw_messages(self._bag, selected):
+            pass
         self._publishers: dict[str, Publisher] = {
             name: node.create_publisher(
                 message_class(infos[name].msgtype), name, replay_qos(infos[name])
