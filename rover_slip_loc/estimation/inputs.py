@@ -3,7 +3,7 @@ doubles all work, and nothing here imports rclpy or a message package.
 
 Topic contract (all SI, ENU, REP 103):
 
-* ``sensor_msgs/JointState`` on ``joint_states``: twelve joints, in any order, each exactly once:
+* ``JointState`` on ``joint_states``: twelve joints, in any order, each exactly once:
 
   - drive joints ``wheel_1L_drive`` ... ``wheel_3R_drive``: ``position`` = wheel angle [rad],
     ``velocity`` = the mean rate over the sample period that the stamp closes [rad/s];
@@ -12,7 +12,7 @@ Topic contract (all SI, ENU, REP 103):
 
   ``position`` and ``velocity`` must have one entry per name; ``effort`` is empty or has one
   entry per name (and is ignored).
-* ``sensor_msgs/Imu`` on ``imu/data``: ``orientation`` (its ZYX yaw is the heading from +X/east,
+* ``Imu`` on ``imu/data``: ``orientation`` (its ZYX yaw is the heading from +X/east,
   counter-clockwise; must be a unit quaternion), ``angular_velocity.z`` = yaw rate averaged
   over the period [rad/s], ``linear_acceleration`` = specific force in the body frame at the
   stamp [m/s^2] (at rest: +g along body z). A covariance whose first element is -1 (REP 145:

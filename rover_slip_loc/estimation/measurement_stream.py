@@ -173,12 +173,12 @@ class MeasurementStream:
     # -- input --------------------------------------------------------------------------------
 
     def add_joint_state(self, msg: Any) -> Step:
-        """One ``sensor_msgs/JointState`` message."""
+        """One ``JointState`` message."""
         self.counts["joint_states_received"] += 1
         return self._add(JOINT_TOPIC, msg)
 
     def add_imu(self, msg: Any) -> Step:
-        """One ``sensor_msgs/Imu`` message."""
+        """One ``Imu`` message."""
         self.counts["imu_received"] += 1
         return self._add(IMU_TOPIC, msg)
 
