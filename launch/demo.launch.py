@@ -2,7 +2,8 @@
 
     ros2 launch rover_slip_loc demo.launch.py [bag:=bags/demo] [seed:=1] [soil_error:=0.1]
 
-Then evaluate the bag offline: ``ros2 run rover_slip_loc evaluate bags/demo --rerun``.
+Then evaluate the bag offline, with the soil error the estimator was given:
+``ros2 run rover_slip_loc evaluate bags/demo --rerun --soil-error 0.1``.
 The simulator waits for two subscriptions on joint_states and imu/data (the estimator and the
 recorder) before it publishes, keeps at most 10 epochs unanswered by the estimator (nothing is
 lost: docs/pipeline.md), and exits at the end of the traverse, which ends the launch; every
