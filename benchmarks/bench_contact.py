@@ -43,7 +43,7 @@ import numba
 import numpy as np
 import scipy
 
-from rover_slip_loc import terramechanics_kernel
+from rover_slip_loc.physics import terramechanics_kernel
 from rover_slip_loc.physics.config import load_rover, load_soil
 from rover_slip_loc.physics.terramechanics import ENTRY_ANGLE_MAX_ITER, ENTRY_ANGLE_RTOL, ContactModel, ContactOptions, ContactSolution
 from rover_slip_loc.physics.terramechanics_reference import reference_solve
