@@ -96,10 +96,7 @@ def write_figures(out: Path, truth: Track, tracks: Mapping[str, Track], errors: 
     ax.set_ylabel("Y north [m]")
     ax.set_title("Ground truth and estimated trajectories")
     ax.legend(loc="lower right", fontsize=7)
-    fig.tight_layout()
-    paths = [out / "trajectories.png"]
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths = [_save(fig, out / "trajectories.png")]
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     for i, (name, err) in enumerate(errors.items()):
@@ -119,10 +116,7 @@ def write_figures(out: Path, truth: Track, tracks: Mapping[str, Track], errors: 
         ax1.legend(fontsize=7)
     ax2.set_ylabel("heading error [deg]")
     ax2.set_xlabel("time since the first ground truth [h]")
-    fig.tight_layout()
-    paths.append(out / "errors.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, out / "errors.png"))
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     for i, (name, track) in enumerate([("ground truth", truth), *tracks.items()]):
@@ -137,11 +131,18 @@ def write_figures(out: Path, truth: Track, tracks: Mapping[str, Track], errors: 
     ax1.legend(fontsize=7)
     ax2.set_ylabel("yaw rate [deg/h]")
     ax2.set_xlabel("time since the first ground truth [h]")
-    fig.tight_layout()
-    paths.append(out / "twist.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, out / "twist.png"))
     return paths
+
+
+def _save(fig: Any, path: Path) -> Path:
+    """Lay out, write (110 dpi) and close a figure; returns its path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _rows_of(track: Track, err: Errors) -> np.ndarray:
@@ -211,7 +212,8 @@ def evaluate(
     for i, k in enumerate(truth.keys):
         first.setdefault(k, i)
     rows = [first[k] for k in sorted(first)]
-    truth = Track(truth.name, [truth.keys[i] for i in rows], truth.xyyaw[rows], truth.tum[rows])
+    truth = Track(truth.name, [truth.keys[i] for i in rows], truth.xyyaw[rows], truth.tum[rows],
+                  twist=None if truth.twist is None else truth.twist[rows])
 
     tracks: dict[str, Track] = {_relative(t): track_from_odometry(_relative(t), messages[t]) for t in odom_topics}
     metrics: dict[str, Any] = {}
