@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
-from rover_slip_loc.physics.config import MH, Rover, load_rover, load_soils, load_yaml, number, required
+from rover_slip_loc.physics.config import MH, Rover, check_choice, load_rover, load_soils, load_yaml, number, required
 from rover_slip_loc.errors import ConfigError, UnknownNameError
 from rover_slip_loc.resources import config_path
 from rover_slip_loc.physics.rover_model import PAPER, PER_WHEEL, VEHICLE_MODELS
@@ -76,10 +76,7 @@ def _check_keys(section: Mapping[str, Any], allowed: Sequence[str], where: str) 
 
 
 def _choice(section: Mapping[str, Any], key: str, where: str, allowed: Sequence[str]) -> str:
-    value = required(section, key, where)
-    if value not in allowed:
-        raise ConfigError(f"{where}.{key} = {value!r}: allowed values are {', '.join(allowed)}")
-    return str(value)
+    return check_choice(f"{where}.{key}", required(section, key, where), tuple(allowed))
 
 
 def _soil_name(section: Mapping[str, Any], key: str, where: str, soils: Sequence[str]) -> str:

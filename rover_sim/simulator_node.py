@@ -45,7 +45,7 @@ from rover_slip_loc.ros.pacing import DEFAULT_ACK_TOPIC, DEFAULT_MAX_IN_FLIGHT, 
 from rover_slip_loc.ros.run import run_node
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, quaternion_from_euler, time_from_seconds
 from rover_slip_loc.physics.rover_model import VEHICLE_MODELS
-from rover_slip_loc.physics.steering import check_choice
+from rover_slip_loc.physics.config import check_choice
 from rover_sim.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.traverse import TraverseConfig, run_traverse
 

@@ -35,6 +35,13 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
+def check_choice(key: str, value: object, allowed: tuple[str, ...]) -> str:
+    """``value`` if it is one of ``allowed``, else a ConfigError naming ``key`` and the allowed values."""
+    if value not in allowed:
+        raise ConfigError(f"{key} = {value!r}: allowed values are {', '.join(allowed)}")
+    return str(value)
+
+
 def required(section: Mapping[str, Any], key: str, where: str) -> Any:
     """``section[key]``, or a ConfigError naming the missing key and where it was expected."""
     if key not in section:

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from rover_slip_loc.errors import ConfigError
-from rover_slip_loc.physics.config import Rover, Soil
-from rover_slip_loc.physics.steering import ALL, STEERED_AXLES, Turn, check_choice
+from rover_slip_loc.physics.config import Rover, Soil, check_choice
+from rover_slip_loc.physics.steering import ALL, STEERED_AXLES, Turn
 from rover_slip_loc.physics.terramechanics import ContactModel, ContactOptions, ContactSolution
 
 SPEED_EPS = 1e-6  # m/s: regularises slip and sideslip at standstill (1e-4 of the rover's speed)

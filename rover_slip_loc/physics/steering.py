@@ -23,13 +23,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from rover_slip_loc.errors import ConfigError
-from rover_slip_loc.physics.config import Rover
+from rover_slip_loc.physics.config import Rover, check_choice
 
 FRONT, FRONT_REAR, ALL = "front", "front_rear", "all"
 STEERED_AXLES = (FRONT, FRONT_REAR, ALL)
 PAIR_ANGLES = ("ackermann", "equal")
 # The axles (0 = front, 1 = middle, 2 = rear) whose wheels steer.
 _AXLES = {FRONT: (0,), FRONT_REAR: (0, 2), ALL: (0, 1, 2)}
+# Which of the wheels 1L, 1R, 2L, 2R, 3L, 3R steer, per steered_axles: built once (wheel_angles is on
+# the stiff integrator's right-hand side), read-only.
+_STEERED = {name: np.repeat(np.isin(np.arange(3), axles), 2) for name, axles in _AXLES.items()}
+for _mask in _STEERED.values():
+    _mask.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -49,7 +54,7 @@ class Turn:
 
     def steered(self) -> np.ndarray:
         """Which of the wheels 1L, 1R, 2L, 2R, 3L, 3R steer, boolean (6,)."""
-        return np.repeat(np.isin(np.arange(3), _AXLES[self.steered_axles]), 2)
+        return _STEERED[self.steered_axles]
 
     def wheel_angles(self, rover: Rover) -> np.ndarray:
         """Steering angles delta_ij [rad], shape (6,), wheels 1L, 1R, 2L, 2R, 3L, 3R.
@@ -75,13 +80,6 @@ class Turn:
     def yaw_rate(self, speed: float) -> float:
         """Kinematic yaw rate [rad/s] of the centre of mass moving at ``speed`` [m/s]."""
         return speed * self.curvature / math.hypot(self.curvature * self.centre_x, 1.0)
-
-
-def check_choice(key: str, value: object, allowed: tuple[str, ...]) -> str:
-    """``value`` if it is one of ``allowed``, else a ConfigError naming ``key`` and the allowed values."""
-    if value not in allowed:
-        raise ConfigError(f"{key} = {value!r}: allowed values are {', '.join(allowed)}")
-    return str(value)
 
 
 def front_turn(rover: Rover, delta_front: float, steered_axles: str = FRONT, pair_angles: str = "ackermann") -> Turn:
