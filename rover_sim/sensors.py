@@ -27,7 +27,7 @@ from rover_slip_loc.physics.rover_model import gravity_in_body
 from rover_slip_loc.resources import config_path
 from rover_sim.runner import Trajectory
 
-NOMINAL_WHEEL_RATE = 0.0779  # rad/s: the rate at which the rate noise reaches its quoted sigma
+NOMINAL_WHEEL_RATE = FilterNoise.nominal_wheel_rate  # rad/s: the rate at which the rate noise reaches its quoted sigma
 DEFAULT_SENSOR_SET = "paper"
 HEADING_FIX_TOLERANCE_S = 1e-6  # a sample is a heading fix when its stamp is a multiple of the period to this
 
@@ -78,7 +78,6 @@ class SensorNoise:
         deg, degph = math.radians(1.0), math.radians(1.0) / 3600.0
         return FilterNoise(
             wheel_rim_sigma=self.wheel_rim_sigma_mps,
-            nominal_wheel_rate=NOMINAL_WHEEL_RATE,
             gyro_sigma=max(self.yaw_rate_sigma_degps * deg, 1e-9),
             tilt_sigma=self.tilt_noise_deg * deg,
             tilt_drift_sigma=max(self.tilt_drift_deg * deg / math.sqrt(2.0), 1e-9),
@@ -119,11 +118,6 @@ def load_sensor_set(name: str = DEFAULT_SENSOR_SET, path=None) -> SensorNoise:
     )
 
 
-def wheel_rate_sigma(rates: np.ndarray, noise: SensorNoise, wheel_radius: float) -> np.ndarray:
-    """Standard deviation [rad/s] of each wheel-rate sample, proportional to the rate."""
-    return (noise.wheel_rim_sigma_mps / wheel_radius) * np.abs(rates) / NOMINAL_WHEEL_RATE
-
-
 def tilt_error(t: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
     """Slope error seen by the accelerometer [rad]: slow sinusoidal drift plus white noise."""
     phase = rng.uniform(0.0, 2.0 * math.pi)
@@ -158,7 +152,9 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
     # Rates and steering held over (t_{k-1}, t_k] are the inputs of row k-1; sample 0 gets row 0's.
     held = np.concatenate([[0], np.arange(n - 1)])
     rates = trajectory.wheel_rates[held]
-    rates = rates + wheel_rate_sigma(rates, noise, wheel_radius) * rng.standard_normal(rates.shape)
+    # The wheel-rate noise law of METHOD §7 (sigma proportional to the rate), as the filters assume it.
+    rate_sigma = FilterNoise(wheel_rim_sigma=noise.wheel_rim_sigma_mps).wheel_rate_sigma(rates, wheel_radius)
+    rates = rates + rate_sigma * rng.standard_normal(rates.shape)
     steer = trajectory.steer[held]
     mean_yaw_rate = np.concatenate([[trajectory.r[0]], np.diff(trajectory.psi) / np.diff(t)])
     yaw_rate = mean_yaw_rate + math.radians(noise.yaw_rate_sigma_degps) * rng.standard_normal(n)

@@ -334,11 +334,11 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         for m in selected:
             start = time.monotonic()
-            original = REPO / m.path
             target = tree / m.path
-            mutated = apply_once(target.read_text(), m)
+            text, stat = target.read_text(), target.stat()
+            mutated = apply_once(text, m)
             if mutated is None:
-                count = target.read_text().count(m.find)
+                count = text.count(m.find)
                 outcomes.append(Outcome(m, False, [], [], 0.0, f"snippet occurs {count} times in {m.path}"))
                 print(f"{m.name}: DOES NOT APPLY (snippet occurs {count} times in {m.path})", flush=True)
                 continue
@@ -351,7 +351,10 @@ def main(argv: list[str] | None = None) -> int:
                     _, suite_cases, _ = run_pytest(tree, [], mutation_env, root / "report.xml")
                     suite_failures = failures(suite_cases)
             finally:
-                shutil.copy2(original, target)  # the original back, with its timestamp (numba's cache key)
+                # The tested text back (not the live tree's, which may have moved on), with its
+                # timestamp: numba's cache key.
+                target.write_text(text)
+                os.utime(target, ns=(stat.st_atime_ns, stat.st_mtime_ns))
             outcome = Outcome(m, True, failures(cases), suite_failures, time.monotonic() - start)
             if not outcome.caught and not cases:
                 outcome.note = tail[-500:]  # nothing ran: say why

@@ -38,13 +38,13 @@ from mcap.records import Channel, Chunk, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, breakup_chunk
 
 from rover_slip_loc.bags.qos import METADATA_FILE, absolute_topic, jazzy_typestore, parse_qos_profiles
-from rover_slip_loc.bags.reader import MCAP_MAGIC, summary_section
+from rover_slip_loc.bags.reader import MCAP_MAGIC, mcap_files, summary_section
 from rover_slip_loc.bags.writer import CHANNEL_METADATA_NAME, BagWriter
 from rover_slip_loc.errors import BagError, BagUnrecoverableError
 
 FRAME = 9  # opcode (1 byte) + record length (8 bytes)
 CHUNK_FIXED = 8 + 8 + 8 + 4 + 4 + 8  # start, end, uncompressed size, CRC, compression, data length
-COMPRESSIONS = ("", "zstd", "lz4")
+CHUNK_COMPRESSIONS = frozenset({b"", b"zstd", b"lz4"})  # what an MCAP chunk may name
 MAX_CHUNK_BYTES = 1 << 30
 """Largest decompressed chunk accepted (a damaged size field must not exhaust the memory)."""
 _DAMAGE = (
@@ -146,6 +146,11 @@ class _FileScan:
     fallback_channels: dict[int, _Definition] = field(default_factory=dict)
     lost_indexes: list[MessageIndex] = field(default_factory=list)
 
+    @property
+    def channels(self) -> dict[int, _Definition]:
+        """Channel id -> definition: those inside intact chunks win over the summary's."""
+        return {**self.fallback_channels, **self.chunk_channels}
+
 
 def default_output(bag: Path) -> Path:
     """``<bag>_recovered`` beside ``bag``."""
@@ -166,7 +171,7 @@ def recover(path: str | Path, out: str | Path | None = None) -> RecoveryReport:
     intact chunk is found (nothing is written then)."""
     source = Path(path)
     if source.is_dir():
-        files = sorted(source.glob("*.mcap"), key=_split_index)
+        files = sorted(mcap_files(source), key=_split_index)
     elif source.is_file() and source.suffix == ".mcap":
         files = [source]
     else:
@@ -196,7 +201,7 @@ def recover(path: str | Path, out: str | Path | None = None) -> RecoveryReport:
 def _write(target: Path, scans: list[_FileScan], report: RecoveryReport) -> None:
     with BagWriter(target) as writer:
         for scan in scans:
-            channels = {**scan.fallback_channels, **scan.chunk_channels}
+            channels = scan.channels
             for message in scan.messages:
                 definition = channels.get(message.channel_id)
                 if definition is None or message.log_time >= 2**63:  # no rosbag2 time
@@ -211,7 +216,7 @@ def _write(target: Path, scans: list[_FileScan], report: RecoveryReport) -> None
 def _count_dropped(source: Path, scans: list[_FileScan], report: RecoveryReport) -> None:
     """Per-topic losses: the message indexes of damaged chunks, else the metadata counts."""
     for scan in scans:
-        channels = {**scan.fallback_channels, **scan.chunk_channels}
+        channels = scan.channels
         for index in scan.lost_indexes:
             definition = channels.get(index.channel_id)
             if definition is not None and index.records:
@@ -370,7 +375,7 @@ def _take_chunk(
     if data_length != len(record) - CHUNK_FIXED - name_length:
         return False, False, "chunk whose data length disagrees with its record length"
     compression = bytes(record[32 : 32 + name_length])
-    if compression not in (c.encode() for c in COMPRESSIONS):
+    if compression not in CHUNK_COMPRESSIONS:
         return False, True, f"chunk with unknown compression {compression!r}"
     if uncompressed_size > MAX_CHUNK_BYTES or (
         not compression and uncompressed_size != data_length

@@ -218,11 +218,6 @@ class BagWriter:
         with self._lock:
             return {name: topic.count for name, topic in self._topics.items()}
 
-    @property
-    def files(self) -> list[Path]:
-        """The MCAP files of the bag so far, in order."""
-        with self._lock:
-            return [file.path for file in self._files]
 
     # -- life cycle ---------------------------------------------------------------------------
 

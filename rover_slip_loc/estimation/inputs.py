@@ -78,6 +78,17 @@ def stamp_key(msg: Any) -> tuple[int, int]:
     return int(msg.header.stamp.sec), int(msg.header.stamp.nanosec)
 
 
+def seconds_from_key(key: tuple[int, int]) -> float:
+    """A ``(sec, nanosec)`` stamp as seconds, as the node computes it."""
+    return float(key[0]) + 1e-9 * float(key[1])
+
+
+def key_from_seconds(seconds: float) -> tuple[int, int]:
+    """Seconds as the ``(sec, nanosec)`` the node stamps its outputs with."""
+    sec, nanosec = divmod(int(round(seconds * 1e9)), 1_000_000_000)
+    return sec, nanosec
+
+
 def yaw_from_quaternion(q: Any) -> float:
     """The ZYX yaw [rad] in (-pi, pi] of a unit quaternion (anything with x, y, z, w)."""
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))

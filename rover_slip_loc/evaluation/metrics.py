@@ -11,21 +11,7 @@ from typing import Any
 import numpy as np
 
 from rover_slip_loc.estimation.estimators import Estimate
-from rover_slip_loc.estimation.inputs import stamp_key, yaw_from_quaternion
-
-
-# -- stamps (a message's (sec, nanosec) key: estimation.inputs.stamp_key) --------------------
-
-
-def seconds_from_key(key: tuple[int, int]) -> float:
-    """A ``(sec, nanosec)`` stamp as seconds, computed as the node does."""
-    return float(key[0]) + 1e-9 * float(key[1])
-
-
-def key_from_seconds(seconds: float) -> tuple[int, int]:
-    """Seconds as the ``(sec, nanosec)`` the node stamps its outputs with."""
-    sec, nanosec = divmod(int(round(seconds * 1e9)), 1_000_000_000)
-    return sec, nanosec
+from rover_slip_loc.estimation.inputs import key_from_seconds, seconds_from_key, stamp_key, yaw_from_quaternion
 
 
 # -- tracks and metrics ----------------------------------------------------------------------

@@ -24,9 +24,11 @@ At the end of the bag the player waits (at most 5 s) until reliable subscribers 
 everything, then finishes (the node process exits); with ``loop`` it starts again (``/clock``
 jumps back to the start of the bag).
 
-A bag that cannot be played -- missing, not a bag, damaged (a chunk CRC mismatch, found when
-the player reaches it) -- stops the player with one error line and exit status 2; what came
-before the damage has been published. ``python -m rover_slip_loc.bags recover`` repairs it.
+A bag that cannot be played -- missing, not a bag, damaged (a chunk CRC mismatch, a record
+that does not parse) -- stops the player with one error line and exit status 2 before anything
+is published: the bag is read through once when the player is built (a second pass over the
+file, traded for not holding the bag in memory). ``python -m rover_slip_loc.bags recover``
+repairs it.
 
 In-process use: :class:`BagPlayer` plays through any node; :class:`BagPlayerNode` is the
 node with parameters, to add to an executor; both have ``finished``.
@@ -185,10 +187,6 @@ class BagPlayer:
 
     # -- state --------------------------------------------------------------------------------
 
-    @property
-    def state(self) -> PlayerState:
-        """Waiting, playing or finished."""
-        return self._state
 
     @property
     def finished(self) -> bool:
@@ -207,10 +205,6 @@ class BagPlayer:
             counts[CLOCK_TOPIC] = self._clock_publisher.get_subscription_count()
         return counts
 
-    @property
-    def clock_count(self) -> int:
-        """``/clock`` messages published so far."""
-        return self._clock_count
 
     # -- playing ------------------------------------------------------------------------------
 

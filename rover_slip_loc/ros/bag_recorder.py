@@ -184,10 +184,6 @@ class BagRecorder:
         """Topic -> messages written so far."""
         return self._writer.message_counts
 
-    @property
-    def closed(self) -> bool:
-        """Whether :meth:`close` was called."""
-        return self._closed
 
     def _discover(self) -> None:
         with self._lock:

@@ -13,7 +13,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, JointState
 
 from rover_slip_loc.estimation.estimators import Estimate, Measurement
-from rover_slip_loc.estimation.inputs import ALL_JOINTS, DRIVE_JOINTS, estimate_is_finite, tilt_from_specific_force
+from rover_slip_loc.estimation.inputs import ALL_JOINTS, DRIVE_JOINTS, estimate_is_finite, key_from_seconds, tilt_from_specific_force
 
 UNOBSERVED_VARIANCE = 1e6
 """Variance [m^2, rad^2; (m/s)^2, (rad/s)^2] on the rows the planar estimate does not estimate:
@@ -27,7 +27,7 @@ def time_from_seconds(seconds: float) -> Time:
     """Seconds (finite, >= 0) as a ``builtin_interfaces/Time`` (rounded to the nanosecond)."""
     if not math.isfinite(seconds) or seconds < 0.0:
         raise ValueError(f"stamp {seconds!r} s: must be finite and >= 0")
-    sec, nanosec = divmod(int(round(seconds * 1e9)), 1_000_000_000)
+    sec, nanosec = key_from_seconds(seconds)
     return Time(sec=sec, nanosec=nanosec)
 
 
