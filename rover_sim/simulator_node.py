@@ -31,7 +31,7 @@ import sys
 
 import numpy as np
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -42,7 +42,7 @@ from sensor_msgs.msg import Imu, JointState
 from rover_slip_loc.physics.config import load_rover
 from rover_slip_loc.errors import RoverSlipLocError
 from rover_slip_loc.ros.pacing import DEFAULT_ACK_TOPIC, DEFAULT_MAX_IN_FLIGHT, InFlightWindow
-from rover_slip_loc.ros.run import run_node
+from rover_slip_loc.ros.run import declare_read_only, run_node
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, quaternion_from_euler, time_from_seconds
 from rover_slip_loc.physics.rover_model import VEHICLE_MODELS
 from rover_slip_loc.physics.config import check_choice
@@ -73,34 +73,37 @@ def imu_covariances(noise: SensorNoise, gravity: float) -> dict[str, list[float]
     }
 
 
+def _int_range(low: int, high: int) -> dict:
+    return {"integer_range": [IntegerRange(from_value=low, to_value=high, step=1)]}
+
+
+PARAMETERS = (  # name, default, description, descriptor ranges; all read once at start-up (read-only)
+    ("scenario", "", "traverse scenario file (kind: traverse); empty = config/scenarios/reference_traverse.yaml", {}),
+    ("seed", 1, "seed of the sensor noise", _int_range(0, 2**31 - 1)),
+    ("real_time_factor", 0.0, "sim seconds per wall second; 0 = as fast as the subscribers take them",
+     {"floating_point_range": [FloatingPointRange(from_value=0.0, to_value=1e6, step=0.0)]}),
+    ("wait_for_subscribers", 1, "publish only once joint_states and imu/data have this many matched subscriptions "
+     "(and ground_truth/odom one)", _int_range(0, 100)),
+    ("max_in_flight", DEFAULT_MAX_IN_FLIGHT, f"at most this many epochs unanswered on {DEFAULT_ACK_TOPIC} "
+     "(the estimator's output); 0 = as fast as possible", _int_range(0, 1_000_000)),
+    ("max_epochs", 0, "publish at most this many epochs (0 = the whole traverse), for short runs", _int_range(0, 1_000_000)),
+    ("sensor_set", DEFAULT_SENSOR_SET, "sensor set of config/sensor_sets.yaml (paper: no heading sensor, "
+     "Imu.orientation_covariance[0] = -1)", {}),
+    ("exit_at_end", True, "exit when the traverse is published (else idle)", {}),
+    ("truth_model", "paper", "vehicle model of the simulated world: paper (one wheel rate, slip against the rover's "
+     "speed) or per_wheel (per-wheel slip, electronic differential); the slip estimator assumes paper", {}),
+    ("odom_frame", "odom", "frame_id of ground_truth/odom", {}),
+    ("base_frame", "base_link", "child_frame_id of ground_truth/odom and frame_id of the sensors", {}),
+)
+
+
 class SimulatorNode(Node):
     """The ``simulator`` node (see the module docstring)."""
 
     def __init__(self, node_name: str = NODE_NAME, *, autostart: bool = True, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        d = self.declare_parameter
-        d("scenario", "", ParameterDescriptor(description="traverse scenario file (kind: traverse); empty = config/scenarios/reference_traverse.yaml"))
-        d("seed", 1, ParameterDescriptor(description="seed of the sensor noise", integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]))
-        d("real_time_factor", 0.0, ParameterDescriptor(
-            description="sim seconds per wall second; 0 = as fast as the subscribers take them",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e6, step=0.0)]))
-        d("wait_for_subscribers", 1, ParameterDescriptor(
-            description="publish only once joint_states and imu/data have this many matched subscriptions (and ground_truth/odom one)",
-            integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
-        d("max_in_flight", DEFAULT_MAX_IN_FLIGHT, ParameterDescriptor(
-            description=f"at most this many epochs unanswered on {DEFAULT_ACK_TOPIC} (the estimator's output); 0 = as fast as possible",
-            integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)]))
-        d("max_epochs", 0, ParameterDescriptor(
-            description="publish at most this many epochs (0 = the whole traverse), for short runs",
-            integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)]))
-        d("sensor_set", DEFAULT_SENSOR_SET, ParameterDescriptor(
-            description="sensor set of config/sensor_sets.yaml (paper: no heading sensor, Imu.orientation_covariance[0] = -1)"))
-        d("exit_at_end", True, ParameterDescriptor(description="exit when the traverse is published (else idle)"))
-        d("truth_model", "paper", ParameterDescriptor(
-            description="vehicle model of the simulated world: paper (one wheel rate, slip against the rover's speed) "
-                        "or per_wheel (per-wheel slip, electronic differential); the slip estimator assumes paper"))
-        d("odom_frame", "odom", ParameterDescriptor(description="frame_id of ground_truth/odom"))
-        d("base_frame", "base_link", ParameterDescriptor(description="child_frame_id of ground_truth/odom and frame_id of the sensors"))
+        for name, default, description, ranges in PARAMETERS:
+            declare_read_only(self, name, default, description, **ranges)
         p = self.get_parameter
         scenario = str(p("scenario").value)
         self.seed = int(p("seed").value)
@@ -208,22 +211,14 @@ class SimulatorNode(Node):
         self.get_logger().info(f"traverse published: {self.epochs} epochs" + ("" if self.exit_at_end else "; idling"))
 
 
-HELP = f"""usage: simulator [--ros-args -p NAME:=VALUE ...]
+HELP = """usage: simulator [--ros-args -p NAME:=VALUE ...]
 
 Publish a simulated traverse (default config/scenarios/reference_traverse.yaml) as /clock,
 joint_states, imu/data and ground_truth/odom, one epoch per 60 s of sim time, paced so that
 the estimator loses nothing; exits at the end (exit_at_end).
 
-parameters:
-  scenario              traverse scenario file, default '' (the reference traverse)
-  seed                  sensor noise seed, default 1
-  real_time_factor      sim seconds per wall second, 0 = as fast as the estimator answers (default 0.0)
-  wait_for_subscribers  subscriptions on joint_states and imu/data to wait for, default 1
-  max_in_flight         epochs unanswered on {DEFAULT_ACK_TOPIC}, 0 = as fast as possible (default {DEFAULT_MAX_IN_FLIGHT})
-  max_epochs            publish at most this many epochs, 0 = all (default 0)
-  exit_at_end           exit when the traverse is published, default true
-  odom_frame, base_frame  frames of ground_truth/odom and the sensors, default odom, base_link
-"""
+parameters (read-only):
+""" + "".join(f"  {name:<21} {description} (default {default!r})\n" for name, default, description, _ in PARAMETERS)
 
 
 def main(args: list[str] | None = None) -> int:

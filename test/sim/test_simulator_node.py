@@ -109,3 +109,18 @@ def test_truth_model_parameter(ros_context):
         per_wheel.destroy_node()
     with pytest.raises(ConfigError, match="truth_model = 'rigid': allowed values are paper, per_wheel"):
         SimulatorNode(node_name="simulator_bad", context=ros_context, autostart=False, parameter_overrides=[Parameter("truth_model", value="rigid")])
+
+
+def test_parameters_are_read_only_and_all_in_the_help(ros_context):
+    """Read once at start-up, so `ros2 param set` is refused rather than 'successful' and
+    ignored; --help lists every declared parameter (it is built from the same table)."""
+    from rover_sim.simulator_node import HELP, PARAMETERS
+
+    sim = SimulatorNode(context=ros_context, autostart=False)
+    names = [name for name, *_ in PARAMETERS]
+    assert len(names) >= 10 and all(sim.has_parameter(name) for name in names)
+    assert all(d.read_only for d in sim.describe_parameters(names))
+    result = sim.set_parameters([Parameter("seed", value=5)])[0]
+    assert not result.successful and sim.get_parameter("seed").value == 1
+    assert all(f"  {name} " in HELP for name in names)
+    sim.destroy_node()
