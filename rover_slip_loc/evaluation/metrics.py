@@ -69,6 +69,7 @@ class Errors:
     position: np.ndarray  # (n,) [m]
     heading: np.ndarray  # (n,) estimate - truth, wrapped [rad]
     truth_index: np.ndarray  # (n,) row of the truth track
+    track_index: np.ndarray  # (n,) row of the track itself
 
 
 def _matched_rows(track: Track, other: Track) -> tuple[np.ndarray, np.ndarray]:
@@ -88,6 +89,7 @@ def match_errors(track: Track, truth: Track) -> Errors:
         position=np.hypot(e[:, 0] - t[:, 0], e[:, 1] - t[:, 1]),
         heading=_wrap(e[:, 2] - t[:, 2]),
         truth_index=tru_i,
+        track_index=est_i,
     )
 
 

@@ -106,7 +106,7 @@ def write_figures(out: Path, truth: Track, tracks: Mapping[str, Track], errors: 
         ax2.plot(hours, np.degrees(err.heading), style, color=_colour(name, i), lw=1.0, label=name)
         track = tracks.get(name)
         if track is not None and track.sigma is not None and len(track.sigma) == len(track.keys) and not name.startswith(RERUN_PREFIX):
-            rows = _rows_of(track, err)
+            rows = err.track_index
             ax1.plot(hours, 3.0 * track.sigma[rows, 0], ":", color=_colour(name, i), lw=1.0, label=f"{name}: 3 sigma (published)")
             for sign in (1.0, -1.0):
                 ax2.plot(hours, sign * 3.0 * np.degrees(track.sigma[rows, 1]), ":", color=_colour(name, i), lw=1.0)
@@ -145,12 +145,6 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def _rows_of(track: Track, err: Errors) -> np.ndarray:
-    """Rows of ``track`` at the stamps of ``err`` (the matched samples, in order)."""
-    where = {round(s, 6): i for i, s in enumerate(track.seconds)}
-    return np.array([where[round(s, 6)] for s in err.seconds], dtype=int)
-
-
 # -- evaluation ------------------------------------------------------------------------------
 
 
@@ -175,7 +169,7 @@ def evaluate(
     soil: str | None = None,
     soil_error: float | None = None,
     initial_pose: tuple[float, float, float] | None = None,
-    params: str | os.PathLike[str] | None = None,
+    params: str | os.PathLike[str] | Mapping[str, Any] | None = None,
     figures: bool = True,
 ) -> dict[str, Any]:
     """Evaluate ``bag`` into ``out`` (default :func:`default_output_dir`); returns the metrics
@@ -183,7 +177,8 @@ def evaluate(
     for ``scenario``. Raises :class:`EvaluationError` / :class:`BagError` /
     :class:`ConfigError` for what cannot be evaluated.
 
-    ``initial_pose`` ``None``: the params' ``initial_*`` values (for the rerun)."""
+    ``initial_pose`` ``None``: the params' ``initial_*`` values (for the rerun). ``params``: the
+    node's params file, or parameters already loaded by :func:`node_parameters`."""
     bag = Path(bag)
     if not bag.exists():
         raise EvaluationError(f"{bag}: no such bag directory")
@@ -219,7 +214,7 @@ def evaluate(
     metrics: dict[str, Any] = {}
     rerun_info: dict[str, Any] = {}
     if do_rerun:
-        p = node_parameters(params)
+        p = dict(params) if isinstance(params, Mapping) else node_parameters(params)
         if initial_pose is None:
             initial_pose = (float(p["initial_x_m"]), float(p["initial_y_m"]), math.radians(float(p["initial_heading_deg"])))
         est = offline_estimator(bag, infos, soil, soil_error, initial_pose, p)
@@ -313,12 +308,12 @@ def main(argv: Sequence[str] | None = None, scene_loader: SceneLoader | None = N
     except SystemExit as exc:  # argparse has printed its message
         return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
     try:
-        if args.params is not None:
-            node_parameters(args.params)  # checked as the node checks it, rerun or not
         initial_pose = None
         given = (args.initial_x_m, args.initial_y_m, args.initial_heading_deg)
+        # Loaded once (and checked as the node checks it, rerun or not) where anything needs it.
+        needed = args.params is not None or args.rerun or any(v is not None for v in given)
+        p = node_parameters(args.params) if needed else None
         if any(v is not None for v in given):
-            p = node_parameters(args.params)
             x = args.initial_x_m if args.initial_x_m is not None else float(p["initial_x_m"])
             y = args.initial_y_m if args.initial_y_m is not None else float(p["initial_y_m"])
             h = args.initial_heading_deg if args.initial_heading_deg is not None else float(p["initial_heading_deg"])
@@ -331,7 +326,7 @@ def main(argv: Sequence[str] | None = None, scene_loader: SceneLoader | None = N
             raise EvaluationError(f"--soil-error {args.soil_error}: must be in [-0.9, 0.9]")
         metrics = evaluate(
             args.bag, args.out, do_rerun=args.rerun, scenario=args.scenario, scene_loader=scene_loader, soil=args.soil,
-            soil_error=args.soil_error, initial_pose=initial_pose, params=args.params,
+            soil_error=args.soil_error, initial_pose=initial_pose, params=p,
             figures=not args.no_figures,
         )
     except (RoverSlipLocError, OSError) as exc:
