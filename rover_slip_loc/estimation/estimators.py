@@ -28,7 +28,9 @@ baselines' unmodelled slip — so that the published covariance grows the way su
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -188,10 +190,7 @@ class PlanarKalmanFilter:
         *,
         noise: FilterNoise | None = None,
         uncertainty: ModelUncertainty | None = None,
-        fuse_gyro: bool = False,
     ) -> None:
-        """``fuse_gyro`` is accepted for a uniform interface and ignored: the baselines' yaw
-        rates are the gyro (dead reckoning) or the steering geometry (steering odometry)."""
         self.rover = rover
         self.initial_pose = tuple(float(p) for p in initial_pose)
         self.noise = noise or FilterNoise()
@@ -519,7 +518,7 @@ FILTER_PARAMETERS: tuple[tuple[str, object, float | None, float | None, str], ..
 filters' assumed noise and what the IMU contributes (``low``/``high`` None: a bool)."""
 
 
-def filter_options(params: dict) -> dict:
+def filter_options(params: Mapping[str, Any]) -> dict[str, Any]:
     """Keyword arguments ``noise`` and ``uncertainty`` of the estimators (and ``fuse_gyro`` of
     :class:`SlipCorrectedOdometry`) from :data:`FILTER_PARAMETERS` values (missing ones: defaults)."""
     p = {name: params.get(name, default) for name, default, *_ in FILTER_PARAMETERS}

@@ -134,8 +134,9 @@ class MeasurementStream:
         self.max_bridged_gap_periods = float(max_bridged_gap_periods)
         self.max_pending = int(max_pending)
         self.on_event = on_event
-        options = filter_options(dict(filter_parameters or {}))
-        self.slip_corrected = SlipCorrectedOdometry(rover, soil, self.initial_pose, **options)
+        options = filter_options(filter_parameters or {})
+        fuse_gyro = options.pop("fuse_gyro")  # the slip correction's choice; dead reckoning's yaw rate is the gyro
+        self.slip_corrected = SlipCorrectedOdometry(rover, soil, self.initial_pose, fuse_gyro=fuse_gyro, **options)
         self.dead_reckoning = DeadReckoning(rover, self.initial_pose, **options)
         self.counts = {"joint_states_received": 0, "imu_received": 0, "measurements_used": 0, "resets": 0,
                        "lost_epochs": 0, "gaps_held": 0}
