@@ -104,12 +104,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _model_overrides(args: argparse.Namespace, scenario_kind_: object, name: str) -> dict[str, Any]:
+def _model_overrides(args: argparse.Namespace, scenario_kind_: object, name: str, *, strict: bool) -> dict[str, Any]:
     """The YAML keys --vehicle-model and --steered-axles replace (every kind has a vehicle model;
-    only drive runs steer)."""
+    only drive runs steer). ``strict`` (one named scenario): --steered-axles on a scenario that
+    does not steer is an error; in the paper's set it applies to the drive runs only."""
     keys: dict[str, Any] = {} if args.vehicle_model is None else {"vehicle_model": args.vehicle_model}
     if args.steered_axles is not None:
-        if scenario_kind_ != DRIVE and not args.paper_set:
+        if scenario_kind_ != DRIVE and strict:
             raise UsageError(f"--steered-axles does not apply to scenario {name!r} (kind {scenario_kind_}); it applies to drive scenarios")
         if scenario_kind_ == DRIVE:
             keys["steering.steered_axles"] = args.steered_axles
@@ -118,7 +119,7 @@ def _model_overrides(args: argparse.Namespace, scenario_kind_: object, name: str
 
 def _overrides(args: argparse.Namespace, scenario_kind_: object, name: str) -> dict[str, Any]:
     """The YAML keys the options replace for a scenario of the given kind."""
-    models = _model_overrides(args, scenario_kind_, name)
+    models = _model_overrides(args, scenario_kind_, name, strict=True)
     if scenario_kind_ == DRIVE:
         keys = {"soil": args.soil, "slope_deg": args.slope_deg, "steering.steer_deg": args.steer_deg, "duration_h": args.hours}
         return {**{k: v for k, v in keys.items() if v is not None}, **models}
@@ -138,7 +139,6 @@ def resolve_scenarios(args: argparse.Namespace) -> tuple[list[Scenario], bool]:
     single = args.scenario
     if single is None and any(v is not None for v in (args.soil, args.slope_deg, args.steer_deg)):
         single = CUSTOM
-    args.paper_set = single is None
     if single is not None:
         if single not in known and single in all_scenario_names():
             raise UsageError(f"--scenario: {single!r} is a scenario of kind {scenario_kind(single)!r}, which reproduce "
@@ -150,7 +150,7 @@ def resolve_scenarios(args: argparse.Namespace) -> tuple[list[Scenario], bool]:
     if missing:
         raise UsageError(f"the paper's scenario files are missing: {', '.join(missing)} (known scenarios: {', '.join(known)})")
     hours = {"duration_h": args.hours} if args.hours is not None else {}
-    return [_load(name, {**(hours if scenario_kind(name) == DRIVE else {}), **_model_overrides(args, scenario_kind(name), name)})
+    return [_load(name, {**(hours if scenario_kind(name) == DRIVE else {}), **_model_overrides(args, scenario_kind(name), name, strict=False)})
             for name in paper_names()], True
 
 
