@@ -116,13 +116,13 @@ def run(soil_name: str, options: ContactOptions, repeats: int, reference_repeats
     t_reference, m_reference = medians["reference"]
 
     fast_solution, reference_solution = fresh(), reference()
-    differences = {field: max_relative_difference(fast_solution, reference_solution, field) for field in ("theta0", "fx", "fy", "mz")}
+    differences = {field: max_relative_difference(fast_solution, reference_solution, field) for field in ("theta0", "fx", "fy", "mz", "torque")}
     label = f"{soil_name}, {'rigid' if options.rigid else 'compliant'}, shear {options.shear_displacement}"
     lines = [f"| {label} | {name} | {1e6 * t:8.1f} | {1e6 * m:8.1f} | {t_reference / t:5.0f}x | {m_reference / m:5.0f}x |"
              for name, (t, m) in ((name, medians[name]) for name in methods)]
     lines.append(f"| {label} | reference | {1e6 * t_reference:8.1f} | {1e6 * m_reference:8.1f} | 1x | 1x |")
     difference_line = (
-        f"| {label} | {differences['fx']:.1e} | {differences['fy']:.1e} | {differences['mz']:.1e} | {differences['theta0']:.1e} |"
+        f"| {label} | {differences['fx']:.1e} | {differences['fy']:.1e} | {differences['mz']:.1e} | {differences['torque']:.1e} | {differences['theta0']:.1e} |"
     )
     return lines + [difference_line]
 
@@ -141,7 +141,7 @@ def batch_row(size: int, repeats: int, reference_repeats: int) -> str:
     medians = interleaved_medians({"solve": solve, "reference": lambda: reference_solve(model, loads, slips, sideslips)},
                                   reference_repeats, {"solve": max(repeats // reference_repeats, 1), "reference": 1})
     t_solve, t_reference = medians["solve"][0], medians["reference"][0]
-    difference = max(max_relative_difference(solve(), reference_solve(model, loads, slips, sideslips), field) for field in ("fx", "fy", "mz"))
+    difference = max(max_relative_difference(solve(), reference_solve(model, loads, slips, sideslips), field) for field in ("fx", "fy", "mz", "torque"))
     return (f"| {size} | {1e6 * t_solve:9.1f} | {1e6 * t_solve / size:7.2f} | {1e6 * t_reference / size:7.1f} | "
             f"{t_reference / t_solve:5.0f}x | {difference:.1e} |")
 
@@ -205,10 +205,10 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---:|---:|---:|---:|")
     print("\n".join(timing_rows))
     print("\nMax relative difference fast vs reference over the 6 wheels:\n")
-    print("| case | Fx | Fy | Mz | theta0 |")
-    print("|---|---:|---:|---:|---:|")
+    print("| case | Fx | Fy | Mz | T | theta0 |")
+    print("|---|---:|---:|---:|---:|---:|")
     print("\n".join(difference_rows))
-    print("\nBatches (drift, compliant, paper shear; solve; medians; max relative difference over Fx, Fy, Mz):\n")
+    print("\nBatches (drift, compliant, paper shear; solve; medians; max relative difference over Fx, Fy, Mz, T):\n")
     print("| wheels | fast [us] | fast per wheel [us] | reference per wheel [us] | speed-up | max rel. diff. |")
     print("|---:|---:|---:|---:|---:|---:|")
     for size, fast_repeats, reference_repeats in ((6, args.repeats, args.reference_repeats), (60, max(args.repeats // 10, 10), 10), (600, max(args.repeats // 50, 5), 5)):

@@ -70,6 +70,10 @@ class ContactSolution:
     fx: np.ndarray  # longitudinal force (drawbar pull), along the wheel heading [N]
     fy: np.ndarray  # lateral force, to the wheel's left [N]
     mz: np.ndarray  # aligning moment about the vertical [N m]
+    # Drive torque about the axle [N m], positive when the motor drives the wheel forwards: the
+    # steady-rotation torque that holds the rim shear, R² b ∫ tau_x dθ over the rigid arc and the
+    # flat part (in R dθ, as Eq. 3's shear term): see terramechanics_kernel.
+    torque: np.ndarray
 
 
 @functools.lru_cache(maxsize=None)
@@ -137,7 +141,8 @@ class ContactModel:
     def solve(self, load, slip, sideslip) -> ContactSolution:
         """Contact solution (Eqs. 1–9) for ``load`` [N], ``slip`` [-] in [-1, 1] and ``sideslip``
         [rad]: theta0 from Eq. 2 to ``ENTRY_ANGLE_RTOL`` of the load (``pi/2`` for a load the soil
-        cannot carry, a buried wheel; 0 for a load ``<= 0``), then Fx, Fy, Mz (Eqs. 3, 6, 9).
+        cannot carry, a buried wheel; 0 for a load ``<= 0``), then Fx, Fy, Mz (Eqs. 3, 6, 9) and
+        the drive torque T = R² b ∫ tau_x dθ.
 
         Inputs broadcast to one shape (m,); non-finite or out-of-range values are clipped so
         that the result is always finite (a non-finite load counts as 0, slip is clipped to
@@ -146,4 +151,4 @@ class ContactModel:
         load, slip, sideslip = _wheel_arrays(load, slip, sideslip)
         out = kernel.solve_wheels(load, slip, sideslip, self._parameters, self._rule, self._coarse_rule,
                                   ENTRY_ANGLE_RTOL, ENTRY_ANGLE_MAX_ITER)
-        return ContactSolution(out[0], out[1], out[2], out[3], out[4], out[5])
+        return ContactSolution(*out)

@@ -10,9 +10,9 @@ code. Per wheel it
 * solves the vertical balance, Eq. 2, for the entry angle ``theta0`` by a bracketed
   (safeguarded) Newton iteration on [0, pi/2]: ``load <= 0`` gives 0, a load the soil cannot
   carry even at pi/2 gives pi/2, otherwise ``|W(theta0) - load| <= rtol * load``;
-* integrates Eqs. 3, 6 and 9 with the model's Gauss–Legendre nodes on the rigid arc
-  ``[theta1, theta0]`` and on the flat part ``[-theta1, theta1]``, in the same pass over the
-  nodes as the last evaluation of Eq. 2.
+* integrates Eqs. 3, 6 and 9 and the drive torque with the model's Gauss–Legendre nodes on the
+  rigid arc ``[theta1, theta0]`` and on the flat part ``[-theta1, theta1]``, in the same pass over
+  the nodes as the last evaluation of Eq. 2.
 
 Why compiled: in numpy the same computation costs ~55 µs per evaluation of Eq. 2 whatever the
 number of wheels (per-call overhead), ~0.7 ms per 6-wheel solve; the goal (issue 2, point 7) is
@@ -31,7 +31,12 @@ Equations, all as in METHOD §1 (angles from the downward vertical, positive for
 * Eq. 3: ``Fx = R b ∫[θ1,θ0](-σ sin θ + τx cos θ)dθ + R b ∫[-θ1,θ1] τx dθ`` (flat part in R dθ, as printed);
 * Eqs. 6 (Ishigami's form), 7: ``Fy = -∫[-θ1,θ0](R b τy + tanh(α/α_b) F_yb(h)(R - h cos θ))dθ``,
   ``F_yb(h) = D1 (c h + D2 ρ g h²/2)``, ``h = h1`` on the flat part;
-* Eq. 9: ``Mz = -R² b ∫[-θ1,θ0] τy sin θ dθ``.
+* Eq. 9: ``Mz = -R² b ∫[-θ1,θ0] τy sin θ dθ``;
+* drive torque about the axle (Wong's ``T = R² b ∫ τ dθ``, METHOD §1 has no equation for it):
+  ``T = R² b ∫[θ1,θ0] τx dθ + R² b ∫[-θ1,θ1] τx dθ``, the flat part in R dθ with lever arm R,
+  as Eq. 3's shear term is integrated (so ``T = R Fx`` of the shear terms on the flat part). The
+  normal stress of the arc is radial and that of the flat part symmetric about the axle: neither
+  has a moment about it.
 
 Two ways of evaluating the same expressions with fewer ``sin``/``cos``/``exp`` calls than one
 per node (exact in exact arithmetic; the rounding differs by ~1e-14 relative):
@@ -96,7 +101,8 @@ P_BEKKER = 16  # b k sqrt(2R) I_n: the rigid wheel's small-sinkage W = P_BEKKER 
 N_PARAMETERS = 17
 
 # Rows of solve_wheels' result.
-OUT_THETA0, OUT_THETA1, OUT_SINKAGE, OUT_FX, OUT_FY, OUT_MZ = range(6)
+OUT_THETA0, OUT_THETA1, OUT_SINKAGE, OUT_FX, OUT_FY, OUT_MZ, OUT_TORQUE = range(7)
+N_OUT = 7
 
 
 _caching = True  # False once numba has found no writable cache directory
@@ -199,8 +205,9 @@ def _state(psi, p):
 
 @compiled
 def _evaluate(theta0, theta1, slip, sideslip, p, rule, forces):
-    """(W, dW/dpsi, Fx, Fy, Mz) at (theta0, theta1) with the rule ``rule`` [N, N/rad, N, N, N m]
-    (Eqs. 2, 3, 6, 9); with ``forces`` False only W and its slope (Fx = Fy = Mz = 0).
+    """(W, dW/dpsi, Fx, Fy, Mz, T) at (theta0, theta1) with the rule ``rule`` [N, N/rad, N, N, N m, N m]
+    (Eqs. 2, 3, 6, 9 and the drive torque T); with ``forces`` False only W and its slope
+    (Fx = Fy = Mz = T = 0).
 
     dW/dpsi by Leibniz's rule: ``R b ∫ dg/dtheta0`` while the tyre stays round (the integrand
     ``g = sigma cos theta + tau_x sin theta`` of Eq. 2 vanishes at theta0); on the flattened branch
@@ -232,7 +239,7 @@ def _evaluate(theta0, theta1, slip, sideslip, p, rule, forces):
     pairs = rule.shape[1] - 1
 
     # Rigid arc [theta1, theta0]: nodes theta = theta0 - d, d = half (1 ∓ xi).
-    load_sum = slope_sum = fx_sum = fy_sum = mz_sum = 0.0
+    load_sum = slope_sum = fx_sum = fy_sum = mz_sum = torque_sum = 0.0
     for i in range(pairs + 1):
         if i < pairs:
             xi, weight = rule[0, i], rule[1, i]
@@ -285,11 +292,13 @@ def _evaluate(theta0, theta1, slip, sideslip, p, rule, forces):
                 fx_sum += weight * (-sigma * st + tau_x * ct)
                 fy_sum += weight * (rb * tau_y + bulldoze_sign * bulldozing * (r - depth * ct))
                 mz_sum += weight * tau_y * st
+                torque_sum += weight * tau_x
     load = rb * half * load_sum
     slope = rb * half * slope_sum
     fx = rb * half * fx_sum
     fy_integral = half * fy_sum
     mz_integral = half * mz_sum
+    torque = r * rb * half * torque_sum
     if theta1 > 0.0:
         cos1, sin1 = math.cos(theta1), math.sin(theta1)
         # g(theta1), where sigma = k h1^n = p_gr (pressure continuity at A).
@@ -333,9 +342,10 @@ def _evaluate(theta0, theta1, slip, sideslip, p, rule, forces):
                     fy_flat += weight * (rb * tau_y + bulldoze_sign * bulldozing * (r - h1 * ct))
                     mz_flat += weight * tau_y * st
             fx += rb * theta1 * fx_flat  # Eq. 3: the flat part in R dtheta, as printed
+            torque += r * rb * theta1 * fx_flat  # the same shear integral, lever arm R
             fy_integral += theta1 * fy_flat
             mz_integral += theta1 * mz_flat
-    return load, slope, fx, -fy_integral, -(r * r) * b * mz_integral
+    return load, slope, fx, -fy_integral, -(r * r) * b * mz_integral, torque
 
 
 @compiled
@@ -353,7 +363,7 @@ def vertical_load(theta0, slip, p, rule):
 def _newton(load, slip, sideslip, p, rule, psi, tol, max_iter, forces, polish):
     """Safeguarded Newton iteration on W(psi) = load over psi in [0, psi_max].
 
-    Returns (psi, carried, Fx, Fy, Mz) at the last evaluation (forces only with ``forces``);
+    Returns (psi, carried, Fx, Fy, Mz, T) at the last evaluation (forces only with ``forces``);
     carried is False when psi_max was reached and cannot carry the load (a buried wheel). The
     bracket [lo, hi] keeps lo with W < load (W(0) = 0) and hi with W > load once found (at first
     hi = psi_max, unevaluated); a Newton step that leaves it, or a non-positive slope, goes to
@@ -363,14 +373,14 @@ def _newton(load, slip, sideslip, p, rule, psi, tol, max_iter, forces, polish):
     lo = 0.0
     hi = psi_max
     hi_evaluated = False
-    fx = fy = mz = 0.0
+    fx = fy = mz = torque = 0.0
     for _ in range(max_iter):
         theta0, theta1 = _state(psi, p)
-        value, slope, fx, fy, mz = _evaluate(theta0, theta1, slip, sideslip, p, rule, forces)
+        value, slope, fx, fy, mz, torque = _evaluate(theta0, theta1, slip, sideslip, p, rule, forces)
         excess = value - load
         if excess < 0.0:
             if psi >= psi_max:
-                return psi, False, fx, fy, mz
+                return psi, False, fx, fy, mz, torque
             lo = psi
         elif excess > 0.0:
             hi = psi
@@ -379,13 +389,13 @@ def _newton(load, slip, sideslip, p, rule, psi, tol, max_iter, forces, polish):
         if abs(excess) <= tol:
             if polish and step > lo and step < hi:
                 psi = step
-            return psi, True, fx, fy, mz
+            return psi, True, fx, fy, mz, torque
         if hi - lo <= 1e-15:
-            return psi, True, fx, fy, mz
+            return psi, True, fx, fy, mz, torque
         if not (step > lo and step < hi):
             step = hi if (not hi_evaluated and step >= hi) else 0.5 * (lo + hi)
         psi = step
-    return psi, True, fx, fy, mz
+    return psi, True, fx, fy, mz, torque
 
 
 @compiled
@@ -405,36 +415,37 @@ def _first_guess(load, p):
 
 @compiled
 def _solve_wheel(load, slip, sideslip, p, rule, coarse, rtol, max_iter):
-    """(theta0, theta1, sinkage, Fx, Fy, Mz) of one wheel (sanitised scalars)."""
+    """(theta0, theta1, sinkage, Fx, Fy, Mz, T) of one wheel (sanitised scalars)."""
     if not load > 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # off the ground
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # off the ground
     psi = _first_guess(load, p)
     if coarse.shape[1] < rule.shape[1]:
         psi = _newton(load, slip, sideslip, p, coarse, psi, COARSE_RTOL * load, max_iter, False, True)[0]
     # Not carried (a buried wheel): psi = psi_max, theta0 = pi/2, and the forces are those there.
-    psi, _, fx, fy, mz = _newton(load, slip, sideslip, p, rule, psi, rtol * load, max_iter, True, False)
+    psi, _, fx, fy, mz, torque = _newton(load, slip, sideslip, p, rule, psi, rtol * load, max_iter, True, False)
     theta0, theta1 = _state(psi, p)
     rigid_sinkage = p[P_RADIUS] * (1.0 - math.cos(theta0))
     sinkage = min(p[P_FLAT_DEPTH], rigid_sinkage) if theta1 > 0.0 else rigid_sinkage
-    return theta0, theta1, sinkage, fx, fy, mz
+    return theta0, theta1, sinkage, fx, fy, mz, torque
 
 
 @compiled
 def solve_wheels(load, slip, sideslip, p, rule, coarse, rtol, max_iter):
-    """Contact solution of every wheel: array (6, m) with rows theta0, theta1, sinkage, Fx, Fy, Mz
+    """Contact solution of every wheel: array (7, m) with rows theta0, theta1, sinkage, Fx, Fy, Mz, T
     (the ``OUT_*`` indices) for inputs of shape (m,), sanitised per wheel: a non-finite load is 0;
     slip NaN -> 0, clipped to [-1, 1]; sideslip NaN -> 0, clipped to ``±SIDESLIP_LIMIT``."""
     m = load.size
-    out = np.empty((6, m))
+    out = np.empty((N_OUT, m))
     for i in range(m):
         w = load[i] if math.isfinite(load[i]) else 0.0
         s = 0.0 if math.isnan(slip[i]) else min(max(slip[i], -1.0), 1.0)
         a = 0.0 if math.isnan(sideslip[i]) else min(max(sideslip[i], -SIDESLIP_LIMIT), SIDESLIP_LIMIT)
-        theta0, theta1, sinkage, fx, fy, mz = _solve_wheel(w, s, a, p, rule, coarse, rtol, max_iter)
+        theta0, theta1, sinkage, fx, fy, mz, torque = _solve_wheel(w, s, a, p, rule, coarse, rtol, max_iter)
         out[OUT_THETA0, i] = theta0
         out[OUT_THETA1, i] = theta1
         out[OUT_SINKAGE, i] = sinkage
         out[OUT_FX, i] = fx
         out[OUT_FY, i] = fy
         out[OUT_MZ, i] = mz
+        out[OUT_TORQUE, i] = torque
     return out

@@ -11,7 +11,7 @@ quantities the slow way, one wheel at a time with scalar ``math``:
 Only the model's *constants* are read from the :class:`ContactModel` instance (soil, ``radius``,
 ``width``, ``tyre_pressure``, ``gravity``, ``k``, ``flat_depth``, ``tan_phi``, ``d1``, ``d2``,
 ``options``); the geometry (``theta1``, sinkage), the stresses (Eqs. 1, 4, 8), the bulldozing
-resistance (Eq. 7) and the integrands of Eqs. 2, 3, 6 and 9 are written out again here, so that
+resistance (Eq. 7) and the integrands of Eqs. 2, 3, 6, 9 and of the drive torque are written out again here, so that
 a mistake in the compiled kernel does not repeat itself in its check.
 
 It is meant for tests and benchmarks, not for simulation: ~0.3 ms per wheel (about 2 ms for
@@ -169,10 +169,10 @@ class ReferenceWheel:
         return brentq(lambda theta0: self.vertical_load(theta0) - load, 0.0, MAX_ENTRY_ANGLE,
                       xtol=1e-15, rtol=4.0 * np.finfo(float).eps, maxiter=500)
 
-    # --- Eqs. 3, 6, 9 --------------------------------------------------------------------
+    # --- Eqs. 3, 6, 9 and the drive torque ---------------------------------------------------
 
-    def loads(self, theta0: float) -> tuple[float, float, float, float, float]:
-        """(theta1 [rad], sinkage [m], Fx [N], Fy [N], Mz [N m]) at entry angle ``theta0``."""
+    def loads(self, theta0: float) -> tuple[float, float, float, float, float, float]:
+        """(theta1 [rad], sinkage [m], Fx [N], Fy [N], Mz [N m], T [N m]) at entry angle ``theta0``."""
         m = self.model
         r, b = m.radius, m.width
         theta1 = self.flat_half_angle(theta0)
@@ -207,7 +207,15 @@ class ReferenceWheel:
             return self.shear_y(theta, theta0, p_gr) * math.sin(theta)
 
         mz = -(r * r) * b * (integrate(mz_arc, theta1, theta0) + integrate(mz_flat, -theta1, theta1))
-        return theta1, self.sinkage(theta0, theta1), fx, fy, mz
+
+        # Drive torque about the axle: the moment of the rim shear, T = R^2 b ∫ tau_x dθ, on the
+        # arc and on the flat part (there in R dθ with lever arm R, as Eq. 3's shear term).
+        def shear_arc(theta: float) -> float:
+            return self.shear_x(theta, theta0, self.arc_pressure(theta, theta0))
+
+        torque = (r * r) * b * (integrate(shear_arc, theta1, theta0)
+                                + integrate(lambda theta: self.shear_x(theta, theta0, p_gr), -theta1, theta1))
+        return theta1, self.sinkage(theta0, theta1), fx, fy, mz, torque
 
 
 def sanitise_inputs(load, slip, sideslip) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -235,8 +243,7 @@ def reference_solve(model: ContactModel, load, slip, sideslip) -> ContactSolutio
         wheel = ReferenceWheel(model, float(s), float(a))
         theta0 = wheel.entry_angle(float(w))
         rows.append((theta0, *wheel.loads(theta0)))
-    theta0, theta1, sinkage, fx, fy, mz = (np.array(column, dtype=float) for column in zip(*rows))
-    return ContactSolution(theta0, theta1, sinkage, fx, fy, mz)
+    return ContactSolution(*(np.array(column, dtype=float) for column in zip(*rows)))
 
 
 def reference_vertical_load(model: ContactModel, theta0: float, slip: float) -> float:

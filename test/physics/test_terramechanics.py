@@ -21,7 +21,7 @@ ROVER = load_rover()
 SOILS = load_soils()
 PAPER_SOILS = ("cloddy", "mixed", "drift")  # Table 2; all have n = 1
 STATIC_LOAD = ROVER.static_wheel_load()  # m g / n_w = 191.7 N
-FIELDS = ("theta0", "theta1", "sinkage", "fx", "fy", "mz")
+FIELDS = ("theta0", "theta1", "sinkage", "fx", "fy", "mz", "torque")
 OPTION_SETS = {
     "paper": ContactOptions(),
     "janosi": ContactOptions(shear_displacement="janosi"),
@@ -213,17 +213,17 @@ def test_vertical_balance_of_eq_2_holds(name, options):
 # --- agreement with the adaptive reference ----------------------------------------------------
 
 AGREEMENT_TOLERANCE = 1e-3  # 0.1 %, relative, per component
-ZERO_FLOOR = 1e-9  # N (N m for Mz): components that vanish (Fy, Mz at alpha = 0) must vanish in both
+ZERO_FLOOR = 1e-9  # N (N m for Mz, T): components that vanish (Fy, Mz at alpha = 0, T at s = 0) must vanish in both
 
 
 def assert_agrees_with_reference(model: ContactModel, loads, slips, sideslips, *, geometry_rtol: float = 1e-6) -> None:
-    """Forces and moment to AGREEMENT_TOLERANCE; theta0, theta1 and sinkage to ``geometry_rtol``."""
+    """Forces, moment and drive torque to AGREEMENT_TOLERANCE; theta0, theta1 and sinkage to ``geometry_rtol``."""
     fast = model.solve(loads, slips, sideslips)
     reference = reference_solve(model, loads, slips, sideslips)
     np.testing.assert_allclose(fast.theta0, reference.theta0, rtol=geometry_rtol, atol=1e-12)
     np.testing.assert_allclose(fast.theta1, reference.theta1, rtol=geometry_rtol, atol=1e-9)
     np.testing.assert_allclose(fast.sinkage, reference.sinkage, rtol=geometry_rtol, atol=1e-12)
-    for field in ("fx", "fy", "mz"):
+    for field in ("fx", "fy", "mz", "torque"):
         np.testing.assert_allclose(getattr(fast, field), getattr(reference, field), rtol=AGREEMENT_TOLERANCE, atol=ZERO_FLOOR, err_msg=field)
 
 
@@ -236,7 +236,8 @@ LOAD_AXIS = [1.0, 10.0, STATIC_LOAD, 400.0]  # 400 N: twice the static load, sti
 @pytest.mark.parametrize("name", PAPER_SOILS)
 def test_fast_quadrature_agrees_with_adaptive_reference(name, options):
     """16 Gauss–Legendre nodes per segment reproduce adaptive quadrature to 0.1 % on Table 2's
-    soils over slip [-1, 1], sideslip to 80 deg, loads 1–400 N, for every option."""
+    soils over slip [-1, 1], sideslip to 80 deg, loads 1–400 N, for every option (Fx, Fy, Mz and
+    the drive torque T)."""
     assert_agrees_with_reference(contact(name, options), *grid(LOAD_AXIS, SLIP_AXIS, SIDESLIP_AXIS))
 
 
