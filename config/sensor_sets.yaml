@@ -12,6 +12,11 @@
 #   heading_period_s          one heading fix every this many seconds, (0, 1e6] (default 600)
 #   gyro_bias_degph           constant gyro bias [deg/h], [-1000, 1000] (default 0: none)
 #   gyro_bias_walk_degph_rth  random walk of the gyro bias [deg/h per sqrt(h)], [0, 1000] (default 0)
+#   wheel_torque_sigma_nm     white noise of each drive wheel's torque sample [N m], [0, 100];
+#                             null or absent = NO torque sensor (the paper's rover): joint_states
+#                             then carry an empty effort list
+#   wheel_torque_scale_error  1-sigma scale-factor error of each wheel's torque, one constant per
+#                             wheel drawn per seed [-], [0, 0.5] (default 0)
 
 # The paper's sensors (§4.2), the default everywhere: wheel rates, steering, gyro, accelerometer.
 paper:
@@ -52,3 +57,23 @@ reference_heading_every_sample:
   tilt_drift_period_h: 6.0
   heading_sigma_deg: 0.1
   heading_period_s: 60.0
+
+# paper + each drive wheel's torque about its axle (motor-current class), published as
+# JointState.effort [N m], positive driving forwards. Full scale: the torque the soil can take,
+# |T| at slip +-1 under the static load, 13.7 / 14.7 N m on drift (the most the motors are ever
+# asked for; the level reference traverse needs 2.20 N m per wheel, a 15 deg climb 9.3 N m):
+# about +-15 N m at the wheel. A torque inferred from motor current, T = N eta k_t I (gear ratio,
+# gear efficiency, torque constant), carries the current sensor's noise (~0.5 % of full scale)
+# and the gear train's friction ripple (1-2 % of rated torque), which a 60 s mean does not
+# average out: 2 % of full scale, 0.3 N m. The scale factor N eta k_t varies from wheel to wheel
+# and with temperature (k_t of NdFeB magnets ~ -0.1 %/K, the gear lubricant's viscosity): 3 %
+# left after a ground calibration. Both our choice (no rover datasheet); see docs/localization.md.
+paper_torque:
+  wheel_rim_sigma_mps: 0.0025
+  yaw_rate_sigma_degps: 0.013
+  tilt_noise_deg: 0.1
+  tilt_drift_deg: 0.1
+  tilt_drift_period_h: 6.0
+  heading_sigma_deg: null
+  wheel_torque_sigma_nm: 0.3
+  wheel_torque_scale_error: 0.03

@@ -40,6 +40,9 @@ class Trajectory:
     steer: np.ndarray  # (n, 6) [rad]
     slip: np.ndarray  # (n, 6) [-]
     sideslip: np.ndarray  # (n, 6) [rad]
+    # (n, 6) [N m]: each wheel's drive torque about its axle on the balanced state of the row
+    # (ContactSolution.torque), positive driving forwards; None where a trajectory was not simulated.
+    wheel_torques: np.ndarray | None = None
     slope: float = 0.0  # inclination of the plane [rad], rising towards +Y
     meta: dict = field(default_factory=dict)
 
@@ -116,5 +119,6 @@ def simulate(
         steer=np.array([r[8] for r in rows]),
         slip=np.array([r[4].wheels.slip for r in rows]),
         sideslip=np.array([r[4].wheels.sideslip for r in rows]),
+        wheel_torques=np.array([r[4].wheels.contact.torque for r in rows]),
         slope=slope,
     )

@@ -4,14 +4,18 @@ A :class:`SensorNoise` is one *sensor set* (``config/sensor_sets.yaml``, :func:`
 The default everywhere is ``paper``: wheel rates, steering angles, the gyro's yaw rate
 (0.013°/s) and the accelerometer, and **no heading measurement** — the heading is known at the
 start and afterwards only as the integral of yaw rates. Options, off in ``paper``: an absolute
-heading (sun sensor / star tracker class: a sigma and one fix every ``heading_period_s``) and a
-gyro bias (a constant plus a random walk).
+heading (sun sensor / star tracker class: a sigma and one fix every ``heading_period_s``), a
+gyro bias (a constant plus a random walk) and each drive wheel's torque (motor-current class:
+white noise and a per-wheel scale-factor error; on in ``paper_torque``).
 
 Every random draw comes from one ``numpy.random.Generator`` seeded by the caller; the seed is
 recorded with the results. Sample k (at ``t_k``) closes the period ``(t_{k-1}, t_k]``: the
 wheel rates and steering held over it, the yaw rate averaged over it (the heading change over
 the period divided by its length, plus the gyro's noise and bias), the specific force at
-``t_k`` and, only at a heading fix, the heading at ``t_k`` (else ``None``).
+``t_k``, only at a heading fix, the heading at ``t_k`` (else ``None``), and, with a torque
+sensor, the wheels' drive torques of the balanced state at the period's start under the inputs
+held over it (the trajectory row the rates come from; constant over the period on level
+uniform ground), times each wheel's scale factor, plus white noise.
 """
 from __future__ import annotations
 
@@ -46,6 +50,10 @@ class SensorNoise:
     heading_period_s: one heading fix every this many seconds (stamps that are multiples of it).
     gyro_bias_degph: constant gyro bias [deg/h]; 0 = none.
     gyro_bias_walk_degph_rth: random walk of the gyro bias [deg/h per sqrt(h)]; 0 = none.
+    wheel_torque_sigma_nm: white noise of each drive wheel's torque sample [N m]; ``None`` = no
+        torque sensor (``paper``). Justified in ``config/sensor_sets.yaml`` and docs/localization.md.
+    wheel_torque_scale_error: 1-sigma relative scale-factor error of each wheel's torque, one
+        constant per wheel drawn per seed (motor torque constant, gear efficiency); 0 = none.
     name: the set's name in ``config/sensor_sets.yaml``.
     """
 
@@ -58,11 +66,17 @@ class SensorNoise:
     heading_period_s: float = 600.0
     gyro_bias_degph: float = 0.0
     gyro_bias_walk_degph_rth: float = 0.0
+    wheel_torque_sigma_nm: float | None = None
+    wheel_torque_scale_error: float = 0.0
     name: str = DEFAULT_SENSOR_SET
 
     @classmethod
     def perfect(cls) -> SensorNoise:
         return cls(0.0, 0.0, 0.0, 6.0, 0.0, name="perfect")
+
+    @property
+    def has_wheel_torques(self) -> bool:
+        return self.wheel_torque_sigma_nm is not None
 
     @property
     def has_gyro_bias(self) -> bool:
@@ -85,6 +99,8 @@ class SensorNoise:
             heading_sigma=None if self.heading_sigma_deg is None else max(self.heading_sigma_deg * deg, 1e-9),
             gyro_bias_sigma=max(abs(self.gyro_bias_degph), 1e-3) * degph if self.has_gyro_bias else None,
             gyro_bias_walk=self.gyro_bias_walk_degph_rth * degph / math.sqrt(3600.0),
+            wheel_torque_sigma=None if self.wheel_torque_sigma_nm is None else max(self.wheel_torque_sigma_nm, 1e-9),
+            wheel_torque_scale_sigma=self.wheel_torque_scale_error,
         )
 
 
@@ -104,6 +120,7 @@ def load_sensor_set(name: str = DEFAULT_SENSOR_SET, path=None) -> SensorNoise:
         raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(known))}")
     pos = {"low": 0.0}
     heading = d.get("heading_sigma_deg")
+    torque = d.get("wheel_torque_sigma_nm")
     return SensorNoise(
         wheel_rim_sigma_mps=number(d, "wheel_rim_sigma_mps", where, **pos, high=1.0),
         yaw_rate_sigma_degps=number(d, "yaw_rate_sigma_degps", where, **pos, high=10.0),
@@ -114,6 +131,8 @@ def load_sensor_set(name: str = DEFAULT_SENSOR_SET, path=None) -> SensorNoise:
         heading_period_s=number(d, "heading_period_s", where, low=0.0, low_open=True, high=1e6) if "heading_period_s" in d else 600.0,
         gyro_bias_degph=number(d, "gyro_bias_degph", where, low=-1e3, high=1e3) if "gyro_bias_degph" in d else 0.0,
         gyro_bias_walk_degph_rth=number(d, "gyro_bias_walk_degph_rth", where, **pos, high=1e3) if "gyro_bias_walk_degph_rth" in d else 0.0,
+        wheel_torque_sigma_nm=None if torque is None else number(d, "wheel_torque_sigma_nm", where, **pos, high=100.0),
+        wheel_torque_scale_error=number(d, "wheel_torque_scale_error", where, **pos, high=0.5) if "wheel_torque_scale_error" in d else 0.0,
         name=name,
     )
 
@@ -133,6 +152,18 @@ def gyro_bias(t: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np
     return noise.gyro_bias_degph * degph + np.cumsum(steps)
 
 
+def wheel_torques(trajectory: Trajectory, held: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
+    """Measured drive torques [N m], shape (n, 6): the true torques of the rows ``held`` (the
+    inputs held over each sample's period), times ``1 + e_i`` with ``e_i`` ~ N(0,
+    wheel_torque_scale_error) one constant per wheel, plus white noise of
+    ``wheel_torque_sigma_nm``. Draws: the six scale errors, then the noise, row by row."""
+    if trajectory.wheel_torques is None:
+        raise ValueError("the sensor set has wheel torques but the trajectory has none (Trajectory.wheel_torques is None)")
+    scale = 1.0 + noise.wheel_torque_scale_error * rng.standard_normal(6)
+    true = trajectory.wheel_torques[held]
+    return true * scale + noise.wheel_torque_sigma_nm * rng.standard_normal(true.shape)
+
+
 def is_heading_fix(t: float, noise: SensorNoise) -> bool:
     """Whether the sample at ``t`` carries an absolute heading."""
     if noise.heading_sigma_deg is None:
@@ -144,8 +175,9 @@ def is_heading_fix(t: float, noise: SensorNoise) -> bool:
 def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_radius: float, gravity: float) -> list[Measurement]:
     """Noisy measurements at every control instant of ``trajectory`` (the 60 s cadence).
 
-    The draws come in a fixed order (wheel rates, yaw rate, tilt, heading, gyro bias), so adding
-    a heading or a gyro bias leaves the other sensors' noise of a seed unchanged."""
+    The draws come in a fixed order (wheel rates, yaw rate, tilt, heading, gyro bias, then the
+    torque scale factors and noise), so adding a heading, a gyro bias or torques leaves the other
+    sensors' noise of a seed unchanged."""
     rng = np.random.default_rng(seed)
     t = trajectory.t
     n = len(t)
@@ -162,6 +194,7 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
     heading_noise = math.radians(noise.heading_sigma_deg or 0.0) * rng.standard_normal(n)
     if noise.has_gyro_bias:
         yaw_rate = yaw_rate + gyro_bias(t, noise, rng)
+    torques = wheel_torques(trajectory, held, noise, rng) if noise.has_wheel_torques else None
     return [
         Measurement(
             stamp=float(t[k]),
@@ -170,6 +203,7 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
             yaw_rate=float(yaw_rate[k]),
             heading=float(trajectory.psi[k] + heading_noise[k]) if is_heading_fix(float(t[k]), noise) else None,
             specific_force=-gravity_in_body(float(tilt[k]), float(trajectory.psi[k]), gravity),
+            wheel_torques=None if torques is None else torques[k],
         )
         for k in range(n)
     ]

@@ -51,14 +51,17 @@ class Measurement:
     yaw_rate: float  # [rad/s] gyro, mean over the period
     heading: float | None  # [rad] absolute heading at t_k from +X (east), CCW; None: no heading sensor
     specific_force: np.ndarray  # (3,) [m/s^2] accelerometer at t_k, body frame (at rest: -gravity)
+    # (6,) [N m] each drive wheel's torque about its axle over the period (motor-current class
+    # sensor), positive driving the wheel forwards (the sign of its rate when driving forwards);
+    # None: no torque sensor (the paper's rover).
+    wheel_torques: np.ndarray | None = None
 
     def validate(self) -> None:
         """Raise MeasurementError naming the first unusable field."""
-        for name, value, shape in (
-            ("wheel_rates", self.wheel_rates, (6,)),
-            ("steer", self.steer, (6,)),
-            ("specific_force", self.specific_force, (3,)),
-        ):
+        arrays = [("wheel_rates", self.wheel_rates, (6,)), ("steer", self.steer, (6,)), ("specific_force", self.specific_force, (3,))]
+        if self.wheel_torques is not None:
+            arrays.append(("wheel_torques", self.wheel_torques, (6,)))
+        for name, value, shape in arrays:
             array = np.asarray(value, dtype=float)
             if array.shape != shape:
                 raise MeasurementError(f"{name} has shape {array.shape}; expected {shape}")
@@ -105,6 +108,10 @@ class FilterNoise:
         measurements carry (the paper's rover has no heading sensor).
     gyro_bias_sigma: prior sigma of a constant gyro bias [rad/s]; ``None`` = no bias state.
     gyro_bias_walk: its random-walk density [rad/s/sqrt(s)].
+    wheel_torque_sigma: white noise of each wheel's drive-torque sample [N m]; ``None`` = no
+        torque is fused, whatever the measurements carry (the paper's rover has no torque sensor).
+    wheel_torque_scale_sigma: 1-sigma relative scale-factor error of each wheel's torque, a
+        constant per wheel (motor constant and gear efficiency) [-]; 0 = none.
     """
 
     wheel_rim_sigma: float = 0.0025
@@ -116,6 +123,8 @@ class FilterNoise:
     heading_sigma: float | None = None
     gyro_bias_sigma: float | None = None
     gyro_bias_walk: float = 0.0
+    wheel_torque_sigma: float | None = None
+    wheel_torque_scale_sigma: float = 0.0
 
     def wheel_rate_sigma(self, rates: np.ndarray, wheel_radius: float) -> np.ndarray:
         """Sigma [rad/s] of each wheel-rate sample (6,), proportional to the rate."""
