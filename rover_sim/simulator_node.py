@@ -7,7 +7,8 @@ each stamped with the sim time ``t_k``:
 * ``/clock`` (rosgraph_msgs/Clock) = ``t_k`` first — the simulator owns the clock (it does not
   itself use sim time: its timers run on the steady clock);
 * ``joint_states`` (sensor_msgs/JointState, contract of :mod:`rover_slip_loc.ros.conversions`;
-  wheel angles integrated from the sampled rates);
+  wheel angles integrated from the sampled rates; ``effort`` = the drive wheels' torques [N m]
+  when the sensor set has a torque sensor, e.g. ``paper_torque``, else empty);
 * ``imu/data`` (sensor_msgs/Imu, covariances from :class:`SensorNoise`);
 * ``ground_truth/odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``, zero covariance).
 
@@ -88,7 +89,7 @@ PARAMETERS = (  # name, default, description, descriptor ranges; all read once a
      "(the estimator's output); 0 = as fast as possible", _int_range(0, 1_000_000)),
     ("max_epochs", 0, "publish at most this many epochs (0 = the whole traverse), for short runs", _int_range(0, 1_000_000)),
     ("sensor_set", DEFAULT_SENSOR_SET, "sensor set of config/sensor_sets.yaml (paper: no heading sensor, "
-     "Imu.orientation_covariance[0] = -1)", {}),
+     "Imu.orientation_covariance[0] = -1, no torques, empty JointState.effort; paper_torque: drive torques in effort)", {}),
     ("exit_at_end", True, "exit when the traverse is published (else idle)", {}),
     ("truth_model", "paper", "vehicle model of the simulated world: paper (one wheel rate, slip against the rover's "
      "speed) or per_wheel (per-wheel slip, electronic differential); the slip estimator assumes paper", {}),

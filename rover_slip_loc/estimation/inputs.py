@@ -10,8 +10,11 @@ Topic contract (all SI, ENU, REP 103):
   - steering joints ``wheel_1L_steer`` ... ``wheel_3R_steer``: ``position`` = steering angle
     over the period [rad], ``velocity`` = 0.
 
-  ``position`` and ``velocity`` must have one entry per name; ``effort`` is empty or has one
-  entry per name (and is ignored).
+  ``position`` and ``velocity`` must have one entry per name; ``effort`` is empty (no torque
+  sensor) or has one entry per name: then the drive joints' entries are the wheels' drive
+  torques [N m], positive in the joint's positive rotation (the sign of the velocity when
+  driving forwards), and must be finite; the steering joints' entries are ignored (NaN there,
+  as ros2_control publishes a joint without that interface, is fine).
 * ``Imu`` on ``imu/data``: ``orientation`` (its ZYX yaw is the heading from +X/east,
   counter-clockwise; must be a unit quaternion), ``angular_velocity.z`` = yaw rate averaged
   over the period [rad/s], ``linear_acceleration`` = specific force in the body frame at the
@@ -107,8 +110,10 @@ def _finite(where: str, values: Sequence[float]) -> None:
         raise InputError(f"{where} holds non-finite values at index {bad}: {array.tolist()}", "non_finite")
 
 
-def wheel_inputs_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarray]:
-    """``(stamp [s], wheel_rates (6,), steer (6,))`` in :data:`WHEEL_NAMES` order.
+def wheel_inputs_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np.ndarray | None]:
+    """``(stamp [s], wheel_rates (6,), steer (6,), wheel_torques (6,) [N m] or None)`` in
+    :data:`WHEEL_NAMES` order; the torques are the drive joints' ``effort``, None when ``effort``
+    is empty.
 
     Raises :class:`InputError` for unequal array lengths, duplicate, unknown or missing joint
     names, and non-finite values of the joints used."""
@@ -139,7 +144,12 @@ def wheel_inputs_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarr
     stamp = seconds_from_time(msg.header.stamp)
     _finite("joint_states drive velocity (" + ", ".join(DRIVE_JOINTS) + ")", rates)
     _finite("joint_states steer position (" + ", ".join(STEER_JOINTS) + ")", steer)
-    return stamp, rates, steer
+    torques = None
+    if len(msg.effort):
+        torques = np.array([msg.effort[index[j]] for j in DRIVE_JOINTS], dtype=float)
+        _finite("joint_states drive effort (" + ", ".join(DRIVE_JOINTS) + "; each wheel's torque [N m] must be finite, "
+                "or effort empty for no torque sensor)", torques)
+    return stamp, rates, steer, torques
 
 
 def imu_inputs_from_imu(msg: Any) -> tuple[float, float, float | None, np.ndarray]:
@@ -188,15 +198,16 @@ def measurement_from_messages(joint_state: Any, imu: Any) -> Measurement:
 
 
 def measurement_from_inputs(
-    wheel: tuple[float, np.ndarray, np.ndarray], inertial: tuple[float, float, float, np.ndarray]
+    wheel: tuple[float, np.ndarray, np.ndarray, np.ndarray | None], inertial: tuple[float, float, float, np.ndarray]
 ) -> Measurement:
     """The :class:`Measurement` of the checked inputs of one sample, as
     :func:`wheel_inputs_from_joint_state` and :func:`imu_inputs_from_imu` return them (the
     caller has matched their stamps; the wheel stamp is used).
 
     Raises :class:`InputError` (``invalid_measurement``) if the measurement is not valid."""
-    (stamp, rates, steer), (_, yaw_rate, heading, force) = wheel, inertial
-    m = Measurement(stamp=stamp, wheel_rates=rates, steer=steer, yaw_rate=yaw_rate, heading=heading, specific_force=force)
+    (stamp, rates, steer, torques), (_, yaw_rate, heading, force) = wheel, inertial
+    m = Measurement(stamp=stamp, wheel_rates=rates, steer=steer, yaw_rate=yaw_rate, heading=heading, specific_force=force,
+                    wheel_torques=torques)
     try:
         m.validate()
     except MeasurementError as exc:

@@ -97,7 +97,13 @@ def joint_state_from_measurement(
     m: Measurement, wheel_angles: Sequence[float] | None = None, stamp: Time | None = None
 ) -> JointState:
     """The ``joint_states`` message of a measurement: drive joints (angle ``wheel_angles``,
-    default 0, and rate), then steering joints (angle, zero velocity)."""
+    default 0, and rate), then steering joints (angle, zero velocity).
+
+    ``effort``: with a torque sensor (``m.wheel_torques`` not None), each drive joint's torque
+    [N m], positive in the joint's positive rotation (the sign of its velocity when driving
+    forwards), and NaN for the steering joints, whose torque is not sensed (what ros2_control's
+    joint_state_broadcaster publishes for a joint without that interface); without one, empty
+    (sensor_msgs: an empty array is "not provided")."""
     angles = np.zeros(6) if wheel_angles is None else np.asarray(wheel_angles, dtype=float)
     if angles.shape != (6,):
         raise ValueError(f"wheel_angles has shape {angles.shape}; expected (6,)")
@@ -106,6 +112,8 @@ def joint_state_from_measurement(
     msg.name = list(ALL_JOINTS)
     msg.position = [float(a) for a in angles] + [float(s) for s in m.steer]
     msg.velocity = [float(r) for r in m.wheel_rates] + [0.0] * 6
+    if m.wheel_torques is not None:
+        msg.effort = [float(t) for t in m.wheel_torques] + [math.nan] * 6
     return msg
 
 

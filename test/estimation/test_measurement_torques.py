@@ -1,6 +1,7 @@
 """``Measurement.wheel_torques`` (6,) [N m]: optional (None: no torque sensor), validated when present."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -32,3 +33,32 @@ def test_torques_are_optional_and_off_by_default():
 def test_bad_torques_are_named(torques, match):
     with pytest.raises(MeasurementError, match=match):
         _measurement(torques).validate()
+
+
+def test_the_stream_skips_and_counts_a_sample_with_a_non_finite_torque():
+    """A joint_states message whose drive effort holds NaN is the existing bad-input path: one
+    rejection counted as non_finite, with a message naming the field; no reset, nothing
+    non-finite published, and the other samples (torques and all) are used."""
+    from rover_slip_loc.estimation.inputs import estimate_is_finite
+    from rover_slip_loc.estimation.measurement_stream import MeasurementStream
+    from rover_slip_loc.physics.config import load_rover, load_soil
+    from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement
+
+    ms = [dataclasses.replace(_measurement(np.full(6, 2.2)), stamp=60.0 * (k + 1)) for k in range(8)]
+    stream = MeasurementStream(load_rover(), load_soil("drift"), (0.0, 0.0, 0.0))
+    used = []
+    for k, m in enumerate(ms):
+        js = joint_state_from_measurement(m)
+        if k == 4:
+            js.effort = [math.nan] + list(js.effort[1:])
+        step = stream.add_joint_state(js)
+        if k == 4:
+            assert "joint_states drive effort" in stream.last_event and "wheel_1L_drive" in stream.last_event
+        for step in (step, stream.add_imu(imu_from_measurement(m))):
+            if step.estimates is not None:
+                used.append(step.estimates)
+    # Its IMU partner then waits in vain: dropped as unmatched when the next pair completes.
+    assert {reason: n for reason, n in stream.rejected.items() if n} == {"non_finite": 1, "unmatched_imu": 1}
+    assert stream.counts["resets"] == 0
+    assert all(estimate_is_finite(e) for pair in used for e in pair)
+    assert len(used) == len(ms) - 1  # the first initialises; the bad one is lost; the rest are used
