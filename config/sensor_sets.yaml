@@ -59,15 +59,15 @@ reference_heading_every_sample:
   heading_period_s: 60.0
 
 # paper + each drive wheel's torque about its axle (motor-current class), published as
-# JointState.effort [N m], positive driving forwards. Full scale: the torque the soil can take,
-# |T| at slip +-1 under the static load, 13.7 / 14.7 N m on drift (the most the motors are ever
-# asked for; the level reference traverse needs 2.20 N m per wheel, a 15 deg climb 9.3 N m):
-# about +-15 N m at the wheel. A torque inferred from motor current, T = N eta k_t I (gear ratio,
+# JointState.effort [N m], positive driving forwards. Range (wheel_forces, static load): the level
+# reference traverse needs 2.20 N m per wheel, a steady 15 deg climb 9.3 N m; the most the soil
+# can take, |T| at slip +1 / -1, is 13.7 / 14.7 N m on drift and 19.3 / 21.3 N m on cloddy: full
+# scale +-25 N m at the wheel. A torque inferred from motor current, T = N eta k_t I (gear ratio,
 # gear efficiency, torque constant), carries the current sensor's noise (~0.5 % of full scale)
-# and the gear train's friction ripple (1-2 % of rated torque), which a 60 s mean does not
-# average out: 2 % of full scale, 0.3 N m. The scale factor N eta k_t varies from wheel to wheel
-# and with temperature (k_t of NdFeB magnets ~ -0.1 %/K, the gear lubricant's viscosity): 3 %
-# left after a ground calibration. Both our choice (no rover datasheet); see docs/localization.md.
+# and the gear train's friction ripple (~1 % of rated torque), which a 60 s mean does not average
+# out: sqrt(0.5^2 + 1^2) = 1.1 % of full scale, 0.28, rounded to 0.3 N m. The scale factor N eta k_t varies from wheel to wheel and with
+# temperature (k_t of NdFeB magnets ~ -0.1 %/K, the gear lubricant's viscosity): 3 % left after a
+# ground calibration. Both our choice (no rover datasheet); see docs/localization.md.
 paper_torque:
   wheel_rim_sigma_mps: 0.0025
   yaw_rate_sigma_degps: 0.013

@@ -3,7 +3,8 @@
 For one soil and one wheel load, every combination of the given slips and sideslips (their
 cartesian product, slips outermost) is solved with :class:`ContactModel` and printed as an
 aligned table, or with ``--json`` as a JSON list of objects with the keys ``slip``,
-``sideslip_deg``, ``theta0_rad``, ``theta1_rad``, ``sinkage_m``, ``fx_n``, ``fy_n``, ``mz_nm``.
+``sideslip_deg``, ``theta0_rad``, ``theta1_rad``, ``sinkage_m``, ``fx_n``, ``fy_n``, ``mz_nm``,
+``torque_nm`` (the drive torque about the axle, positive driving forwards).
 
     wheel_forces --soil drift --load 191.7 --slip 0 0.05 0.1 0.2 0.5 --sideslip-deg 0 5 --json
 
@@ -27,7 +28,7 @@ from rover_slip_loc.physics.terramechanics import SHEAR_DISPLACEMENTS, ContactMo
 
 DEFAULT_SLIPS = (0.0, 0.05, 0.1, 0.2, 0.5, 0.9)
 DEFAULT_SIDESLIPS_DEG = (0.0, 5.0)
-JSON_KEYS = ("slip", "sideslip_deg", "theta0_rad", "theta1_rad", "sinkage_m", "fx_n", "fy_n", "mz_nm")
+JSON_KEYS = ("slip", "sideslip_deg", "theta0_rad", "theta1_rad", "sinkage_m", "fx_n", "fy_n", "mz_nm", "torque_nm")
 
 # Table columns: (header with unit, JSON key, format of a value).
 COLUMNS = (
@@ -39,6 +40,7 @@ COLUMNS = (
     ("Fx [N]", "fx_n", "{:.3f}"),
     ("Fy [N]", "fy_n", "{:.3f}"),
     ("Mz [N m]", "mz_nm", "{:.4f}"),
+    ("T [N m]", "torque_nm", "{:.4f}"),
 )
 
 
@@ -86,7 +88,7 @@ def solve_table(model: ContactModel, load: float, slips: Sequence[float], sidesl
     slip = np.array([s for s, _ in pairs], dtype=float)
     sideslip_deg = np.array([a for _, a in pairs], dtype=float)
     solution = model.solve(np.full(len(pairs), load), slip, np.radians(sideslip_deg))
-    columns = (slip, sideslip_deg, solution.theta0, solution.theta1, solution.sinkage, solution.fx, solution.fy, solution.mz)
+    columns = (slip, sideslip_deg, solution.theta0, solution.theta1, solution.sinkage, solution.fx, solution.fy, solution.mz, solution.torque)
     # "+ 0.0" turns the -0.0 of a vanishing Fy or Mz into 0.0.
     return [{key: float(column[i]) + 0.0 for key, column in zip(JSON_KEYS, columns)} for i in range(len(pairs))]
 

@@ -178,3 +178,15 @@ def test_torque_scales_as_r_squared_b_for_similar_wheels(options):
     np.testing.assert_allclose(other.theta1, one.theta1, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(other.torque, lam**2 * mu * one.torque, rtol=1e-8)
     np.testing.assert_allclose(other.fx, lam * mu * one.fx, rtol=1e-8)
+
+
+def test_wheel_forces_reports_the_torque(capsys):
+    """``wheel_forces --json`` carries ``torque_nm``, the model's T at each slip."""
+    import json
+
+    from rover_slip_loc.cli.wheel_forces import main
+
+    assert main(["--soil", "cloddy", "--slip", "-1", "0", "0.3", "1", "--sideslip-deg", "0", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    expected = contact("cloddy").solve(STATIC_LOAD, [-1.0, 0.0, 0.3, 1.0], 0.0).torque
+    np.testing.assert_allclose([row["torque_nm"] for row in rows], expected, rtol=1e-12)
