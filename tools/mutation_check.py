@@ -68,6 +68,7 @@ T_ROVER = "test/physics/test_rover_model.py"
 T_DYN = "test/physics/test_dynamics.py"
 T_EST = "test/estimation/test_estimators.py"
 TERRAMECHANICS = "rover_slip_loc/physics/terramechanics.py"
+T_TORQUE = "test/physics/test_terramechanics_torque.py"
 METRICS = "rover_slip_loc/evaluation/metrics.py"
 LAUNCH = "launch/demo.launch.py"
 
@@ -194,6 +195,20 @@ MUTATIONS: list[Mutation] = [
         "jac[:, i_soil] = sens[:, 2:]",
         "jac[:, i_soil] = 0.0 * sens[:, 2:]",
         (f"{T_EST}::test_soil_error_bias_covers_a_mismodelled_soil",),
+    ),
+    # --- drive torque (issue 13) ---------------------------------------------------------------
+    Mutation(
+        "torque-flat-part-dropped", "the drive torque without the flat part's shear", KERNEL,
+        "torque += r * rb * theta1 * fx_flat",
+        "torque += 0.0 * fx_flat",
+        (f"{T_TORQUE}::test_motor_power_is_drawbar_power_plus_dissipation",
+         f"{T_TERRA}::test_fast_quadrature_agrees_with_adaptive_reference"),
+    ),
+    Mutation(
+        "effort-reads-velocity", "the reader takes the drive joints' velocity for their torque", "rover_slip_loc/estimation/inputs.py",
+        "torques = np.array([msg.effort[index[j]] for j in DRIVE_JOINTS], dtype=float)",
+        "torques = np.array([msg.velocity[index[j]] for j in DRIVE_JOINTS], dtype=float)",
+        ("test/ros/test_conversions_torque.py::test_torques_ride_in_the_drive_joints_effort_and_come_back_exactly",),
     ),
 ]
 
