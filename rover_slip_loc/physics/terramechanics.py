@@ -151,4 +151,4 @@ class ContactModel:
         load, slip, sideslip = _wheel_arrays(load, slip, sideslip)
         out = kernel.solve_wheels(load, slip, sideslip, self._parameters, self._rule, self._coarse_rule,
                                   ENTRY_ANGLE_RTOL, ENTRY_ANGLE_MAX_ITER)
-        return ContactSolution(*out)
+        return ContactSolution(*out)  # the kernel's rows (OUT_*) are in the order of the fields
