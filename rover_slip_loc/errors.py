@@ -17,6 +17,11 @@ class UnknownNameError(ConfigError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
+class MapError(ConfigError):
+    """A soil map, its image or its class table cannot be loaded or is inconsistent
+    (:mod:`rover_slip_loc.maps`); the message names the file, what was wrong and what is allowed."""
+
+
 class MeasurementError(RoverSlipLocError, ValueError):
     """A measurement cannot be used (NaN, wrong shape, out-of-order stamp, ...)."""
 

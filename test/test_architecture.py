@@ -1,8 +1,9 @@
 """The layout's import rules: every arrow points down.
 
 * ``physics`` imports only itself and the foundation (``errors``, ``resources``);
-* ``estimation`` adds ``physics``; ``bags`` only the foundation; ``evaluation`` adds
-  ``physics``, ``estimation`` and ``bags``; ``cli`` adds ``physics``;
+* ``maps`` adds ``physics`` (the soil names); ``estimation`` adds ``physics`` and ``maps``;
+  ``bags`` only the foundation; ``evaluation`` adds ``physics``, ``maps``, ``estimation`` and
+  ``bags``; ``cli`` adds ``physics``;
 * none of them imports rclpy or a ROS message package (only ``rover_slip_loc.ros`` does);
 * nothing under ``rover_slip_loc`` imports ``rover_sim``.
 
@@ -23,11 +24,12 @@ PACKAGE = REPO / "rover_slip_loc"
 FOUNDATION = {"errors", "resources"}
 ALLOWED = {
     "physics": FOUNDATION | {"physics"},
-    "estimation": FOUNDATION | {"physics", "estimation"},
+    "maps": FOUNDATION | {"physics", "maps"},
+    "estimation": FOUNDATION | {"physics", "maps", "estimation"},
     "bags": FOUNDATION | {"bags"},
-    "evaluation": FOUNDATION | {"physics", "estimation", "bags", "evaluation"},
+    "evaluation": FOUNDATION | {"physics", "maps", "estimation", "bags", "evaluation"},
     "cli": FOUNDATION | {"physics", "cli"},
-    "ros": FOUNDATION | {"physics", "estimation", "bags", "ros"},
+    "ros": FOUNDATION | {"physics", "maps", "estimation", "bags", "ros"},
 }
 ROS_PACKAGES = {
     "rclpy", "builtin_interfaces", "diagnostic_msgs", "geometry_msgs", "nav_msgs", "rcl_interfaces",
