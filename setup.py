@@ -42,6 +42,7 @@ setup(
             "simulator = rover_sim.simulator_node:main",
             "evaluate = rover_sim.evaluate_cli:main",
             "demo = rover_sim.demo:main",
+            "orbital_map = rover_sim.orbital_map:main",
         ],
     },
 )
