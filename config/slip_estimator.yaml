@@ -20,6 +20,15 @@ slip_estimator:
     soil_kx_m: 0.016          # longitudinal shear deformation modulus Kx [m], [1e-5, 1]
     soil_ky_m: 0.016          # lateral shear deformation modulus Ky [m], [1e-5, 1]
     soil_rho_kgm3: 1150.0     # bulk density [kg/m^3], [1, 1e4]
+    # Soil map (docs/soil_maps.md): a map_server-style YAML (mode: raw; the pixel value is a soil
+    # class id) loaded at start-up; empty = none. A map may also arrive as nav_msgs/OccupancyGrid
+    # on soil_map (transient-local, as map_server publishes); its class table (soil names and
+    # confidences) does not travel in the message: soil_classes_yaml gives it (empty = the table
+    # the map YAML names under `classes`). A map that does not load, a class id without a soil or
+    # a map that does not cover the initial pose: one warning, the single soil above, a count in
+    # /diagnostics (soil_maps_rejected).
+    soil_map_yaml: ""
+    soil_classes_yaml: ""
     # Known initial pose: east [m], north [m], heading from east counter-clockwise [deg].
     initial_x_m: 0.0
     initial_y_m: 0.0

@@ -119,6 +119,10 @@ SCHEMA: tuple[ParameterSpec, ...] = (
     ParameterSpec("soil_error", float, 0.0, "relative soil mis-modelling (METHOD §7, Soil.scaled): c*(1+e), phi*(1-e), rho*(1-e); 0 = the soil as given", -0.9, 0.9),
     *(ParameterSpec(name, float, _SOIL_DEFAULTS[name], f"soil by value, used when soil is {BY_VALUE}: {text} (default: drift's)", low, high)
       for name, _, _, text, low, high in _SOIL_FIELDS),
+    # Soil map (issue 13; docs/soil_maps.md): a file and/or the soil_map topic. A map that does not
+    # load is a warning, the single assumed soil above, and a count in /diagnostics (never exit 2).
+    ParameterSpec("soil_map_yaml", str, "", "soil map loaded at start-up: a map_server-style YAML (mode raw, pixel = soil class id, docs/soil_maps.md); empty: none (a map may still arrive on the soil_map topic)"),
+    ParameterSpec("soil_classes_yaml", str, "", "class table of the soil map (class id -> soil of config/soils.yaml, confidence); empty: the one soil_map_yaml names. A map on the soil_map topic (nav_msgs/OccupancyGrid) needs one of the two"),
     ParameterSpec("initial_x_m", float, 0.0, "known initial east position [m]", -1e7, 1e7),
     ParameterSpec("initial_y_m", float, 0.0, "known initial north position [m]", -1e7, 1e7),
     ParameterSpec("initial_heading_deg", float, 0.0, "known initial heading from east, counter-clockwise [deg]", -360.0, 360.0),

@@ -1,19 +1,23 @@
 """ROS messages built from the estimator core's values (the inverse direction of
 :mod:`rover_slip_loc.estimation.inputs`, which reads them): stamps, quaternions, Odometry, the
-wheel-slip JointState, and the simulator's JointState / Imu from a measurement."""
+wheel-slip JointState, the simulator's JointState / Imu from a measurement, and soil maps as
+``nav_msgs/OccupancyGrid`` (both ways)."""
 from __future__ import annotations
 
+import array
 import math
 from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Quaternion
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
 from sensor_msgs.msg import Imu, JointState
 
+from rover_slip_loc.errors import MapError
 from rover_slip_loc.estimation.estimators import Estimate, Measurement
 from rover_slip_loc.estimation.inputs import ALL_JOINTS, DRIVE_JOINTS, estimate_is_finite, key_from_seconds, tilt_from_specific_force
+from rover_slip_loc.maps.soil_map import ClassTable, SoilMap
 
 UNOBSERVED_VARIANCE = 1e6
 """Variance [m^2, rad^2; (m/s)^2, (rad/s)^2] on the rows the planar estimate does not estimate:
@@ -144,3 +148,61 @@ def imu_from_measurement(
             raise ValueError(f"{field} has {len(values)} values; expected 9")
         setattr(msg, field, values)
     return msg
+
+
+# -- soil maps ------------------------------------------------------------------------------
+
+OCCUPANCY_MAX_CLASS_ID = 100
+"""Largest class id a ``nav_msgs/OccupancyGrid`` carries (its data is int8 0..100, -1 unknown;
+also what nav2 map_server's raw mode passes through: larger pixel values arrive as -1)."""
+OCCUPANCY_UNKNOWN = -1
+
+
+def occupancy_grid_from_soil_map(soil_map: SoilMap, frame_id: str = "map", stamp: Time | None = None) -> OccupancyGrid:
+    """A soil map as ``nav_msgs/OccupancyGrid``: ``info.resolution`` [m], ``width`` = nx,
+    ``height`` = ny, ``origin`` the lower-left corner (identity orientation); ``data`` row-major
+    from row 0 = the origin's (south) row, each cell its class id (0..100) or -1 where unknown.
+    The class table (soils, confidences) does not travel in the message: the receiver has it
+    (the node's ``soil_classes_yaml``). Raises MapError for a class id above 100."""
+    ids = soil_map.class_ids
+    known = ids != soil_map.unknown_id
+    if np.any(ids[known] > OCCUPANCY_MAX_CLASS_ID):
+        worst = int(ids[known].max())
+        raise MapError(f"{soil_map.source}: class id {worst} cannot travel in a nav_msgs/OccupancyGrid (int8 data: "
+                       f"-1 unknown, 0..100); allowed: class ids 0..{OCCUPANCY_MAX_CLASS_ID}")
+    msg = OccupancyGrid()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = stamp
+        msg.info.map_load_time = stamp
+    ny, nx = soil_map.shape
+    msg.info.resolution = float(soil_map.resolution)
+    msg.info.width, msg.info.height = int(nx), int(ny)
+    msg.info.origin.position.x, msg.info.origin.position.y = (float(v) for v in soil_map.origin)
+    msg.info.origin.orientation.w = 1.0
+    data = np.where(known, ids, OCCUPANCY_UNKNOWN).astype(np.int8)
+    msg.data = array.array("b", data.tobytes())
+    return msg
+
+
+def soil_map_from_occupancy_grid(msg: OccupancyGrid, table: ClassTable, source: str = "soil_map message") -> SoilMap:
+    """The :class:`SoilMap` of an OccupancyGrid built as :func:`occupancy_grid_from_soil_map`
+    describes (or served by map_server in raw mode), with the class table ``table``; -1 cells
+    become ``table.unknown_id``. Raises MapError (one line) for a grid whose size, resolution,
+    orientation or values are not allowed, or a class id without a soil."""
+    info = msg.info
+    width, height = int(info.width), int(info.height)
+    if width < 1 or height < 1 or len(msg.data) != width * height:
+        raise MapError(f"{source}: {width} x {height} cells but {len(msg.data)} data values; "
+                       "allowed: width, height >= 1 and width * height values")
+    q = info.origin.orientation
+    if abs(q.x) > 1e-9 or abs(q.y) > 1e-9 or abs(q.z) > 1e-9:
+        raise MapError(f"{source}: origin orientation ({q.x:g}, {q.y:g}, {q.z:g}, {q.w:g}) is rotated; "
+                       "allowed: the identity (yaw 0)")
+    data = np.frombuffer(bytes(array.array("b", msg.data)), dtype=np.int8).reshape(height, width)
+    bad = (data < OCCUPANCY_UNKNOWN) | (data > OCCUPANCY_MAX_CLASS_ID)
+    if bad.any():
+        raise MapError(f"{source}: cell value {int(data[bad][0])}: allowed is -1 (unknown) or a class id 0..{OCCUPANCY_MAX_CLASS_ID}")
+    ids = np.where(data == OCCUPANCY_UNKNOWN, table.unknown_id, data).astype(np.uint8)
+    return SoilMap(ids, float(info.resolution), (float(info.origin.position.x), float(info.origin.position.y)),
+                   table.classes, table.unknown_id, source=source)

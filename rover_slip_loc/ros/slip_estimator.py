@@ -11,7 +11,17 @@ every measurement (no timer) it publishes:
 * ``odom_frame -> base_frame`` on TF (``publish_tf``, from the slip-corrected estimate) where
   ``tf2_ros`` is importable (every ROS install; the PyPI wheels have none: then one log line);
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): input counts, rejections by reason,
-  lost epochs, held gaps, resets, mean slip; WARN after a rejection, a loss or a held gap.
+  lost epochs, held gaps, resets, mean slip; WARN after a rejection, a loss or a held gap;
+  the soil map's source, size and counts (``soil_maps_received``, ``soil_maps_rejected``,
+  ``soil_map_outside``), WARN while a rejected map left the node without one.
+
+Soil map (docs/soil_maps.md): ``soil_map_yaml`` loads one at start-up; ``soil_map``
+(nav_msgs/OccupancyGrid, reliable, transient-local, depth 1: as nav2 map_server publishes, so a
+map published before the node started still arrives) replaces it, read with the class table of
+``soil_classes_yaml``. A map that does not load, holds a class id without a soil or does not
+cover the initial pose is a one-line warning and a count, and the node keeps its previous map
+or, without one, the single assumed soil. :attr:`SlipEstimatorNode.soil_map` is the active map,
+:meth:`SlipEstimatorNode.soil_probabilities` the soil prior at a position.
 
 The input handling -- content and plausibility checks, stamps, pairing, loss detection,
 gaps, loops -- is :class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStream`,
@@ -35,14 +45,14 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TransformStamped
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from rover_slip_loc.errors import ConfigError
+from rover_slip_loc.errors import ConfigError, MapError
 from rover_slip_loc.estimation.estimators import Estimate
 from rover_slip_loc.estimation.measurement_stream import (
     DR_ODOM_TOPIC,
@@ -53,10 +63,18 @@ from rover_slip_loc.estimation.measurement_stream import (
     MeasurementStream,
 )
 from rover_slip_loc.estimation.parameters import NODE_NAME, SCHEMA, ParameterSpec, validate
-from rover_slip_loc.ros.conversions import odometry_from_estimate, quaternion_from_euler, slip_message, time_from_seconds
+from rover_slip_loc.maps.soil_map import ClassTable, SoilMap, load_class_table, load_soil_map, soil_prior
+from rover_slip_loc.ros.conversions import (
+    odometry_from_estimate,
+    quaternion_from_euler,
+    slip_message,
+    soil_map_from_occupancy_grid,
+    time_from_seconds,
+)
 from rover_slip_loc.ros.run import parameter_values_from_args, run_node
 
 SLIP_TOPIC = "wheel_slip"
+SOIL_MAP_TOPIC = "soil_map"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 _ROS_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
@@ -135,11 +153,86 @@ class SlipEstimatorNode(Node):
                 self.get_logger().info(self.startup_notes[-1])
         self.create_subscription(JointState, JOINT_TOPIC, self._on_joint_state, input_qos)
         self.create_subscription(Imu, IMU_TOPIC, self._on_imu, input_qos)
+        self._init_soil_map(p)
         self.get_logger().info(
             f"assumed soil {self.soil.name} (c {self.soil.c:.1f} Pa, phi {math.degrees(self.soil.phi):.2f} deg, "
             f"rho {self.soil.rho:.0f} kg/m^3); initial pose ({self.initial_pose[0]:g} m, {self.initial_pose[1]:g} m, "
             f"{math.degrees(self.initial_pose[2]):g} deg); frames {self.odom_frame} -> {self.base_frame}; "
             f"inputs {p['input_qos']}, depth {p['input_depth']}")
+
+    # -- soil map -----------------------------------------------------------------------------
+
+    def _init_soil_map(self, p: Mapping[str, Any]) -> None:
+        self.soil_map: SoilMap | None = None
+        self.soil_map_source = "none"
+        self.soil_map_error = ""  # the last rejection, while it left the node without a map
+        self.soil_map_counts = {"soil_maps_received": 0, "soil_maps_rejected": 0, "soil_map_outside": 0}
+        self._outside = False
+        self.soil_class_table: ClassTable | None = None
+        table_failed = False
+        if p["soil_classes_yaml"]:
+            try:
+                self.soil_class_table = load_class_table(p["soil_classes_yaml"])
+            except MapError as exc:
+                self._reject_map(str(exc))
+                table_failed = True  # never read the map with another table than the one asked for
+        if p["soil_map_yaml"] and not table_failed:
+            try:
+                self._use_map(load_soil_map(p["soil_map_yaml"], self.soil_class_table), f"file {p['soil_map_yaml']}")
+            except MapError as exc:
+                self._reject_map(str(exc))
+        # As nav2 map_server publishes: reliable, transient-local, the last map only.
+        map_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(OccupancyGrid, SOIL_MAP_TOPIC, self._on_soil_map, map_qos)
+
+    def _use_map(self, soil_map: SoilMap, source: str) -> None:
+        x, y = self.initial_pose[0], self.initial_pose[1]
+        if not soil_map.contains(x, y):
+            x0, x1, y0, y1 = soil_map.extent
+            raise MapError(f"{soil_map.source} does not cover the initial pose ({x:g}, {y:g}) m: it spans "
+                           f"x {x0:g}..{x1:g} m, y {y0:g}..{y1:g} m")
+        if self.soil_class_table is None:  # a map file's own table also reads later maps on the topic
+            self.soil_class_table = soil_map.table()
+        self.soil_map, self.soil_map_source, self.soil_map_error = soil_map, source, ""
+        ny, nx = soil_map.shape
+        self.get_logger().info(f"soil map from {source}: {nx} x {ny} cells of {soil_map.resolution:g} m, "
+                               f"soils {', '.join(soil_map.soils)}")
+
+    def _reject_map(self, text: str) -> None:
+        self.soil_map_counts["soil_maps_rejected"] += 1
+        keeping = f"keeping the map from {self.soil_map_source}" if self.soil_map is not None else f"using the single soil {self.soil.name}"
+        if self.soil_map is None:
+            self.soil_map_error = text
+        self.get_logger().warning(f"soil map rejected: {text}; {keeping}")
+
+    def _on_soil_map(self, msg: OccupancyGrid) -> None:
+        self.soil_map_counts["soil_maps_received"] += 1
+        source = f"topic {self.resolve_topic_name(SOIL_MAP_TOPIC)}"
+        try:
+            if self.soil_class_table is None:
+                raise MapError(f"a map on {source} needs a class table: set soil_classes_yaml (or soil_map_yaml)")
+            self._use_map(soil_map_from_occupancy_grid(msg, self.soil_class_table, source=f"soil map on {source}"), source)
+        except MapError as exc:
+            self._reject_map(str(exc))
+        self._publish_diagnostics()
+
+    def soil_probabilities(self, x: float, y: float) -> dict[str, float]:
+        """The soil prior at ``(x, y)`` [m] (the estimate's frame): the active map's
+        :meth:`SoilMap.soil_probabilities` inside it, ``{assumed soil: 1.0}`` without a map or
+        outside it (:func:`~rover_slip_loc.maps.soil_map.soil_prior`). Sums to 1."""
+        return soil_prior(self.soil_map, x, y, self.soil.name)
+
+    def _check_soil_map_coverage(self, estimate: Estimate) -> None:
+        if self.soil_map is None:
+            return
+        outside = not self.soil_map.contains(float(estimate.x), float(estimate.y))
+        if outside:
+            self.soil_map_counts["soil_map_outside"] += 1
+            if not self._outside:
+                self._warn("soil_map_outside", f"estimate ({float(estimate.x):.1f}, {float(estimate.y):.1f}) m is outside "
+                                               f"the soil map from {self.soil_map_source}: the single soil {self.soil.name} there")
+        self._outside = outside
 
     def _declare(self, spec: ParameterSpec) -> Any:
         try:
@@ -189,6 +282,7 @@ class SlipEstimatorNode(Node):
 
     def _publish_estimates(self, slip: Estimate, dr: Estimate) -> None:
         # Pose and twist covariances are the filters' own (REP 105 rows; unestimated rows large).
+        self._check_soil_map_coverage(slip)
         for pub, estimate in ((self.slip_odom_pub, slip), (self.dr_odom_pub, dr)):
             pub.publish(odometry_from_estimate(estimate, None, self.odom_frame, self.base_frame))
         self.slip_pub.publish(slip_message(slip))
@@ -213,7 +307,7 @@ class SlipEstimatorNode(Node):
         status.hardware_id = "rover"
         stream = self.stream
         mean_slip = float(np.mean(stream.last_estimate.slip)) if stream.last_estimate is not None else 0.0
-        status.level = DiagnosticStatus.OK if stream.ok else DiagnosticStatus.WARN
+        status.level = DiagnosticStatus.OK if stream.ok and not self.soil_map_error else DiagnosticStatus.WARN
         status.message = stream.last_event[:200]
         values: dict[str, Any] = dict(stream.counts)
         values["pending"] = stream.pending
@@ -223,6 +317,11 @@ class SlipEstimatorNode(Node):
         values["last_stamp_s"] = "none" if stream.last_used is None else f"{stream.last_used:.3f}"
         values["assumed_soil"] = self.soil.name
         values["input_qos"] = self.params["input_qos"]
+        values["soil_map"] = self.soil_map_source
+        m = self.soil_map
+        values["soil_map_cells"] = "none" if m is None else f"{m.shape[1]}x{m.shape[0]}@{m.resolution:g}m"
+        values.update(self.soil_map_counts)
+        values["soil_map_error"] = self.soil_map_error[:200] or "none"
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
@@ -236,7 +335,7 @@ def help_text() -> str:
         f"usage: {NODE_NAME} [--ros-args [--params-file FILE] [-p NAME:=VALUE ...]]",
         "",
         "Wheel odometry + IMU localization with model-based slip correction: subscribes",
-        f"{JOINT_TOPIC}, {IMU_TOPIC}; publishes {SLIP_ODOM_TOPIC}, {DR_ODOM_TOPIC}, {SLIP_TOPIC}, {DIAGNOSTICS_TOPIC} (and TF).",
+        f"{JOINT_TOPIC}, {IMU_TOPIC} (and a soil map on {SOIL_MAP_TOPIC}); publishes {SLIP_ODOM_TOPIC}, {DR_ODOM_TOPIC}, {SLIP_TOPIC}, {DIAGNOSTICS_TOPIC} (and TF).",
         "Parameters (all read-only; config/slip_estimator.yaml documents each):",
     ]
     for spec in SCHEMA:
