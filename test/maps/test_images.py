@@ -61,6 +61,17 @@ def test_png_filter_types(tmp_path, filters):
     np.testing.assert_array_equal(read_gray8(path), image)
 
 
+@pytest.mark.parametrize("kind", [3, 4])
+def test_png_predictor_ties(tmp_path, kind):
+    """Few values (class ids!) make the Paeth and Average predictors' ties and rounding common:
+    the decoder must break them as the PNG spec does (left, then above, then upper-left)."""
+    image = np.random.default_rng(1).integers(0, 4, size=(24, 24), dtype=np.uint8)
+    image[0, :2], image[1, :1] = (2, 0), 3  # pixel (1, 1): left 3, above 0, upper-left 2 -> Paeth tie of above and upper-left
+    path = tmp_path / "ties.png"
+    path.write_bytes(encode_png(image, [kind]))
+    np.testing.assert_array_equal(read_gray8(path), image)
+
+
 def test_png_and_pgm_writers_round_trip(tmp_path):
     image = sample_image()
     for name, writer in (("a.png", write_png), ("a.pgm", write_pgm)):
