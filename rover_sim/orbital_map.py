@@ -34,7 +34,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from rover_slip_loc.errors import MapError, RoverSlipLocError
-from rover_slip_loc.maps.soil_map import SoilClass, SoilMap, load_soil_map, save_soil_map
+from rover_slip_loc.maps.soil_map import SoilClass, SoilMap, check_soil_names, load_soil_map, save_soil_map
 
 PROG = "orbital_map"
 EXIT_USAGE = 2
@@ -105,11 +105,14 @@ def truth_soil_map(class_ids: np.ndarray, class_names: Sequence[str], resolution
                    origin: tuple[float, float], source: str = "truth") -> SoilMap:
     """The true soil map of a world's grid: ``class_ids`` ``(ny, nx)`` row 0 south, id ``k``
     the soil ``class_names[k]`` (a name of config/soils.yaml), every class at confidence 1
-    (as ``rover_sim.worlds.World``: ``soil_grid``, ``class_names``, ``resolution``, ``origin``)."""
+    (as ``rover_sim.worlds.World``: ``soil_grid``, ``class_names``, ``resolution``, ``origin``).
+    Raises MapError for a name not in config/soils.yaml or an id without a name."""
     if not 1 <= len(class_names) <= 255:
         raise MapError(f"{source}: {len(class_names)} class names; allowed: 1..255")
     classes = {k: SoilClass(str(name), 1.0) for k, name in enumerate(class_names)}
-    return SoilMap(np.asarray(class_ids), float(resolution), (float(origin[0]), float(origin[1])), classes, source=source)
+    truth = SoilMap(np.asarray(class_ids), float(resolution), (float(origin[0]), float(origin[1])), classes, source=source)
+    check_soil_names(truth.table())
+    return truth
 
 
 def _soil_index(soil_map: SoilMap, soils: Sequence[str]) -> np.ndarray:

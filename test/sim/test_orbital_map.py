@@ -72,7 +72,14 @@ def test_unreachable_fraction_is_refused(truth):
     with pytest.raises(MapError, match="one soil only"):
         derive_orbital_map(one_soil, OrbitalErrors(0.3))
     with pytest.raises(MapError, match="pixel_m 2.5: allowed is a whole multiple"):
-        derive_orbital_map(truth, OrbitalErrors(0.1, pixel_m=2.5 if truth.resolution == 1.0 else 0.0))
+        derive_orbital_map(truth, OrbitalErrors(0.1, pixel_m=2.5))
+
+
+def test_truth_of_a_world_grid_is_checked():
+    with pytest.raises(MapError, match="soil 'basalt' is not in config/soils.yaml"):
+        truth_soil_map(np.zeros((2, 2), np.uint8), ("basalt",), 1.0, (0.0, 0.0))
+    with pytest.raises(MapError, match="class id 2 is in 1 cells but has no soil"):
+        truth_soil_map(np.array([[0, 2]], np.uint8), ("drift", "cloddy"), 1.0, (0.0, 0.0))
 
 
 @pytest.mark.parametrize("kwargs, name", [
