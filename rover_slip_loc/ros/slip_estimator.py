@@ -159,6 +159,8 @@ class SlipEstimatorNode(Node):
             f"rho {self.soil.rho:.0f} kg/m^3); initial pose ({self.initial_pose[0]:g} m, {self.initial_pose[1]:g} m, "
             f"{math.degrees(self.initial_pose[2]):g} deg); frames {self.odom_frame} -> {self.base_frame}; "
             f"inputs {p['input_qos']}, depth {p['input_depth']}")
+        if p["soil_map_yaml"] or p["soil_classes_yaml"]:
+            self._publish_diagnostics()  # the map's outcome on /diagnostics before any measurement
 
     # -- soil map -----------------------------------------------------------------------------
 

@@ -32,6 +32,7 @@ DIAG_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPol
 
 @pytest.mark.parametrize("bad", [False, True], ids=["map", "class_without_soil"])
 def test_map_published_before_the_node_starts(ros_context, tmp_path, bad):
+    """The late joiner (and a map with a class id not in the node's class table)."""
     table = tmp_path / "classes.yaml"
     table.write_text(yaml.safe_dump({"unknown_id": 255, "classes": {0: {"soil": "drift", "confidence": 0.9},
                                                                      1: {"soil": "cloddy", "confidence": 0.7}}}))
@@ -70,6 +71,35 @@ def test_map_published_before_the_node_starts(ros_context, tmp_path, bad):
         assert estimator.poll() is None  # still running
         err = stop(estimator)
         assert ("soil map rejected" in err) == bad
+    finally:
+        if estimator.poll() is None:
+            estimator.kill()
+            estimator.communicate()
+        executor.shutdown()
+        node.destroy_node()
+
+
+def test_map_file_that_does_not_load(ros_context, tmp_path):
+    """At start-up, before any measurement: one warning, the single soil, counted in /diagnostics."""
+    node = Node("diagnostics_listener", context=ros_context)
+    statuses: list = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(m.status), DIAG_QOS)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    missing = tmp_path / "no_such_map.yaml"
+    estimator = start("rover_slip_loc.ros.slip_estimator", {"soil_map_yaml": missing})
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        while not statuses:
+            if time.monotonic() > deadline or estimator.poll() is not None:
+                pytest.fail("no diagnostics from the estimator")
+            executor.spin_once(timeout_sec=0.05)
+        got = {kv.key: kv.value for kv in statuses[-1].values}
+        assert got["soil_maps_rejected"] == "1" and got["soil_map"] == "none" and got["assumed_soil"] == "drift"
+        assert f"cannot read soil map {missing}" in got["soil_map_error"]
+        err = stop(estimator)
+        warnings = [line for line in err.splitlines() if "soil map rejected" in line]
+        assert len(warnings) == 1 and "using the single soil drift" in warnings[0]
     finally:
         if estimator.poll() is None:
             estimator.kill()
