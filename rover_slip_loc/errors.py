@@ -10,16 +10,16 @@ class ConfigError(RoverSlipLocError, ValueError):
     """A configuration file or value is missing, malformed or out of range."""
 
 
+class MapError(ConfigError):
+    """A soil map, its image or its class table cannot be loaded or is inconsistent
+    (:mod:`rover_slip_loc.maps`); the message names the file, what was wrong and what is allowed."""
+
+
 class UnknownNameError(ConfigError, KeyError):
     """A soil, scenario or other named item does not exist."""
 
     def __str__(self) -> str:  # KeyError would quote the message
         return str(self.args[0]) if self.args else ""
-
-
-class MapError(ConfigError):
-    """A soil map, its image or its class table cannot be loaded or is inconsistent
-    (:mod:`rover_slip_loc.maps`); the message names the file, what was wrong and what is allowed."""
 
 
 class MeasurementError(RoverSlipLocError, ValueError):
