@@ -47,10 +47,22 @@ def check_vehicle(vehicle_model: str, steered_axles: str | None = None) -> str:
     return vehicle_model
 
 
-def gravity_in_body(slope: float, psi: float, gravity: float) -> np.ndarray:
+def gravity_in_body(slope: float, psi: float, gravity: float, uphill_azimuth: float | None = None) -> np.ndarray:
     """Gravity acceleration in the body frame [m/s^2], shape (3,), on a plane inclined by
     ``slope`` rising towards +Y, for heading ``psi`` (from +X, counter-clockwise). Eq. 10's
-    terms ``-g sin i sin psi`` and ``-g sin i cos psi`` are its x and y components."""
+    terms ``-g sin i sin psi`` and ``-g sin i cos psi`` are its x and y components.
+
+    ``uphill_azimuth`` [rad, from +X, CCW]: the plane rises towards that azimuth instead (a
+    local tangent plane of a terrain): ``-g (sin i cos(a - psi), sin i sin(a - psi), cos i)``,
+    the body frame being the level frame yawed by ``psi`` and then tilted by ``i`` about the
+    plane's level line (so ``a = pi/2`` is the formula above; ``None`` computes it as above)."""
+    if uphill_azimuth is not None:
+        off = uphill_azimuth - psi  # the uphill direction seen from the body's x axis, CCW
+        return np.array([
+            -gravity * math.sin(slope) * math.cos(off),
+            -gravity * math.sin(slope) * math.sin(off),
+            -gravity * math.cos(slope),
+        ])
     return np.array([
         -gravity * math.sin(slope) * math.sin(psi),
         -gravity * math.sin(slope) * math.cos(psi),

@@ -137,6 +137,46 @@ def test_gravity_in_the_body_frame_and_static_wheel_loads():
     assert world_velocity(1.0, 0.0, 0.5 * math.pi) == pytest.approx((0.0, 1.0), abs=1e-16)
 
 
+def _tilted_body_gravity(slope: float, azimuth: float, psi: float, g: float) -> np.ndarray:
+    """Independent construction: the body axes are the level frame yawed by psi, then rotated
+    by the slope about the level line (horizontal, perpendicular to the uphill azimuth), so
+    that the body z axis is the surface normal; gravity is projected on them."""
+    axis = np.array([-math.sin(azimuth), math.cos(azimuth), 0.0])  # level line; rotating +slope about it lifts the uphill side
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    tilt = np.eye(3) + math.sin(-slope) * k + (1.0 - math.cos(-slope)) * k @ k  # Rodrigues
+    yaw = np.array([[math.cos(psi), -math.sin(psi), 0.0], [math.sin(psi), math.cos(psi), 0.0], [0.0, 0.0, 1.0]])
+    body = tilt @ yaw  # columns: body x, y, z in the world
+    normal = body[:, 2]
+    uphill = np.array([math.cos(azimuth), math.sin(azimuth)])
+    assert normal[2] > 0.0 and normal[:2] @ uphill <= 1e-12  # the normal leans downhill: z up, uphill side raised
+    return body.T @ np.array([0.0, 0.0, -g])
+
+
+@pytest.mark.parametrize("slope_deg", [0.0, 3.0, 15.0])
+@pytest.mark.parametrize("azimuth_deg", [-170.0, 0.0, 37.0, 90.0, 200.0])
+def test_gravity_on_a_plane_rising_towards_any_azimuth(slope_deg, azimuth_deg):
+    g, slope, azimuth = ROVER.gravity, math.radians(slope_deg), math.radians(azimuth_deg)
+    for psi in np.radians([-135.0, 0.0, 20.0, 90.0, 181.0]):
+        body = gravity_in_body(slope, psi, g, uphill_azimuth=azimuth)
+        assert np.linalg.norm(body) == pytest.approx(g, rel=1e-14)  # |g| preserved
+        np.testing.assert_allclose(body, _tilted_body_gravity(slope, azimuth, psi, g), atol=1e-12)
+        # Rotating the heading and the uphill azimuth together changes nothing.
+        np.testing.assert_allclose(gravity_in_body(slope, psi + 0.7, g, uphill_azimuth=azimuth + 0.7), body, atol=1e-14)
+    np.testing.assert_allclose(gravity_in_body(0.0, 1.3, g, uphill_azimuth=azimuth), [0.0, 0.0, -g], atol=0.0)  # level
+    if slope_deg > 0.0:
+        up = gravity_in_body(slope, azimuth, g, uphill_azimuth=azimuth)
+        assert up[0] == pytest.approx(-g * math.sin(slope)) and abs(up[1]) < 1e-15  # heading uphill: pulled back
+        across = gravity_in_body(slope, azimuth - 0.5 * math.pi, g, uphill_azimuth=azimuth)  # uphill on the left
+        assert across[1] == pytest.approx(-g * math.sin(slope)) and abs(across[0]) < 1e-15  # pulled to the right
+
+
+def test_gravity_rising_towards_plus_y_is_the_old_formula():
+    slope = math.radians(12.0)
+    for psi in np.radians(np.linspace(-360.0, 360.0, 49)):
+        np.testing.assert_allclose(gravity_in_body(slope, psi, ROVER.gravity, uphill_azimuth=0.5 * math.pi),
+                                   gravity_in_body(slope, psi, ROVER.gravity), rtol=0.0, atol=1e-15)
+
+
 # --- Ackermann steering -----------------------------------------------------------------------
 
 
