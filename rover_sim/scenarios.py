@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from rover_slip_loc.physics.config import MH, Rover, check_choice, load_rover, load_soils, load_yaml, number, required
+from rover_slip_loc.physics.config import check_keys as _check_keys  # the shared key check, under its old local name
 from rover_slip_loc.errors import ConfigError, UnknownNameError
 from rover_slip_loc.resources import config_path
 from rover_slip_loc.physics.rover_model import PAPER, PER_WHEEL, VEHICLE_MODELS
@@ -66,13 +67,6 @@ def _section(data: Mapping[str, Any], key: str, where: str) -> Mapping[str, Any]
     if not isinstance(value, Mapping):
         raise ConfigError(f"{where}.{key} = {value!r}: must be a mapping")
     return value
-
-
-def _check_keys(section: Mapping[str, Any], allowed: Sequence[str], where: str) -> None:
-    """A ConfigError for the first key that is not one of ``allowed``."""
-    for key in section:
-        if key not in allowed:
-            raise ConfigError(f"{where}: unknown key '{key}'; allowed keys: {', '.join(allowed)}")
 
 
 def _choice(section: Mapping[str, Any], key: str, where: str, allowed: Sequence[str]) -> str:

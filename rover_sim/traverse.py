@@ -142,14 +142,23 @@ def planned_route(cfg: TraverseConfig, rover: Rover, samples: int = 400) -> np.n
 def make_hazards(cfg: TraverseConfig, route: np.ndarray) -> Hazards:
     """Hazards drawn from ``cfg.hazard_seed``, minus those within the clearance of the route
     (densely resampled) and of the start and target."""
-    rng = np.random.default_rng(cfg.hazard_seed)
-    x_min, x_max, y_min, y_max = cfg.hazard_area
-    centres = np.column_stack([rng.uniform(x_min, x_max, cfg.hazard_count), rng.uniform(y_min, y_max, cfg.hazard_count)])
-    radii = rng.uniform(*cfg.hazard_radius, cfg.hazard_count)
+    return draw_hazards(cfg.hazard_seed, cfg.hazard_count, cfg.hazard_radius, cfg.hazard_area, cfg.hazard_clearance, route)
+
+
+def draw_hazards(seed, count: int, radius: tuple[float, float], area: tuple[float, float, float, float], clearance: float,
+                 route: np.ndarray, recorded_seed: int | None = None) -> Hazards:
+    """``count`` hazards uniform over ``area`` = (x_min, x_max, y_min, y_max) [m] with radii
+    uniform in ``radius`` [m], from ``numpy.random.default_rng(seed)``, minus those closer than
+    ``clearance`` [m] (edge to route) to the polyline ``route`` (n, 2) [m], densely resampled.
+    ``recorded_seed``: the seed the result names (default ``seed``)."""
+    rng = np.random.default_rng(seed)
+    x_min, x_max, y_min, y_max = area
+    centres = np.column_stack([rng.uniform(x_min, x_max, count), rng.uniform(y_min, y_max, count)])
+    radii = rng.uniform(*radius, count)
     dense = np.vstack([np.linspace(a, b, max(2, int(np.hypot(*(b - a)) / 0.5))) for a, b in zip(route[:-1], route[1:])])
     gap = np.hypot(dense[:, None, 0] - centres[:, 0], dense[:, None, 1] - centres[:, 1]).min(axis=0) - radii
-    keep = gap > cfg.hazard_clearance
-    return Hazards(centres[keep], radii[keep], cfg.hazard_seed)
+    keep = gap > clearance
+    return Hazards(centres[keep], radii[keep], seed if recorded_seed is None else recorded_seed)
 
 
 class TraverseController:

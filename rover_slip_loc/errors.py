@@ -17,6 +17,10 @@ class UnknownNameError(ConfigError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
+class OutsideGridError(RoverSlipLocError, ValueError):
+    """A position outside the area a grid (a world's soil classes, a map) covers."""
+
+
 class MeasurementError(RoverSlipLocError, ValueError):
     """A measurement cannot be used (NaN, wrong shape, out-of-order stamp, ...)."""
 

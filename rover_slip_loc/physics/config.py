@@ -9,7 +9,7 @@ import functools
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import yaml
@@ -40,6 +40,13 @@ def check_choice(key: str, value: object, allowed: tuple[str, ...]) -> str:
     if value not in allowed:
         raise ConfigError(f"{key} = {value!r}: allowed values are {', '.join(allowed)}")
     return str(value)
+
+
+def check_keys(section: Mapping[str, Any], allowed: Sequence[str], where: str) -> None:
+    """A ConfigError for the first key of ``section`` that is not one of ``allowed``, naming them."""
+    for key in section:
+        if key not in allowed:
+            raise ConfigError(f"{where}: unknown key '{key}'; allowed keys: {', '.join(allowed)}")
 
 
 def required(section: Mapping[str, Any], key: str, where: str) -> Any:

@@ -112,12 +112,34 @@ def propagate_quasi_static(
     and yaw rate are averaged. ``start``: the balance at the interval's start, when the caller
     has already solved it.
     """
+    return propagate_on_terrain(lambda _x, _y: solver, lambda _x, _y, heading: gravity_of_heading(heading),
+                                x, y, psi, duration, omega, delta, substeps=substeps, start=start)
+
+
+def propagate_on_terrain(
+    solver_at: Callable[[float, float], QuasiStaticSolver],
+    gravity_at: Callable[[float, float, float], np.ndarray],
+    x: float,
+    y: float,
+    psi: float,
+    duration: float,
+    omega: np.ndarray,
+    delta: np.ndarray,
+    *,
+    substeps: int = 1,
+    start: QuasiStaticState | None = None,
+) -> PoseStep:
+    """:func:`propagate_quasi_static` where the ground changes with the position: the balance at
+    each substep's start and at its Euler-predicted end (position and heading) is solved with
+    ``solver_at(x, y)`` (the soil there) under ``gravity_at(x, y, psi)`` [m/s^2] (3,) (the local
+    slope in the body frame). A soil boundary inside a substep is met by the trapezoidal average."""
     h = duration / substeps
-    first = state = start if start is not None else solver.solve(omega, delta, gravity_of_heading(psi))
+    first = state = start if start is not None else solver_at(x, y).solve(omega, delta, gravity_at(x, y, psi))
     for _ in range(substeps):
         vx0, vy0 = world_velocity(state.u, state.v, psi)
         psi_end = psi + h * state.r
-        end = solver.solve(omega, delta, gravity_of_heading(psi_end))
+        x_end, y_end = x + h * vx0, y + h * vy0
+        end = solver_at(x_end, y_end).solve(omega, delta, gravity_at(x_end, y_end, psi_end))
         vx1, vy1 = world_velocity(end.u, end.v, psi_end)
         x += 0.5 * h * (vx0 + vx1)
         y += 0.5 * h * (vy0 + vy1)
