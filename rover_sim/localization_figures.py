@@ -1,4 +1,5 @@
-"""Figures of the localization study, in the spirit of the paper's Figs. 10–16."""
+"""Figures of the localization study, in the spirit of the paper's Figs. 10–16; on a terrain
+world, fig10 is the world (:func:`world_figure`)."""
 from __future__ import annotations
 
 import math
@@ -13,9 +14,11 @@ import numpy as np  # noqa: E402
 from rover_slip_loc.physics.config import MH, load_rover  # noqa: E402
 from rover_sim.sensors import SensorNoise, sample_measurements  # noqa: E402
 from rover_sim.traverse import TraverseRun  # noqa: E402
+from rover_sim.world_traverse import WorldRun  # noqa: E402
 
 LABELS = {"dead_reckoning": "gyro dead reckoning (WO + gyro)", "steering_odometry": "steering odometry (WO + steering)",
           "slip_corrected": "model-based slip correction"}
+SOIL_COLOURS = {"drift": "tab:orange", "mixed": "tab:olive", "cloddy": "tab:brown", "hard": "tab:gray"}
 COLOURS = {"dead_reckoning": "tab:red", "steering_odometry": "tab:orange", "slip_corrected": "tab:blue"}
 
 
@@ -34,14 +37,9 @@ def _hazard_map(ax, truth: TraverseRun) -> None:
     ax.set_ylabel("Y north [m]")
 
 
-def write_figures(out: Path, truth: TraverseRun, runs, mismodel, noise: SensorNoise) -> list[Path]:
-    """Write the PNGs into ``out`` and return their paths."""
-    rover = load_rover()
+def _traverse_figure(path: Path, truth: TraverseRun) -> Path:
+    """Paper Fig. 10: the reference traverse among its hazards."""
     tr = truth.trajectory
-    hours = tr.t / 3600.0
-    first = runs[0]
-    paths: list[Path] = []
-
     fig, ax = plt.subplots(figsize=(6, 8))
     _hazard_map(ax, truth)
     (sx, sy, _), (tx, ty) = truth.config.start, truth.config.target
@@ -51,8 +49,65 @@ def write_figures(out: Path, truth: TraverseRun, runs, mismodel, noise: SensorNo
     ax.plot([tx], [ty], "r*", ms=12, label="target")
     ax.set_title(f"Reference traverse: {tr.distance:.0f} m in {tr.t[-1] / 3600:.1f} h, drift soil")
     ax.legend(loc="lower right", fontsize=8)
-    paths.append(out / "fig10_traverse.png")
-    _save(fig, paths[-1])
+    _save(fig, path)
+    return path
+
+
+def world_figure(path: Path, truth: WorldRun, run=None) -> Path:
+    """The world: soil classes as an image, height contours, hazards, the planned route, the
+    truth track and (``run``: one seed's) the estimated tracks."""
+    world, tr = truth.world, truth.trajectory
+    x_min, x_max, y_min, y_max = world.extent
+    ny, nx = world.shape
+    width = 11.0 if (x_max - x_min) >= (y_max - y_min) else 7.0
+    fig, ax = plt.subplots(figsize=(width, width * (y_max - y_min) / (x_max - x_min) + 1.6))
+    colours = [SOIL_COLOURS.get(name, f"C{i}") for i, name in enumerate(world.class_names)]
+    from matplotlib.colors import ListedColormap  # noqa: PLC0415
+
+    ax.imshow(world.soil_grid, origin="lower", extent=world.extent, cmap=ListedColormap(colours), vmin=-0.5,
+              vmax=len(colours) - 0.5, alpha=0.45, interpolation="nearest")
+    for name, colour in zip(world.class_names, colours):
+        ax.add_patch(plt.Rectangle((0, 0), 0, 0, color=colour, alpha=0.45, label=f"soil: {name}"))
+    if world.max_slope > 0.0:
+        xs = np.linspace(x_min, x_max, 2 * nx)
+        ys = np.linspace(y_min, y_max, 2 * ny)
+        gx, gy = np.meshgrid(xs, ys)
+        contours = ax.contour(xs, ys, world.height(gx, gy), levels=12, colors="0.25", linewidths=0.6)
+        ax.clabel(contours, fontsize=6, fmt="%.0f m")
+    for (cx, cy), r in zip(world.hazards.centres, world.hazards.radii):
+        ax.add_patch(plt.Circle((cx, cy), r, color="0.3", alpha=0.8, lw=0))
+    if len(world.hazards.radii):
+        ax.plot([], [], "o", color="0.3", label=f"hazards (seed {world.seed})")
+    route = world.route
+    ax.plot(route[:, 0], route[:, 1], "g--", lw=1, marker="o", ms=3, label="planned route (waypoints)")
+    ax.plot(tr.x, tr.y, "k", lw=1.8, label="rover (truth)")
+    if run is not None:
+        for method, track in run.tracks.items():
+            ax.plot(track[:, 1], track[:, 2], color=COLOURS.get(method), lw=1.1, label=f"{LABELS.get(method, method)} (seed {run.seed})")
+    ax.plot(*world.target, "r*", ms=12, label="target")
+    ax.set_xlim(x_min, x_max)
+    ax.set_ylim(y_min, y_max)
+    ax.set_aspect("equal")
+    ax.set_xlabel("X east [m]")
+    ax.set_ylabel("Y north [m]")
+    ax.set_title(f"World {world.name} (seed {world.seed}): {tr.distance:.0f} m in {tr.t[-1] / 3600:.1f} h, slopes up to "
+                 f"{np.degrees(world.max_slope):.0f}° (height contours)")
+    ax.legend(loc="upper left", fontsize=7, ncol=2, framealpha=0.8)
+    _save(fig, path)
+    return path
+
+
+def write_figures(out: Path, truth: TraverseRun | WorldRun, runs, mismodel, noise: SensorNoise) -> list[Path]:
+    """Write the PNGs into ``out`` and return their paths."""
+    rover = load_rover()
+    tr = truth.trajectory
+    hours = tr.t / 3600.0
+    first = runs[0]
+    paths: list[Path] = []
+    if isinstance(truth, WorldRun):
+        paths.append(world_figure(out / "fig10_world.png", truth, first))
+    else:
+        paths.append(_traverse_figure(out / "fig10_traverse.png", truth))
 
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(hours, tr.speed / MH, label="speed V (truth)")
@@ -104,7 +159,11 @@ def write_figures(out: Path, truth: TraverseRun, runs, mismodel, noise: SensorNo
     tilt = np.degrees(np.arctan2(np.hypot(force[:, 0], force[:, 1]), force[:, 2]))
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(hours, tilt, lw=0.8, label="slope the estimator assumed (accelerometer)")
-    ax.axhline(math.degrees(tr.slope), color="k", ls="--", label="true slope")
+    if tr.gravity_body is None:
+        ax.axhline(math.degrees(tr.slope), color="k", ls="--", label="true slope")
+    else:
+        g = tr.gravity_body
+        ax.plot(hours, np.degrees(np.arctan2(np.hypot(g[:, 0], g[:, 1]), -g[:, 2])), "k", lw=1.2, label="true slope under the rover")
     ax.set_xlabel("time [h]")
     ax.set_ylabel("slope magnitude [deg]")
     ax.set_title(f"Slope seen by the estimator: drift ±{noise.tilt_drift_deg}° + noise {noise.tilt_noise_deg}° (seed {first.seed})")

@@ -9,6 +9,13 @@ of the traverse against the 95 % band of a mean of N chi-square variables. Seeds
 ``concurrent.futures.Executor`` can be passed to :func:`run_study` instead — a Dask
 distributed ``Client`` offers one through ``client.get_executor()``, which runs a large
 campaign on a cluster (see docs/localization.md).
+
+``--world NAME`` runs the study on a terrain world of ``config/worlds`` (issue 13) instead: its
+truth (soil patches and slopes, :mod:`rover_sim.world_traverse`) is simulated once, and the same
+estimators run over it, the slip-corrected one with the single soil a rover without a map
+assumes (the world's prevailing class, unless ``--assumed-soil`` names another): the
+"assumed single soil" baseline. results.json then carries a ``world`` section and the p95 of the
+final error in % of distance.
 """
 from __future__ import annotations
 
@@ -31,6 +38,8 @@ from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.physics.rover_model import PAPER, VEHICLE_MODELS, wrap_angle
 from rover_sim.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.traverse import TraverseRun, run_traverse
+from rover_sim.world_traverse import WorldRun, run_world, segment_shares
+from rover_sim.worlds import World, list_worlds, load_world
 
 METHODS = ("dead_reckoning", "steering_odometry", "slip_corrected")
 NEES_POINTS = (0.25, 0.5, 0.75, 1.0)  # fractions of the traverse (by sample) where NEES is reported
@@ -86,13 +95,16 @@ def make_estimators(rover: Rover, pose, noise: SensorNoise, assumed_soil: Soil) 
     }
 
 
-def run_seed(truth: TraverseRun, rover: Rover, seed: int, noise: SensorNoise, mismodel: Mismodel) -> SeedRun:
-    """Sample the sensors with ``seed`` and run every estimator one measurement at a time."""
+def run_seed(truth: TraverseRun | WorldRun, rover: Rover, seed: int, noise: SensorNoise, mismodel: Mismodel,
+             estimators=make_estimators) -> SeedRun:
+    """Sample the sensors with ``seed`` and run every estimator one measurement at a time.
+    ``estimators(rover, pose, noise, assumed_soil) -> {name: estimator}`` (a module-level
+    function, for the process pool) makes them: the hook for estimators with a soil map."""
     trajectory = truth.trajectory
     measurements = sample_measurements(trajectory, noise, seed, rover.wheel_radius, rover.gravity)
     pose = (float(trajectory.x[0]), float(trajectory.y[0]), float(trajectory.psi[0]))
     tracks, yaw_rates, covariances = {}, {}, {}
-    for name, estimator in make_estimators(rover, pose, noise, mismodel.soil(seed)).items():
+    for name, estimator in estimators(rover, pose, noise, mismodel.soil(seed)).items():
         rows: list[Estimate] = [estimator.step(m) for m in measurements]
         tracks[name] = np.array([(e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v)) for e in rows])
         yaw_rates[name] = np.array([e.yaw_rate for e in rows])
@@ -138,20 +150,46 @@ def nees_band(seeds: int, dof: int, confidence: float = 0.95) -> tuple[float, fl
     return float(chi2.ppf(tail, n) / seeds), float(chi2.ppf(1.0 - tail, n) / seeds)
 
 
-def summarise(truth: TraverseRun, runs: list[SeedRun], *, sensor_set: str = DEFAULT_SENSOR_SET, truth_model: str = PAPER, mismodel: Mismodel | None = None) -> dict:
-    """The ``results.json`` structure (see the module's CLI help and docs/localization.md)."""
+def world_section(truth: WorldRun) -> dict:
+    """What results.json says of a world: its seed, classes, slopes and the truth's segment mix."""
+    world, tr = truth.world, truth.trajectory
+    dt = np.diff(tr.t)
+    g = tr.gravity_body
+    tilt = np.degrees(np.arccos(np.clip(-g[:, 2] / np.linalg.norm(g, axis=1), -1.0, 1.0)))
+    return {
+        "name": world.name,
+        "seed": world.seed,
+        "assumed_soil": world.assumed_soil,
+        "soil_map": "none",  # the single-soil baseline: the estimator reads no map
+        "class_shares_of_grid": world.class_shares,
+        "class_shares_of_time": {c: float(dt[tr.soil[:-1] == c].sum() / dt.sum()) for c in world.class_names},
+        "segment_shares_of_time": segment_shares(tr, world),
+        "max_slope_deg": math.degrees(world.max_slope),
+        "max_slope_on_path_deg": float(tilt.max()),
+        "hazard_count": int(len(world.hazards.radii)),
+        "hazard_clearance_m": float(truth.hazard_clearance) if len(world.hazards.radii) else None,  # None: no hazards
+    }
+
+
+def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set: str = DEFAULT_SENSOR_SET, truth_model: str = PAPER,
+              mismodel: Mismodel | None = None) -> dict:
+    """The ``results.json`` structure (see the module's CLI help and docs/localization.md); the
+    methods are those of the runs (:data:`METHODS` by default)."""
     distance = truth.trajectory.distance
-    per_run = [{"seed": r.seed, **{m: errors(truth, r.tracks[m]) for m in METHODS}} for r in runs]
+    methods = tuple(runs[0].tracks)
+    on_world = isinstance(truth, WorldRun)
+    per_run = [{"seed": r.seed, **{m: errors(truth, r.tracks[m]) for m in methods}} for r in runs]
     pos_band, head_band = nees_band(len(runs), 2), nees_band(len(runs), 1)
     summary: dict = {}
-    for method in METHODS:
+    for method in methods:
         finals = np.array([r[method]["final_error_m"] for r in per_run])
         headings = np.array([r[method]["final_heading_error_deg"] for r in per_run])
         pos, head = zip(*(nees(truth, r.tracks[method], r.covariances[method]) for r in runs))
         mean_pos, mean_head = np.mean(pos, axis=0), np.mean(head, axis=0)
         summary[method] = {
             "final_error_m": {"median": float(np.median(finals)), "p95": float(np.percentile(finals, 95))},
-            "final_error_pct_of_distance": {"median": float(100.0 * np.median(finals) / distance)},
+            "final_error_pct_of_distance": {"median": float(100.0 * np.median(finals) / distance),
+                                            **({"p95": float(100.0 * np.percentile(finals, 95) / distance)} if on_world else {})},
             "final_heading_error_deg": {"median": float(np.median(headings)), "p95": float(np.percentile(headings, 95))},
             "nees_position": {f"{int(100 * q)}%": float(v) for q, v in zip(NEES_POINTS, mean_pos)},
             "nees_heading": {f"{int(100 * q)}%": float(v) for q, v in zip(NEES_POINTS, mean_head)},
@@ -165,6 +203,7 @@ def summarise(truth: TraverseRun, runs: list[SeedRun], *, sensor_set: str = DEFA
     tr = truth.trajectory
     mismodel = mismodel or Mismodel()
     return {
+        **({"world": world_section(truth)} if on_world else {}),
         "sensor_set": sensor_set,
         "truth_model": truth_model,
         "mismodel": {"assumed_soil": mismodel.assumed_soil, "soil_error": mismodel.soil_error, "soil_error_draw": mismodel.draw},
@@ -180,16 +219,16 @@ def summarise(truth: TraverseRun, runs: list[SeedRun], *, sensor_set: str = DEFA
 
 
 def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, executor: Executor | None = None, rover: Rover | None = None,
-              truth_model: str = PAPER) -> tuple[TraverseRun, list[SeedRun]]:
-    """The truth once (simulated with the vehicle model ``truth_model``; the slip-corrected
-    estimator keeps the ``paper`` model), then every seed (in ``executor``, default a process
-    pool of the CPUs)."""
+              truth_model: str = PAPER, world: World | None = None, estimators=make_estimators) -> tuple[TraverseRun | WorldRun, list[SeedRun]]:
+    """The truth once (the reference traverse, or ``world``'s; simulated with the vehicle model
+    ``truth_model``; the slip-corrected estimator keeps the ``paper`` model), then every seed (in
+    ``executor``, default a process pool of the CPUs) with ``estimators`` (see :func:`run_seed`)."""
     rover = rover or load_rover()
-    truth = run_traverse(rover, vehicle_model=truth_model)
+    truth = run_traverse(rover, vehicle_model=truth_model) if world is None else run_world(world, rover, vehicle_model=truth_model)
     own = executor is None
     executor = executor or ProcessPoolExecutor()
     try:
-        futures = [executor.submit(run_seed, truth, rover, seed, noise, mismodel) for seed in seeds]
+        futures = [executor.submit(run_seed, truth, rover, seed, noise, mismodel, estimators) for seed in seeds]
         runs = [f.result() for f in futures]
     finally:
         if own:
@@ -207,15 +246,17 @@ class _OneLineParser(argparse.ArgumentParser):
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = _OneLineParser(
         prog="localization_study",
-        description="Gyro dead reckoning and steering odometry against the model-based slip correction on the reference traverse, over many noise seeds.",
+        description="Gyro dead reckoning and steering odometry against the model-based slip correction on the reference traverse "
+                    "(or a terrain world), over many noise seeds.",
     )
+    parser.add_argument("--world", default=None, help=f"a terrain world of config/worlds ({', '.join(list_worlds())}); default: the reference traverse")
     parser.add_argument("--seeds", type=int, default=20, help="number of noise seeds (default 20)")
     parser.add_argument("--first-seed", type=int, default=1000, help="seeds are first-seed .. first-seed+N-1 (default 1000; seeds < 1000 are kept for tuning)")
     parser.add_argument("--out", type=Path, default=Path("out/localization"), help="output directory (default out/localization)")
     parser.add_argument("--sensors", default=DEFAULT_SENSOR_SET, help=f"sensor set of config/sensor_sets.yaml (default {DEFAULT_SENSOR_SET}: no heading sensor)")
     parser.add_argument("--truth-model", default=PAPER, choices=VEHICLE_MODELS,
                         help="vehicle model of the simulated truth (default paper; per_wheel adds a structural model error: the estimator keeps paper)")
-    parser.add_argument("--assumed-soil", default="drift", help="soil the slip-corrected estimator assumes (default drift)")
+    parser.add_argument("--assumed-soil", default=None, help="soil the slip-corrected estimator assumes (default drift; on a --world, its prevailing class)")
     parser.add_argument("--soil-error", type=float, default=0.1, help="relative mis-modelling of the assumed soil: c up, phi and rho down (default 0.1)")
     parser.add_argument("--soil-error-draw", action="store_true", help="draw each seed's soil error signs (c, phi, rho) at random, same magnitude")
     parser.add_argument("--slope-noise-deg", type=float, default=None, help="white noise of the slope the accelerometer sees [deg] (default: the sensor set's)")
@@ -231,6 +272,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         value = getattr(args, name)
         if value is not None and not 0.0 <= value <= 10.0:
             parser.error(f"--{name.replace('_', '-')} {value}: allowed range is [0, 10]")
+    args.world_config = None
+    if args.world is not None:
+        try:
+            args.world_config = load_world(args.world)
+        except ConfigError as exc:
+            parser.error(f"--world: {exc}")
+    if args.assumed_soil is None:
+        args.assumed_soil = "drift" if args.world_config is None else args.world_config.assumed_soil
     try:
         load_soil(args.assumed_soil)
     except ConfigError as exc:
@@ -255,12 +304,13 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model)
+        truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model, world=args.world_config)
     truth_model = args.truth_model
     results = summarise(truth, runs, sensor_set=noise.name, truth_model=truth_model, mismodel=mismodel)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     (args.out / "study_config.json").write_text(json.dumps({
+        **({"world": args.world} if args.world else {}),
         "seeds": seeds, "hazard_seed": truth.hazards.seed, "sensor_set": noise.name, "sensor_noise": asdict(noise),
         "truth_model": truth_model, "assumed_soil": args.assumed_soil, "soil_error": args.soil_error,
         "soil_error_draw": args.soil_error_draw, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
@@ -271,12 +321,18 @@ def main(argv: list[str] | None = None) -> int:
         write_figures(args.out, truth, runs, mismodel, noise)
     s = results["summary"]
     distance = results["traverse"]["length_m"]
+    if args.world:
+        w = results["world"]
+        print(f"world {w['name']} (seed {w['seed']}): slopes up to {w['max_slope_on_path_deg']:.1f} deg on the path; time on "
+              + ", ".join(f"{k} {100 * v:.0f} %" for k, v in w["segment_shares_of_time"].items()) + "; "
+              + ", ".join(f"{k} {100 * v:.0f} %" for k, v in w["class_shares_of_time"].items())
+              + f"; the slip-corrected estimator assumes {args.assumed_soil} everywhere (no map)")
     print(f"traverse: {distance:.1f} m in {results['traverse']['duration_h']:.2f} h, target reached: {results['traverse']['target_reached']}; "
           f"sensors {noise.name}, truth model {truth_model}, soil error {'drawn' if args.soil_error_draw else 'fixed'} {args.soil_error:g}")
     lo, hi = s["nees_band_95"]["position_2dof"]
     hlo, hhi = s["nees_band_95"]["heading_1dof"]
     print(f"{'method':<18} {'median final [m]':>16} {'p95 [m]':>8} {'% dist':>7} {'heading med/p95 [deg]':>22}   NEES pos at 25/50/75/100 % [{lo:.2f}, {hi:.2f}]   heading [{hlo:.2f}, {hhi:.2f}]")
-    for method in METHODS:
+    for method in runs[0].tracks:
         e = s[method]
         pos = " ".join(f"{v:6.2f}" for v in e["nees_position"].values())
         head = " ".join(f"{v:6.2f}" for v in e["nees_heading"].values())

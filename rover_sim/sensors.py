@@ -12,6 +12,13 @@ recorded with the results. Sample k (at ``t_k``) closes the period ``(t_{k-1}, t
 wheel rates and steering held over it, the yaw rate averaged over it (the heading change over
 the period divided by its length, plus the gyro's noise and bias), the specific force at
 ``t_k`` and, only at a heading fix, the heading at ``t_k`` (else ``None``).
+
+The accelerometer sees gravity through a tilt error. On a plane (the reference traverse) it is
+one slope error, the drift-plus-noise law of :func:`tilt_error`. On a terrain (a trajectory that
+records ``gravity_body``, e.g. a world of :mod:`rover_sim.worlds`) the recorded body-frame
+gravity is rotated by a pitch error (about body y: the same draws as the plane's slope error)
+and a roll error (about body x: the same law, independent draws from its own stream
+``default_rng([seed, ROLL_ERROR_STREAM])``, so that no draw of the main stream moves).
 """
 from __future__ import annotations
 
@@ -30,6 +37,7 @@ from rover_sim.runner import Trajectory
 NOMINAL_WHEEL_RATE = FilterNoise.nominal_wheel_rate  # rad/s: the rate at which the rate noise reaches its quoted sigma
 DEFAULT_SENSOR_SET = "paper"
 HEADING_FIX_TOLERANCE_S = 1e-6  # a sample is a heading fix when its stamp is a multiple of the period to this
+ROLL_ERROR_STREAM = 13  # the accelerometer's roll error on a terrain comes from default_rng([seed, ROLL_ERROR_STREAM])
 
 
 @dataclass(frozen=True)
@@ -141,11 +149,24 @@ def is_heading_fix(t: float, noise: SensorNoise) -> bool:
     return abs(t - k * noise.heading_period_s) <= HEADING_FIX_TOLERANCE_S
 
 
+def tilted(vector: np.ndarray, roll: float, pitch: float) -> np.ndarray:
+    """``vector`` (3,) rotated by the small-angle rotation vector (roll, pitch, 0) [rad]
+    (Rodrigues): to first order ``v + roll e_x x v + pitch e_y x v``, as the estimator's tilt
+    bias states model it; the length is kept."""
+    angle = math.hypot(roll, pitch)
+    if angle == 0.0:
+        return np.array(vector, dtype=float)
+    axis = np.array([roll, pitch, 0.0]) / angle
+    v = np.asarray(vector, dtype=float)
+    return v * math.cos(angle) + np.cross(axis, v) * math.sin(angle) + axis * float(axis @ v) * (1.0 - math.cos(angle))
+
+
 def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_radius: float, gravity: float) -> list[Measurement]:
     """Noisy measurements at every control instant of ``trajectory`` (the 60 s cadence).
 
     The draws come in a fixed order (wheel rates, yaw rate, tilt, heading, gyro bias), so adding
-    a heading or a gyro bias leaves the other sensors' noise of a seed unchanged."""
+    a heading or a gyro bias leaves the other sensors' noise of a seed unchanged. On a terrain
+    trajectory the roll error comes from its own stream (see the module doc)."""
     rng = np.random.default_rng(seed)
     t = trajectory.t
     n = len(t)
@@ -158,10 +179,16 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
     steer = trajectory.steer[held]
     mean_yaw_rate = np.concatenate([[trajectory.r[0]], np.diff(trajectory.psi) / np.diff(t)])
     yaw_rate = mean_yaw_rate + math.radians(noise.yaw_rate_sigma_degps) * rng.standard_normal(n)
-    tilt = trajectory.slope + tilt_error(t, noise, rng)
+    tilt_err = tilt_error(t, noise, rng)
+    tilt = trajectory.slope + tilt_err
     heading_noise = math.radians(noise.heading_sigma_deg or 0.0) * rng.standard_normal(n)
     if noise.has_gyro_bias:
         yaw_rate = yaw_rate + gyro_bias(t, noise, rng)
+    if trajectory.gravity_body is None:
+        specific_force = [-gravity_in_body(float(tilt[k]), float(trajectory.psi[k]), gravity) for k in range(n)]
+    else:
+        roll_err = tilt_error(t, noise, np.random.default_rng([seed, ROLL_ERROR_STREAM]))
+        specific_force = [-tilted(trajectory.gravity_body[k], float(roll_err[k]), float(tilt_err[k])) for k in range(n)]
     return [
         Measurement(
             stamp=float(t[k]),
@@ -169,7 +196,7 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
             steer=steer[k],
             yaw_rate=float(yaw_rate[k]),
             heading=float(trajectory.psi[k] + heading_noise[k]) if is_heading_fix(float(t[k]), noise) else None,
-            specific_force=-gravity_in_body(float(tilt[k]), float(trajectory.psi[k]), gravity),
+            specific_force=specific_force[k],
         )
         for k in range(n)
     ]
