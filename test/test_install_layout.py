@@ -94,12 +94,12 @@ def test_every_console_script_is_an_executable_in_lib(prefix: Path) -> None:
 
 
 def test_ament_index_and_share_files(prefix: Path) -> None:
-    """Marker, package.xml, config (with scenarios) and launch files under share/."""
+    """Marker, package.xml, config (with scenarios and worlds) and launch files under share/."""
     marker = prefix / "share" / "ament_index" / "resource_index" / "packages" / PACKAGE
     assert marker.is_file()
     share = prefix / "share" / PACKAGE
     assert (share / "package.xml").read_text() == (REPO / "package.xml").read_text()
-    for pattern in ("config/*.yaml", "config/scenarios/*.yaml", "launch/*.launch.py"):
+    for pattern in ("config/*.yaml", "config/scenarios/*.yaml", "config/worlds/*.yaml", "launch/*.launch.py"):
         in_repo = {path.name for path in REPO.glob(pattern)}
         installed = {path.name for path in share.glob(pattern)}
         assert in_repo <= installed, f"{pattern}: {sorted(in_repo - installed)} not installed"

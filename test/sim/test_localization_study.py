@@ -83,9 +83,31 @@ def test_sensor_set_and_truth_model_options(tmp_path):
 
 def test_bad_arguments_exit_2(capsys):
     for argv, word in ((["--seeds", "0"], "--seeds"), (["--assumed-soil", "mud"], "known soils"), (["--soil-error", "5"], "allowed range"),
-                       (["--sensors", "gps"], "allowed values are paper"), (["--truth-model", "bicycle"], "invalid choice")):
+                       (["--sensors", "gps"], "allowed values are paper"), (["--truth-model", "bicycle"], "invalid choice"),
+                       (["--world", "moon"], "known worlds: patches_flat")):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2
         err = capsys.readouterr().err
         assert word in err and err.count("\n") == 1  # one line
+
+
+def test_a_world_study(tmp_path, capsys):
+    """``--world`` (2 seeds, with figures): the world's truth, the single-soil baseline with the
+    world's prevailing soil, the world section and the p95 in % of distance; fig10 is the world."""
+    assert main(["--world", "rolling", "--seeds", "2", "--workers", "2", "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    config = json.loads((tmp_path / "study_config.json").read_text())
+    world = results["world"]
+    assert (world["name"], world["seed"], world["assumed_soil"], world["soil_map"]) == ("rolling", 1302, "mixed", "none")
+    assert config["world"] == "rolling" and config["hazard_seed"] == 1302
+    assert results["mismodel"]["assumed_soil"] == "mixed"  # the prevailing class, not the reference's drift
+    assert results["traverse"]["target_reached"] is True and 300.0 < results["traverse"]["length_m"] < 450.0
+    assert sum(world["segment_shares_of_time"].values()) == pytest.approx(1.0)
+    assert sum(world["class_shares_of_time"].values()) == pytest.approx(1.0)
+    assert 0.0 < world["max_slope_on_path_deg"] <= world["max_slope_deg"] == pytest.approx(8.0)
+    for method in METHODS:
+        pct = results["summary"][method]["final_error_pct_of_distance"]
+        assert pct["p95"] >= pct["median"] > 0.0
+    assert (tmp_path / "fig10_world.png").stat().st_size > 10_000 and not (tmp_path / "fig10_traverse.png").exists()
+    assert "world rolling (seed 1302)" in capsys.readouterr().out

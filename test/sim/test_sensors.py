@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from rover_slip_loc.physics.config import load_rover
+from rover_slip_loc.physics.rover_model import gravity_in_body
 from rover_sim.runner import Trajectory
 from rover_slip_loc.errors import ConfigError, UnknownNameError
 from rover_sim.sensors import NOMINAL_WHEEL_RATE, SensorNoise, load_sensor_set, sample_measurements
@@ -102,3 +103,49 @@ def test_seed_reproducible_and_distinct():
     assert all(np.array_equal(x.wheel_rates, y.wheel_rates) for x, y in zip(a, b))
     assert not all(np.array_equal(x.wheel_rates, y.wheel_rates) for x, y in zip(a, c))
     assert np.allclose(np.array([m.specific_force for m in _sample(SensorNoise.perfect())[:3]])[:, 2], ROVER.gravity)
+
+
+# -- the accelerometer on a terrain (issue 13) ------------------------------------------------------
+
+
+def _terrain(gravity_body: np.ndarray) -> Trajectory:
+    """The straight run of ``_straight`` on a terrain: it records a body-frame gravity per row."""
+    return dataclasses.replace(_straight(NOMINAL_WHEEL_RATE), gravity_body=np.tile(gravity_body, (N, 1)), soil=np.full(N, "drift"))
+
+
+def _tilt_errors(ms, g_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(roll, pitch) rotation angles [rad] that take the true gravity to the measured one, to first
+    order: measured - true = roll e_x x g + pitch e_y x g."""
+    d = -np.array([m.specific_force for m in ms]) - g_true
+    axes = np.array([[0.0, g_true[2]], [-g_true[2], 0.0], [g_true[1], -g_true[0]]])  # (e_x x g, e_y x g)
+    return tuple(np.linalg.lstsq(axes, d.T, rcond=None)[0])  # type: ignore[return-value]
+
+
+def test_the_accelerometer_on_a_terrain_errs_on_both_axes_independently():
+    """Roll and pitch errors each follow the tilt law (white sigma, drift amplitude), are
+    independent, keep |g|, and the pitch error is the plane's slope-error draw of the same seed."""
+    g_true = gravity_in_body(math.radians(12.0), 0.4, ROVER.gravity, uphill_azimuth=1.9)  # a roll and a pitch
+    white = dataclasses.replace(SensorNoise(), tilt_drift_deg=0.0)
+    ms = sample_measurements(_terrain(g_true), white, 11, ROVER.wheel_radius, ROVER.gravity)
+    roll, pitch = _tilt_errors(ms, g_true)
+    for axis in (roll, pitch):
+        assert np.std(axis) == pytest.approx(math.radians(0.1), rel=0.05) and abs(np.mean(axis)) < math.radians(0.005)
+    assert abs(np.corrcoef(roll, pitch)[0, 1]) < 0.05
+    assert np.allclose(np.linalg.norm([m.specific_force for m in ms], axis=1), ROVER.gravity, rtol=1e-13)
+    plane = _tilt(_sample(white, slope=0.0))  # the plane's slope error of the same seed (along +Y at psi = 0)
+    np.testing.assert_allclose(pitch, plane, atol=2e-5)  # equal up to the second order of the first-order extraction (sigma 1.7e-3)
+    drift = dataclasses.replace(SensorNoise(), tilt_noise_deg=0.0)
+    roll, pitch = _tilt_errors(sample_measurements(_terrain(g_true), drift, 11, ROVER.wheel_radius, ROVER.gravity), g_true)
+    for axis in (roll, pitch):
+        assert np.max(np.abs(axis)) == pytest.approx(math.radians(0.1), rel=0.05) and np.max(np.abs(np.diff(axis))) < math.radians(0.01)
+
+
+def test_a_terrain_moves_no_draw_of_the_other_sensors():
+    """The roll error has its own stream: the wheel rates, gyro and headings of a seed are the
+    same on a terrain as on the plane (so the reference traverse's draws never move)."""
+    noise = load_sensor_set("paper_heading")
+    plane = sample_measurements(_straight(NOMINAL_WHEEL_RATE), noise, 5, ROVER.wheel_radius, ROVER.gravity)
+    terrain = sample_measurements(_terrain(gravity_in_body(0.0, 0.0, ROVER.gravity)), noise, 5, ROVER.wheel_radius, ROVER.gravity)
+    for a, b in zip(plane, terrain):
+        np.testing.assert_array_equal(a.wheel_rates, b.wheel_rates)
+        assert (a.yaw_rate, a.heading) == (b.yaw_rate, b.heading)
