@@ -188,6 +188,11 @@ class World:
         """The soil name under (x, y) [m]."""
         return self.class_names[int(self.soil_id_at(x, y))]
 
+    def soil_probabilities(self, x: float, y: float) -> dict[str, float]:
+        """The truth as a soil map: probability 1 for the soil under (x, y) [m] (the
+        ``soil_probabilities(x, y) -> Mapping[str, float]`` a soil-model bank consumes)."""
+        return {self.soil_at(x, y): 1.0}
+
     @property
     def class_shares(self) -> dict[str, float]:
         """Share of the grid's cells of each class."""

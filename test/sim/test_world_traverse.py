@@ -160,10 +160,10 @@ def test_segment_types():
     uphill = math.atan2(gy, gx)
     assert math.degrees(w.slope(x, y)) > 2.0
     psi = np.array([uphill, uphill + math.pi, uphill + 0.5 * math.pi, uphill - 0.5 * math.pi, uphill + math.radians(40.0), uphill + math.radians(50.0)])
-    tr = dataclasses.replace(run_stub := _stub(len(psi)), x=np.full(len(psi), x), y=np.full(len(psi), y), psi=psi)
+    stub = _stub(len(psi))
+    tr = dataclasses.replace(stub, x=np.full(len(psi), x), y=np.full(len(psi), y), psi=psi)
     assert list(segment_types(tr, w)) == ["up_down", "up_down", "across", "across", "up_down", "across"]
-    flat = load_world("patches_flat")
-    assert set(segment_types(run_stub, flat)) == {"flat"}
+    assert set(segment_types(stub, load_world("patches_flat"))) == {"flat"}
     shares = segment_shares(tr, w)
     assert set(shares) == set(SEGMENT_TYPES) and sum(shares.values()) == pytest.approx(1.0)
 

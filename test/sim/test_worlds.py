@@ -40,6 +40,7 @@ def test_row_zero_is_the_south_edge():
     for row, col in [(0, 0), (0, nx - 1), (ny - 1, 0), (ny - 1, nx - 1), (17, 33)]:
         x, y = x0 + (col + 0.5) * r, y0 + (row + 0.5) * r  # the cell's centre: row counts north from origin_y
         assert w.soil_at(x, y) == w.class_names[w.soil_grid[row, col]]
+        assert w.soil_probabilities(x, y) == {w.soil_at(x, y): 1.0}
     # The grid is not symmetric north-south, so a flipped lookup would be caught above.
     assert not np.array_equal(w.soil_grid, w.soil_grid[::-1])
     with pytest.raises(OutsideGridError, match="outside its grid"):
