@@ -130,6 +130,32 @@ MUTATIONS: list[Mutation] = [
         "        x += h * vx0\n        y += h * vy0\n        psi = psi_end\n",
         (f"{T_DYN}::test_stiff_and_quasi_static_integration_agree_after_the_transient",),
     ),
+    # --- terrain worlds (issue 13) --------------------------------------------------------------
+    Mutation(
+        "terrain-gravity-roll-sign", "gravity on a tilted plane with the uphill azimuth measured the wrong way (roll flipped)", ROVER_MODEL,
+        "off = uphill_azimuth - psi",
+        "off = psi - uphill_azimuth",
+        (f"{T_ROVER}::test_gravity_on_a_plane_rising_towards_any_azimuth",),
+    ),
+    Mutation(
+        "world-row-zero-north", "the world's soil lookup with row 0 at the north edge", "rover_sim/worlds.py",
+        "row = np.floor((np.asarray(y, dtype=float) - self.origin[1]) / self.resolution).astype(int)",
+        "row = self.soil_grid.shape[0] - 1 - np.floor((np.asarray(y, dtype=float) - self.origin[1]) / self.resolution).astype(int)",
+        ("test/sim/test_worlds.py::test_row_zero_is_the_south_edge",),
+    ),
+    Mutation(
+        "terrain-roll-is-pitch", "the accelerometer's roll error drawn equal to its pitch error", "rover_sim/sensors.py",
+        "float(roll_err[k]), float(tilt_err[k])",
+        "float(tilt_err[k]), float(tilt_err[k])",
+        ("test/sim/test_sensors.py::test_the_accelerometer_on_a_terrain_errs_on_both_axes_independently",),
+    ),
+    Mutation(
+        "world-speed-loop-on-truth", "the world guidance closes its speed loop on the true speed (the wheel rates carry the slip)",
+        "rover_sim/world_traverse.py",
+        "return Command(self._turn(delta), wheel_rate=speed / self.rover.wheel_radius)",
+        "return Command(self._turn(delta), target_speed=speed)",
+        ("test/sim/test_world_traverse.py::test_wheel_rates_are_open_loop_and_carry_no_slip",),
+    ),
     # --- evaluation and launch ------------------------------------------------------------------
     Mutation(
         "rerun-diff-ignores-yaw", "rerun-vs-recorded difference without the heading", METRICS,
