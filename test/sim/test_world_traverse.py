@@ -195,8 +195,8 @@ def test_no_estimator_reads_the_truth(runs):
     run = runs["slopes"]
     tr = copy.deepcopy(run.trajectory)
     tr_short = dataclasses.replace(tr, **{f: getattr(tr, f)[:240] for f in ("t", "x", "y", "psi", "u", "v", "r", "commanded_speed", "target_speed",
-                                                                           "wheel_rates", "steer", "slip", "sideslip", "soil", "gravity_body")})
-    assert {f.name for f in dataclasses.fields(Measurement)} == {"stamp", "wheel_rates", "steer", "yaw_rate", "heading", "specific_force"}
+                                                                           "wheel_rates", "steer", "slip", "sideslip", "soil", "gravity_body", "wheel_torques")})
+    assert {f.name for f in dataclasses.fields(Measurement)} == {"stamp", "wheel_rates", "steer", "yaw_rate", "heading", "specific_force", "wheel_torques"}
     ms = sample_measurements(tr_short, SensorNoise(), 1001, R, ROVER.gravity)
     pose = (float(tr_short.x[0]), float(tr_short.y[0]), float(tr_short.psi[0]))
     before = _tracks(ms, pose, load_soil("drift"))
