@@ -1,0 +1,344 @@
+"""A bank of soil models for the slip-corrected EKF, mixed by a soil map and by the residuals
+of the gyro and the wheel torques (issue 13 item 4; METHOD §7).
+
+:class:`SoilBankOdometry` is :class:`~rover_slip_loc.estimation.estimators.SlipCorrectedOdometry`
+with a set of candidate soils instead of one assumed soil. Per sample period ``(t_{k-1}, t_k]``:
+
+1. **Prior weights.** The map gives the class probabilities ``pi_i`` at the estimated position
+   (the pose at ``t_{k-1}``); the bank keeps a log-evidence ``lambda_i`` per soil from the
+   residuals of the past periods. The weights of the period are
+   ``w_i ∝ pi_i exp(lambda_i)``: Bayes' rule with the map as the prior of the class *at this
+   place* and the residuals as its likelihood. Where the map is confident (``pi_i`` ≈ 1) the
+   weights follow it unless the evidence against it is overwhelming; where it is uncertain or
+   unknown (uniform ``pi``) they follow the evidence. The soil under the wheels changes along
+   the way, so old evidence speaks less and less for the soil here: ``lambda`` decays with
+   the distance driven, ``lambda <- exp(-d / L) lambda``, ``L = evidence_length`` (default
+   20 m, shorter than the tens-of-metres patches of issue 13). We chose this over an
+   interacting-multiple-model bank with one filter per soil because the soils share every
+   state (pose, soil-error, tilt and gyro biases): one EKF with a mixed velocity prior keeps
+   one covariance and one cost per soil of a quasi-static solve, and with one soil it *is*
+   the slip-corrected filter, bit for bit.
+2. **Models.** Each soil with ``w_i >= prune_below`` runs its quasi-static balance (Eqs. 10–11
+   with ``du/dt = dv/dt = dr/dt = 0``) through ``SlipCorrectedOdometry.velocity_prior`` on the
+   shared bias estimate: mean ``mu_i``, white covariance ``Q_i``, bias Jacobian ``B_i``
+   (implicit-function sensitivities ``dw/dp = -A^-1 dF/dp``). Each soil has its own solver,
+   so each warm-starts from its own previous balance. Soils below the threshold are skipped
+   for the period (they hold less than ``prune_below`` of the mass each, so the mixed mean
+   moves by at most ``prune_below`` times the models' spread); their weights are renormalised
+   away for the period and their evidence gets no news (below).
+3. **Mixture (moment matching).** ``mu = sum w_i mu_i``, ``B = sum w_i B_i``,
+   ``Q = sum w_i [Q_i + (mu_i - mu)(mu_i - mu)^T + (B_i - B) P_b (B_i - B)^T]``: the exact
+   covariance of the mixture, ``Cov(w) = sum w_i (B_i P_b B_i^T + Q_i) + spread - B P_b B^T``,
+   written so that ``B P_b B^T`` stays with the bias states (``P_b``: their covariance). The
+   spread between the models thus enters the covariance; the filter then runs as before
+   (gyro update, Eq. 11 propagation).
+4. **Evidence.** Each evaluated soil predicts what the sensors read: the gyro
+   ``z_g = r_i + b_g + e_g`` and, where the measurement carries ``wheel_torques`` and
+   ``torque_evidence`` is on, the six drive torques ``tau_i`` of its contact solutions at its
+   balance. Its residual ``e_i = z - h_i`` has the covariance
+   ``S_i = H_i P_b H_i^T + G_i N G_i^T + R`` (:meth:`SoilBankOdometry.predict`): ``H_i`` the
+   prediction's Jacobian in the bias states (torques: ``dtau/dp = dtau/dp|_w + dtau/dw dw/dp``,
+   the second through the balance's implicit-function sensitivities), ``G_i`` its sensitivity
+   to the white inputs (the wheel-rate scale: ``dw/ds = w`` and ``dtau/ds = 0`` since the
+   contact forces depend on speed ratios only; the tilt's white noise), ``R`` the gyro's and
+   the torque sensor's variances. ``lambda_i += log N(e_i; 0, S_i)``; a pruned soil gets the
+   log-likelihood of the mixture, i.e. no evidence for or against it.
+
+With one soil (the default map) every weight is 1 and the filter equals
+``SlipCorrectedOdometry`` on that soil. Units SI; torques [N m], positive driving forward.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from rover_slip_loc.errors import ConfigError
+from rover_slip_loc.estimation.estimators import (
+    FD_GRAVITY,
+    FD_REL,
+    FD_VELOCITY,
+    SOIL_PARAMETERS,
+    VELOCITY_FLOOR,
+    FilterNoise,
+    Measurement,
+    ModelUncertainty,
+    PlanarKalmanFilter,
+    SlipCorrectedOdometry,
+    VelocityPrior,
+    _tilt_axes,
+)
+from rover_slip_loc.physics.config import Rover, Soil
+from rover_slip_loc.physics.rover_model import RoverModel
+from rover_slip_loc.physics.terramechanics import ContactOptions
+
+SoilPrior = Callable[[float, float], Mapping[str, float]]
+"""The map's class probabilities at a position ``(x, y)`` [m]: soil name -> probability, sum 1
+(``SoilMap.soil_probabilities`` of issue 13 item 3, or any callable of that signature)."""
+
+PRUNE_BELOW = 1e-3  # default: a soil whose period weight is below this is not evaluated
+EVIDENCE_LENGTH = 20.0  # [m] default: the residual evidence decays as exp(-distance / this)
+# Default drive-torque noise [N m], white per wheel and sample, when FilterNoise has none: a
+# motor-current torque estimate is good to about 1 % of the motor's full scale (tens of N m at
+# the wheel for a rover of this class); used until the sensor set states its own.
+DEFAULT_TORQUE_SIGMA = 0.1
+
+
+def single_soil_prior(name: str) -> SoilPrior:
+    """The map of a uniform world: ``name`` everywhere with probability 1."""
+    return lambda x, y: {name: 1.0}
+
+
+@dataclass(frozen=True)
+class SoilPrediction:
+    """One soil's model of one period: its velocity prior and what it predicts the sensors read.
+
+    ``measured``, ``predicted`` (k,): the gyro's yaw rate [rad/s] and, where used, the six drive
+    torques [N m]; ``jacobian`` (k, m): d predicted / d bias states; ``white`` (k, k): the
+    residual's white covariance (sensor noise + the model's white inputs)."""
+
+    prior: VelocityPrior
+    measured: np.ndarray
+    predicted: np.ndarray
+    jacobian: np.ndarray
+    white: np.ndarray
+
+    def residual_covariance(self, bias_covariance: np.ndarray) -> np.ndarray:
+        """``S = H P_b H^T + white`` (k, k) for the bias states' covariance ``P_b`` (m, m)."""
+        return self.jacobian @ bias_covariance @ self.jacobian.T + self.white
+
+    def log_likelihood(self, bias_covariance: np.ndarray) -> float:
+        """``log N(measured - predicted; 0, S)`` [nats]."""
+        return gaussian_log_density(self.measured - self.predicted, self.residual_covariance(bias_covariance))
+
+
+def gaussian_log_density(e: np.ndarray, s: np.ndarray) -> float:
+    """``log N(e; 0, S)`` for a residual ``e`` (k,) of covariance ``S`` (k, k) (Cholesky)."""
+    chol = np.linalg.cholesky(s)
+    z = np.linalg.solve(chol, e)
+    return float(-0.5 * z @ z - np.sum(np.log(np.diag(chol))) - 0.5 * len(e) * math.log(2.0 * math.pi))
+
+
+class _Member:
+    """One candidate soil: a slip-corrected filter used only for its velocity prior (its own
+    solver: its own warm start) and the models for its torque sensitivities."""
+
+    def __init__(self, rover: Rover, soil: Soil, initial_pose, contact_options, noise, uncertainty) -> None:
+        self.soil = soil
+        self.odometry = SlipCorrectedOdometry(rover, soil, initial_pose, contact_options=contact_options,
+                                              noise=noise, uncertainty=uncertainty)
+        self.model = self.odometry.model
+        self.nudged = [RoverModel(rover, replace(soil, **{k: getattr(soil, k) * (1.0 + FD_REL)}), contact_options)
+                       for k in SOIL_PARAMETERS]
+
+
+class SoilBankOdometry(PlanarKalmanFilter):
+    """Slip-corrected odometry over a bank of candidate soils (module doc, steps 1–4).
+
+    rover: the rover (Table 1). soils: candidate name -> :class:`Soil` (the classes a map may
+    name). initial_pose: (X, Y, psi) [m, m, rad]. soil_probabilities: the map prior
+    ``(x, y) -> {name: probability}`` (names among ``soils``; missing names count 0); default:
+    the first soil everywhere. contact_options, noise, uncertainty, fuse_gyro: as
+    :class:`SlipCorrectedOdometry` (the soil-error tolerance applies to every candidate).
+    prune_below: period weight under which a soil is not evaluated, in [0, 1).
+    evidence_length: decay length of the residual evidence [m], > 0 (``inf``: never forgets).
+    gyro_evidence, torque_evidence: whether the gyro's / the torques' residuals weigh the soils.
+    torque_sigma: the torque sensor's white noise [N m] per wheel and sample; default
+    ``noise.torque_sigma`` where FilterNoise has it, else :data:`DEFAULT_TORQUE_SIGMA`.
+    """
+
+    def __init__(
+        self,
+        rover: Rover,
+        soils: Mapping[str, Soil],
+        initial_pose: tuple[float, float, float],
+        soil_probabilities: SoilPrior | None = None,
+        *,
+        contact_options: ContactOptions | None = None,
+        noise: FilterNoise | None = None,
+        uncertainty: ModelUncertainty | None = None,
+        fuse_gyro: bool = True,
+        prune_below: float = PRUNE_BELOW,
+        evidence_length: float = EVIDENCE_LENGTH,
+        gyro_evidence: bool = True,
+        torque_evidence: bool = True,
+        torque_sigma: float | None = None,
+    ) -> None:
+        if not soils:
+            raise ConfigError("soils: the bank needs at least one candidate soil")
+        if not 0.0 <= prune_below < 1.0:
+            raise ConfigError(f"prune_below = {prune_below!r}: allowed range is [0, 1)")
+        if not evidence_length > 0.0:
+            raise ConfigError(f"evidence_length = {evidence_length!r}: must be > 0 [m]")
+        noise = noise or FilterNoise()
+        self.names = tuple(soils)
+        self._members = [_Member(rover, soils[k], initial_pose, contact_options, noise, uncertainty) for k in self.names]
+        self.soil_probabilities = soil_probabilities or single_soil_prior(self.names[0])
+        self.fuses_gyro = bool(fuse_gyro)
+        self.prune_below = float(prune_below)
+        self.evidence_length = float(evidence_length)
+        self.gyro_evidence = bool(gyro_evidence)
+        self.torque_evidence = bool(torque_evidence)
+        sigma = torque_sigma if torque_sigma is not None else getattr(noise, "torque_sigma", None)
+        self.torque_sigma = float(sigma) if sigma is not None else DEFAULT_TORQUE_SIGMA
+        if not self.torque_sigma > 0.0:
+            raise ConfigError(f"torque_sigma = {self.torque_sigma!r}: must be > 0 [N m]")
+        super().__init__(rover, initial_pose, noise=noise, uncertainty=uncertainty)
+
+    def _biases(self):
+        return list(self._members[0].odometry.biases)  # every member has the same bias states
+
+    def reset(self) -> None:
+        super().reset()
+        for member in self._members:
+            member.odometry.reset()
+        self.log_evidence = np.zeros(len(self._members))  # lambda_i, relative (max 0)
+        self.weights = self._weights(*self.initial_pose[:2])
+        self.evaluated: tuple[str, ...] = ()
+
+    # -- weights -------------------------------------------------------------------------------
+
+    def map_prior(self, x: float, y: float) -> np.ndarray:
+        """The map's probabilities ``pi_i`` (n,) at (x, y) in the order of :attr:`names`,
+        normalised; a map naming no candidate, or a bad value, falls back to uniform."""
+        given = self.soil_probabilities(float(x), float(y))
+        pi = np.array([float(given.get(k, 0.0)) for k in self.names])
+        total = float(np.sum(pi))
+        if not (np.all(np.isfinite(pi)) and np.all(pi >= 0.0) and total > 0.0):
+            return np.full(len(self.names), 1.0 / len(self.names))
+        return pi / total
+
+    def _weights(self, x: float, y: float) -> dict[str, float]:
+        """Posterior class probabilities at (x, y): ``pi_i exp(lambda_i)``, normalised."""
+        return dict(zip(self.names, _normalised(self.map_prior(x, y), self.log_evidence).tolist()))
+
+    # -- the period ----------------------------------------------------------------------------
+
+    def predict(self, index: int, m: Measurement, previous: Measurement, bias: np.ndarray, *,
+                torques: bool | None = None) -> SoilPrediction:
+        """Soil ``index``'s model of the period: its velocity prior and its prediction of the
+        gyro (and, with ``torques`` — default: ``torque_evidence`` and a measurement that
+        carries them — of the six drive torques), with the Jacobians of module step 4."""
+        member = self._members[index]
+        odo = member.odometry
+        prior = odo.velocity_prior(m, previous, bias)
+        i_soil = [odo._bias_index[f"soil_{k}"] - 3 for k in SOIL_PARAMETERS]
+        i_tilt = [odo._bias_index["tilt_roll"] - 3, odo._bias_index["tilt_pitch"] - 3]
+        n_b = len(bias)
+        tilt_white = 0.5 * self.noise.tilt_sigma**2  # the mean of two independent samples, as the prior
+        # Gyro row: z_g = r + b_g. Its white part: the prior's Q_rr (wheel-rate and tilt noise).
+        h_gyro = prior.bias_jacobian[2].copy()
+        if "gyro_bias" in odo._bias_index:
+            h_gyro[odo._bias_index["gyro_bias"] - 3] += 1.0
+        predicted_gyro = prior.mean[2] + (bias[odo._bias_index["gyro_bias"] - 3] if "gyro_bias" in odo._bias_index else 0.0)
+        gyro_white = prior.noise[2, 2] + VELOCITY_FLOOR[2] ** 2 + self.noise.gyro_sigma**2
+        measured_torques = getattr(m, "wheel_torques", None)
+        use = self.torque_evidence and measured_torques is not None if torques is None else torques
+        if not use:
+            return SoilPrediction(prior, np.array([m.yaw_rate]), np.array([predicted_gyro]), h_gyro[None, :],
+                                  np.array([[gyro_white]]))
+        # Torques at the balance w0 (the prior's mean without its first-order soil term).
+        w0 = prior.mean - prior.bias_jacobian[:, i_soil] @ bias[i_soil]
+        rates = odo.model_wheel_rates(m)
+        steer = np.asarray(m.steer, dtype=float)
+        measured = -0.5 * (np.asarray(previous.specific_force, dtype=float) + np.asarray(m.specific_force, dtype=float))
+        tilt_axes = _tilt_axes(measured)
+        gravity = measured - tilt_axes @ bias[i_tilt]
+        model = member.model
+        loads = model.wheel_loads(gravity)
+        tau0 = model.wheel_state(*w0, rates, steer, loads).contact.torque
+        dtau_dw = np.empty((6, 3))
+        for k in range(3):
+            dw = np.zeros(3)
+            dw[k] = FD_VELOCITY
+            dtau_dw[:, k] = (model.wheel_state(*(w0 + dw), rates, steer, loads).contact.torque - tau0) / FD_VELOCITY
+        # Gravity reaches the torques directly only through the loads, W = -m g_z / 6.
+        loads_z = model.wheel_loads(gravity + np.array([0.0, 0.0, FD_GRAVITY]))
+        dtau_dgz = (model.wheel_state(*w0, rates, steer, loads_z).contact.torque - tau0) / FD_GRAVITY
+        h_tau = dtau_dw @ prior.bias_jacobian  # (6, m): through the balance
+        for k, nudged in zip(i_soil, member.nudged):
+            h_tau[:, k] += (nudged.wheel_state(*w0, rates, steer, loads).contact.torque - tau0) / FD_REL
+        for j, k in enumerate(i_tilt):
+            h_tau[:, k] -= dtau_dgz * tilt_axes[2, j]
+        predicted_tau = tau0 + (h_tau[:, i_soil] @ bias[i_soil])  # first order in the soil error, as the mean
+        # White inputs: the tilt noise (2) reaches r and tau; the wheel-rate scale reaches r only.
+        g_tilt = np.vstack([prior.bias_jacobian[2, i_tilt], h_tau[:, i_tilt]])  # (7, 2)
+        white = tilt_white * g_tilt @ g_tilt.T
+        white[0, 0] = gyro_white  # the prior's own Q_rr (incl. the rate noise), the floor, the gyro
+        white[1:, 1:] += self.torque_sigma**2 * np.eye(6)
+        return SoilPrediction(
+            prior,
+            np.concatenate([[m.yaw_rate], np.asarray(measured_torques, dtype=float)]),
+            np.concatenate([[predicted_gyro], predicted_tau]),
+            np.vstack([h_gyro[None, :], h_tau]),
+            white,
+        )
+
+    def velocity_prior(self, m, previous, bias):
+        x, y = self.state[0], self.state[1]
+        weights = _normalised(self.map_prior(x, y), self.log_evidence)
+        active = [i for i in range(len(weights)) if weights[i] >= self.prune_below]
+        if not active:  # every weight below a large threshold: keep the most likely
+            active = [int(np.argmax(weights))]
+        w = weights[active] / np.sum(weights[active])
+        self.evaluated = tuple(self.names[i] for i in active)
+        wants_evidence = len(active) > 1 and (self.gyro_evidence or self.torque_evidence)
+        if not wants_evidence:
+            predictions = [self._members[i].odometry.velocity_prior(m, previous, bias) for i in active]
+            priors = predictions
+        else:
+            predictions = [self.predict(i, m, previous, bias) for i in active]
+            priors = [p.prior for p in predictions]
+        if len(active) == 1:
+            mixed = priors[0]
+        else:
+            mixed = _mix(priors, w, self.covariance[3:, 3:])
+        if wants_evidence:
+            self._update_evidence(active, w, predictions, m, previous, mixed)
+        self.weights = dict(zip(self.names, _normalised(self.map_prior(x, y), self.log_evidence).tolist()))
+        return mixed
+
+    def _update_evidence(self, active, w, predictions, m, previous, mixed) -> None:
+        """Step 4: decay with the distance of the period, add each soil's log-likelihood."""
+        dt = m.stamp - previous.stamp
+        distance = abs(math.hypot(mixed.mean[0], mixed.mean[1]) * dt)
+        decay = math.exp(-distance / self.evidence_length)
+        p_b = self.covariance[3:, 3:]
+        log_l = np.empty(len(active))
+        for j, prediction in enumerate(predictions):
+            if not self.gyro_evidence:  # torques only: drop the gyro row
+                prediction = replace(prediction, measured=prediction.measured[1:], predicted=prediction.predicted[1:],
+                                     jacobian=prediction.jacobian[1:], white=prediction.white[1:, 1:])
+            log_l[j] = prediction.log_likelihood(p_b) if len(prediction.measured) else 0.0
+        # Pruned soils: the mixture's predictive log-likelihood, so the data moves them not at all.
+        peak = float(np.max(log_l))
+        mixture = peak + math.log(float(np.sum(w * np.exp(log_l - peak))))
+        increment = np.full(len(self._members), mixture)
+        increment[active] = log_l
+        evidence = decay * self.log_evidence + increment
+        if np.all(np.isfinite(evidence)):
+            self.log_evidence = evidence - np.max(evidence)
+
+
+def _normalised(pi: np.ndarray, log_evidence: np.ndarray) -> np.ndarray:
+    """``pi_i exp(lambda_i)`` normalised (n,); zero where the map says zero."""
+    with np.errstate(divide="ignore"):
+        logw = np.log(pi) + log_evidence
+    logw -= np.max(logw)
+    w = np.exp(logw)
+    return w / np.sum(w)
+
+
+def _mix(priors: list[VelocityPrior], w: np.ndarray, bias_covariance: np.ndarray) -> VelocityPrior:
+    """Moment-matched mixture of velocity priors with weights ``w`` (module step 3)."""
+    mean = sum(wi * p.mean for wi, p in zip(w, priors))
+    jac = sum(wi * p.bias_jacobian for wi, p in zip(w, priors))
+    noise = np.zeros((3, 3))
+    for wi, p in zip(w, priors):
+        d = p.mean - mean
+        dj = p.bias_jacobian - jac
+        noise += wi * (p.noise + np.outer(d, d) + dj @ bias_covariance @ dj.T)
+    slip = sum(wi * p.slip for wi, p in zip(w, priors))
+    return VelocityPrior(mean, 0.5 * (noise + noise.T), jac, slip)
