@@ -84,6 +84,7 @@ EVIDENCE_LENGTH = 20.0  # [m] default: the residual evidence decays as exp(-dist
 # motor-current torque estimate is good to about 1 % of the motor's full scale (tens of N m at
 # the wheel for a rover of this class); used until the sensor set states its own.
 DEFAULT_TORQUE_SIGMA = 0.1
+CHANNELS = ("gyro", "torque", "both")  # which residuals weigh the soils
 
 
 def single_soil_prior(name: str) -> SoilPrior:
@@ -104,6 +105,17 @@ class SoilPrediction:
     predicted: np.ndarray
     jacobian: np.ndarray
     white: np.ndarray
+
+    def channel(self, name: str) -> SoilPrediction:
+        """The rows that channel ``name`` uses: ``gyro`` (row 0), ``torque`` (rows 1-6) or
+        ``both``; a torque channel needs a prediction made with torques."""
+        if name not in CHANNELS:
+            raise ConfigError(f"channel = {name!r}: allowed values are {', '.join(CHANNELS)}")
+        if name != "gyro" and len(self.measured) < 7:
+            raise ConfigError(f"channel {name!r} needs measurements with wheel_torques")
+        rows = {"gyro": slice(0, 1), "torque": slice(1, None), "both": slice(0, None)}[name]
+        return replace(self, measured=self.measured[rows], predicted=self.predicted[rows],
+                       jacobian=self.jacobian[rows], white=self.white[rows, rows])
 
     def residual_covariance(self, bias_covariance: np.ndarray) -> np.ndarray:
         """``S = H P_b H^T + white`` (k, k) for the bias states' covariance ``P_b`` (m, m)."""
@@ -236,6 +248,8 @@ class SoilBankOdometry(PlanarKalmanFilter):
         gyro_white = prior.noise[2, 2] + VELOCITY_FLOOR[2] ** 2 + self.noise.gyro_sigma**2
         measured_torques = getattr(m, "wheel_torques", None)
         use = self.torque_evidence and measured_torques is not None if torques is None else torques
+        if use and measured_torques is None:
+            raise ConfigError("torques were asked for, but the measurement carries no wheel_torques")
         if not use:
             return SoilPrediction(prior, np.array([m.yaw_rate]), np.array([predicted_gyro]), h_gyro[None, :],
                                   np.array([[gyro_white]]))
@@ -307,11 +321,10 @@ class SoilBankOdometry(PlanarKalmanFilter):
         decay = math.exp(-distance / self.evidence_length)
         p_b = self.covariance[3:, 3:]
         log_l = np.empty(len(active))
+        torques = len(predictions[0].measured) > 1
+        channel = ("both" if self.gyro_evidence else "torque") if torques else "gyro"
         for j, prediction in enumerate(predictions):
-            if not self.gyro_evidence:  # torques only: drop the gyro row
-                prediction = replace(prediction, measured=prediction.measured[1:], predicted=prediction.predicted[1:],
-                                     jacobian=prediction.jacobian[1:], white=prediction.white[1:, 1:])
-            log_l[j] = prediction.log_likelihood(p_b) if len(prediction.measured) else 0.0
+            log_l[j] = prediction.channel(channel).log_likelihood(p_b) if channel != "gyro" or self.gyro_evidence else 0.0
         # Pruned soils: the mixture's predictive log-likelihood, so the data moves them not at all.
         peak = float(np.max(log_l))
         mixture = peak + math.log(float(np.sum(w * np.exp(log_l - peak))))
