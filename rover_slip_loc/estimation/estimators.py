@@ -51,6 +51,7 @@ class Measurement:
     yaw_rate: float  # [rad/s] gyro, mean over the period
     heading: float | None  # [rad] absolute heading at t_k from +X (east), CCW; None: no heading sensor
     specific_force: np.ndarray  # (3,) [m/s^2] accelerometer at t_k, body frame (at rest: -gravity)
+    wheel_torques: np.ndarray | None = None  # (6,) [N m] drive torques over the period, + driving forward; None: no torque sensor
 
     def validate(self) -> None:
         """Raise MeasurementError naming the first unusable field."""
@@ -67,6 +68,10 @@ class Measurement:
         for name in ("stamp", "yaw_rate"):
             if not math.isfinite(getattr(self, name)):
                 raise MeasurementError(f"{name} = {getattr(self, name)!r} is not finite")
+        if self.wheel_torques is not None:
+            torques = np.asarray(self.wheel_torques, dtype=float)
+            if torques.shape != (6,) or not np.all(np.isfinite(torques)):
+                raise MeasurementError(f"wheel_torques = {torques.tolist()}: expected 6 finite values [N m] or None")
         if self.heading is not None and not math.isfinite(self.heading):
             raise MeasurementError(f"heading = {self.heading!r} is not finite (use None when there is no heading)")
         if not np.asarray(self.specific_force)[2] > 0.0:

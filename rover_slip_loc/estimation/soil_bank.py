@@ -68,6 +68,7 @@ from rover_slip_loc.estimation.estimators import (
     PlanarKalmanFilter,
     SlipCorrectedOdometry,
     VelocityPrior,
+    _mean_rate_variance,
     _tilt_axes,
 )
 from rover_slip_loc.physics.config import Rover, Soil
@@ -96,15 +97,25 @@ def single_soil_prior(name: str) -> SoilPrior:
 class SoilPrediction:
     """One soil's model of one period: its velocity prior and what it predicts the sensors read.
 
-    ``measured``, ``predicted`` (k,): the gyro's yaw rate [rad/s] and, where used, the six drive
-    torques [N m]; ``jacobian`` (k, m): d predicted / d bias states; ``white`` (k, k): the
-    residual's white covariance (sensor noise + the model's white inputs)."""
+    measured, predicted (k,): the gyro's yaw rate [rad/s] and, where used, the six drive torques
+    [N m]. jacobian (k, m): d predicted / d bias states. input_jacobian (k, 3): d predicted / d
+    the white inputs (relative wheel-rate scale, tilt roll and pitch [rad]), whose variances
+    are input_variance (3,). sensor_variance (k,): the gyro's and the torque sensor's noise
+    (the gyro's with the velocity floor)."""
 
     prior: VelocityPrior
     measured: np.ndarray
     predicted: np.ndarray
     jacobian: np.ndarray
-    white: np.ndarray
+    input_jacobian: np.ndarray
+    input_variance: np.ndarray
+    sensor_variance: np.ndarray
+
+    @property
+    def white(self) -> np.ndarray:
+        """The residual's white covariance (k, k): ``G N G^T + R``."""
+        g = self.input_jacobian
+        return (g * self.input_variance) @ g.T + np.diag(self.sensor_variance)
 
     def channel(self, name: str) -> SoilPrediction:
         """The rows that channel ``name`` uses: ``gyro`` (row 0), ``torque`` (rows 1-6) or
@@ -114,11 +125,11 @@ class SoilPrediction:
         if name != "gyro" and len(self.measured) < 7:
             raise ConfigError(f"channel {name!r} needs measurements with wheel_torques")
         rows = {"gyro": slice(0, 1), "torque": slice(1, None), "both": slice(0, None)}[name]
-        return replace(self, measured=self.measured[rows], predicted=self.predicted[rows],
-                       jacobian=self.jacobian[rows], white=self.white[rows, rows])
+        return replace(self, measured=self.measured[rows], predicted=self.predicted[rows], jacobian=self.jacobian[rows],
+                       input_jacobian=self.input_jacobian[rows], sensor_variance=self.sensor_variance[rows])
 
     def residual_covariance(self, bias_covariance: np.ndarray) -> np.ndarray:
-        """``S = H P_b H^T + white`` (k, k) for the bias states' covariance ``P_b`` (m, m)."""
+        """``S = H P_b H^T + G N G^T + R`` (k, k) for the bias states' covariance ``P_b`` (m, m)."""
         return self.jacobian @ bias_covariance @ self.jacobian.T + self.white
 
     def log_likelihood(self, bias_covariance: np.ndarray) -> float:
@@ -236,25 +247,32 @@ class SoilBankOdometry(PlanarKalmanFilter):
         member = self._members[index]
         odo = member.odometry
         prior = odo.velocity_prior(m, previous, bias)
-        i_soil = [odo._bias_index[f"soil_{k}"] - 3 for k in SOIL_PARAMETERS]
-        i_tilt = [odo._bias_index["tilt_roll"] - 3, odo._bias_index["tilt_pitch"] - 3]
-        n_b = len(bias)
-        tilt_white = 0.5 * self.noise.tilt_sigma**2  # the mean of two independent samples, as the prior
-        # Gyro row: z_g = r + b_g. Its white part: the prior's Q_rr (wheel-rate and tilt noise).
+        index_of = odo._bias_index
+        i_soil = [index_of[f"soil_{k}"] - 3 for k in SOIL_PARAMETERS]
+        i_tilt = [index_of["tilt_roll"] - 3, index_of["tilt_pitch"] - 3]
+        # The white inputs, as the prior takes them: the relative wheel-rate scale and the tilt
+        # noise (the mean of the period's two samples, each axis).
+        input_variance = np.array([_mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius),
+                                   0.5 * self.noise.tilt_sigma**2, 0.5 * self.noise.tilt_sigma**2])
+        w0 = prior.mean - prior.bias_jacobian[:, i_soil] @ bias[i_soil]  # the balance itself
+        # Gyro row: z_g = r + b_g; dr/d(rate scale) = r0 (the balance is homogeneous in the rates).
         h_gyro = prior.bias_jacobian[2].copy()
-        if "gyro_bias" in odo._bias_index:
-            h_gyro[odo._bias_index["gyro_bias"] - 3] += 1.0
-        predicted_gyro = prior.mean[2] + (bias[odo._bias_index["gyro_bias"] - 3] if "gyro_bias" in odo._bias_index else 0.0)
-        gyro_white = prior.noise[2, 2] + VELOCITY_FLOOR[2] ** 2 + self.noise.gyro_sigma**2
-        measured_torques = getattr(m, "wheel_torques", None)
-        use = self.torque_evidence and measured_torques is not None if torques is None else torques
-        if use and measured_torques is None:
+        predicted_gyro = prior.mean[2]
+        if "gyro_bias" in index_of:
+            h_gyro[index_of["gyro_bias"] - 3] += 1.0
+            predicted_gyro += bias[index_of["gyro_bias"] - 3]
+        g_gyro = np.array([w0[2], *prior.bias_jacobian[2, i_tilt]])
+        gyro_variance = self.noise.gyro_sigma**2 + VELOCITY_FLOOR[2] ** 2
+        use = (self.torque_evidence and m.wheel_torques is not None) if torques is None else torques
+        if use and m.wheel_torques is None:
             raise ConfigError("torques were asked for, but the measurement carries no wheel_torques")
         if not use:
             return SoilPrediction(prior, np.array([m.yaw_rate]), np.array([predicted_gyro]), h_gyro[None, :],
-                                  np.array([[gyro_white]]))
-        # Torques at the balance w0 (the prior's mean without its first-order soil term).
-        w0 = prior.mean - prior.bias_jacobian[:, i_soil] @ bias[i_soil]
+                                  g_gyro[None, :], input_variance, np.array([gyro_variance]))
+        # The drive torques of the soil's contact solutions at its balance w0, and their
+        # sensitivities: to w (3 evaluations), to the soil parameters at fixed w (the nudged
+        # models) and to the loads (the tilt moves g_z); in the bias states through the
+        # balance's own sensitivities dw/dp = B: dtau/dp = dtau/dp|_w + dtau/dw B.
         rates = odo.model_wheel_rates(m)
         steer = np.asarray(m.steer, dtype=float)
         measured = -0.5 * (np.asarray(previous.specific_force, dtype=float) + np.asarray(m.specific_force, dtype=float))
@@ -268,26 +286,24 @@ class SoilBankOdometry(PlanarKalmanFilter):
             dw = np.zeros(3)
             dw[k] = FD_VELOCITY
             dtau_dw[:, k] = (model.wheel_state(*(w0 + dw), rates, steer, loads).contact.torque - tau0) / FD_VELOCITY
-        # Gravity reaches the torques directly only through the loads, W = -m g_z / 6.
-        loads_z = model.wheel_loads(gravity + np.array([0.0, 0.0, FD_GRAVITY]))
+        loads_z = model.wheel_loads(gravity + np.array([0.0, 0.0, FD_GRAVITY]))  # W = -m g_z / 6
         dtau_dgz = (model.wheel_state(*w0, rates, steer, loads_z).contact.torque - tau0) / FD_GRAVITY
-        h_tau = dtau_dw @ prior.bias_jacobian  # (6, m): through the balance
+        h_tau = dtau_dw @ prior.bias_jacobian  # (6, m)
         for k, nudged in zip(i_soil, member.nudged):
             h_tau[:, k] += (nudged.wheel_state(*w0, rates, steer, loads).contact.torque - tau0) / FD_REL
         for j, k in enumerate(i_tilt):
             h_tau[:, k] -= dtau_dgz * tilt_axes[2, j]
-        predicted_tau = tau0 + (h_tau[:, i_soil] @ bias[i_soil])  # first order in the soil error, as the mean
-        # White inputs: the tilt noise (2) reaches r and tau; the wheel-rate scale reaches r only.
-        g_tilt = np.vstack([prior.bias_jacobian[2, i_tilt], h_tau[:, i_tilt]])  # (7, 2)
-        white = tilt_white * g_tilt @ g_tilt.T
-        white[0, 0] = gyro_white  # the prior's own Q_rr (incl. the rate noise), the floor, the gyro
-        white[1:, 1:] += self.torque_sigma**2 * np.eye(6)
+        predicted_tau = tau0 + h_tau[:, i_soil] @ bias[i_soil]  # first order in the soil error, as the mean
+        # The torques depend on slip and sideslip only: d tau / d(rate scale) = 0.
+        g_tau = np.column_stack([np.zeros(6), h_tau[:, i_tilt]])
         return SoilPrediction(
             prior,
-            np.concatenate([[m.yaw_rate], np.asarray(measured_torques, dtype=float)]),
+            np.concatenate([[m.yaw_rate], np.asarray(m.wheel_torques, dtype=float)]),
             np.concatenate([[predicted_gyro], predicted_tau]),
             np.vstack([h_gyro[None, :], h_tau]),
-            white,
+            np.vstack([g_gyro[None, :], g_tau]),
+            input_variance,
+            np.concatenate([[gyro_variance], np.full(6, self.torque_sigma**2)]),
         )
 
     def velocity_prior(self, m, previous, bias):

@@ -21,7 +21,7 @@ sample periods (the table reports it per hour). Each soil's residual in a period
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -30,45 +30,71 @@ from rover_slip_loc.estimation.estimators import Measurement
 from rover_slip_loc.estimation.soil_bank import CHANNELS, SoilBankOdometry, SoilPrediction
 
 
-def expected_log_density(prediction: SoilPrediction, bias_covariance: np.ndarray, actual_bias_covariance: np.ndarray) -> float:
-    """``E[log N(e; 0, S)]`` [nats] for ``e ~ N(measured - predicted, W + H P_a H^T)`` (module doc),
-    ``prediction`` made from noise-free measurements."""
+TiltCovariance = Callable[[Measurement, Measurement], np.ndarray]
+"""``(previous, m) -> (2, 2)``: the true covariance of a period's tilt error (roll, pitch
+[rad]) in the gravity the model is given, as the accelerometer makes it."""
+
+
+def expected_log_density(prediction: SoilPrediction, bias_covariance: np.ndarray, tilt_covariance: np.ndarray | None = None,
+                         actual_bias_covariance: np.ndarray | None = None) -> float:
+    """``E[log N(e; 0, S)]`` [nats] for ``e ~ N(measured - predicted, C)``, ``prediction`` made
+    from noise-free measurements; ``C = G N_a G^T + R + H P_a H^T`` (module doc): ``N_a`` the
+    true covariance of the white inputs, the wheel-rate scale's as the bank assumes it (the
+    sensor specification) and the tilt's ``tilt_covariance`` (2, 2) (default: as the bank
+    assumes), ``P_a`` (m, m) the bias states' true spread (default: none)."""
     s = prediction.residual_covariance(bias_covariance)
-    c = prediction.white + prediction.jacobian @ actual_bias_covariance @ prediction.jacobian.T
+    g = prediction.input_jacobian
+    n_a = np.diag(prediction.input_variance)
+    if tilt_covariance is not None:
+        n_a[1:, 1:] = tilt_covariance
+    c = g @ n_a @ g.T + np.diag(prediction.sensor_variance)
+    if actual_bias_covariance is not None:
+        c = c + prediction.jacobian @ actual_bias_covariance @ prediction.jacobian.T
     mean = prediction.measured - prediction.predicted
     chol = np.linalg.cholesky(s)
     log_det = 2.0 * float(np.sum(np.log(np.diag(chol))))
-    s_inv_c = np.linalg.solve(s, c)
-    return -0.5 * (len(mean) * math.log(2.0 * math.pi) + log_det + float(np.trace(s_inv_c)) + float(mean @ np.linalg.solve(s, mean)))
+    return -0.5 * (len(mean) * math.log(2.0 * math.pi) + log_det + float(np.trace(np.linalg.solve(s, c)))
+                   + float(mean @ np.linalg.solve(s, mean)))
 
 
-def _periods(bank: SoilBankOdometry, measurements: Sequence[Measurement], channel: str) -> list[list[SoilPrediction]]:
-    """Each soil's prediction for every period, in order, from the bank's prior (it is reset):
-    bias estimate zero, bias covariance ``bank.covariance[3:, 3:]``."""
-    if channel not in CHANNELS:
-        raise ConfigError(f"channel = {channel!r}: allowed values are {', '.join(CHANNELS)}")
+def period_predictions(bank: SoilBankOdometry, measurements: Sequence[Measurement], torques: bool) -> list[list[SoilPrediction]]:
+    """Each soil's prediction of every period of ``measurements``, in order, from the bank's
+    prior (the bank is reset): bias estimate zero, bias covariance ``bank.covariance[3:, 3:]``."""
     bank.reset()
     bias = np.zeros(len(bank.biases))
-    torques = channel != "gyro"
     out = []
     for previous, m in zip(measurements[:-1], measurements[1:]):
         m.validate()
-        out.append([bank.predict(i, m, previous, bias, torques=torques).channel(channel) for i in range(len(bank.names))])
+        out.append([bank.predict(i, m, previous, bias, torques=torques) for i in range(len(bank.names))])
     return out
 
 
-def expected_log_likelihoods(bank: SoilBankOdometry, perfect: Sequence[Measurement], channel: str,
-                             actual_bias_covariance: np.ndarray) -> np.ndarray:
-    """Analytic: ``sum_k E[log l_i]`` over the periods of ``perfect`` (noise-free measurements of
-    the truth, torques included for the torque channels), per soil of ``bank.names`` (n,) [nats].
-    ``P_b`` is the bank's prior bias covariance; ``actual_bias_covariance`` (m, m) the truth's."""
-    periods = _periods(bank, perfect, channel)
-    p_b = bank.covariance[3:, 3:]
-    return np.sum([[expected_log_density(p, p_b, actual_bias_covariance) for p in ps] for ps in periods], axis=0)
+def _check(channels: Sequence[str]) -> None:
+    for channel in channels:
+        if channel not in CHANNELS:
+            raise ConfigError(f"channel = {channel!r}: allowed values are {', '.join(CHANNELS)}")
 
 
-def sampled_log_likelihoods(bank: SoilBankOdometry, measurements: Sequence[Measurement], channel: str) -> np.ndarray:
-    """Monte Carlo: ``sum_k log l_i`` over the periods of one noisy measurement series, per soil (n,) [nats]."""
-    periods = _periods(bank, measurements, channel)
+def expected_log_likelihoods(bank: SoilBankOdometry, perfect: Sequence[Measurement], channels: Sequence[str] = ("gyro",),
+                             tilt_covariance: TiltCovariance | None = None,
+                             actual_bias_covariance: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Analytic: per channel, ``sum_k E[log l_i]`` [nats] over the periods of ``perfect``
+    (noise-free measurements of the truth, with its torques for the torque channels), per soil
+    of ``bank.names`` (n,). ``P_b`` is the bank's prior bias covariance; ``tilt_covariance``
+    and ``actual_bias_covariance`` as :func:`expected_log_density`."""
+    _check(channels)
+    periods = period_predictions(bank, perfect, any(c != "gyro" for c in channels))
     p_b = bank.covariance[3:, 3:]
-    return np.sum([[p.log_likelihood(p_b) for p in ps] for ps in periods], axis=0)
+    tilts = [None if tilt_covariance is None else tilt_covariance(previous, m) for previous, m in zip(perfect[:-1], perfect[1:])]
+    return {c: np.sum([[expected_log_density(p.channel(c), p_b, n_t, actual_bias_covariance) for p in ps]
+                       for ps, n_t in zip(periods, tilts)], axis=0) for c in channels}
+
+
+def sampled_log_likelihoods(bank: SoilBankOdometry, measurements: Sequence[Measurement],
+                            channels: Sequence[str] = ("gyro",)) -> dict[str, np.ndarray]:
+    """Monte Carlo: per channel, ``sum_k log l_i`` [nats] over the periods of one noisy
+    measurement series, per soil (n,)."""
+    _check(channels)
+    periods = period_predictions(bank, measurements, any(c != "gyro" for c in channels))
+    p_b = bank.covariance[3:, 3:]
+    return {c: np.sum([[p.channel(c).log_likelihood(p_b) for p in ps] for ps in periods], axis=0) for c in channels}

@@ -1,0 +1,193 @@
+"""The soil-evidence table (issue 13 item 4): how many nats per hour the gyro and the wheel
+drive torques give the true soil class over each alternative, per segment type.
+
+    .venv/bin/python -m rover_sim.soil_evidence [--hours 1] [--seeds 10] [--torque-sigma 0.1] [--json FILE]
+
+Each segment is simulated for ``--hours`` on each soil of ``--soils`` (the truth), with the
+reference traverse's steering, speed (Vd = 40 m/h) and control period: on level ground straight
+and in the traverse's 1° turn, and on planes of 10° and 15° driven straight uphill, downhill
+and across the slope (left side up), the heading held by Eq. 14. The measurements are the paper
+sensor set's (``rover_sim.sensors``) plus each drive wheel's torque over the period (the truth's
+``ContactSolution.torque`` at the period's balanced start state) with white noise of
+``--torque-sigma``. The bank's residual likelihoods (``rover_slip_loc.estimation.soil_evidence``)
+give the expected log-likelihood ratio true-vs-alternative analytically and, with ``--seeds``
+N > 0, by Monte Carlo over the noise seeds 0..N-1 (both printed).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from rover_slip_loc.estimation.estimators import Measurement, _tilt_axes
+from rover_slip_loc.estimation.soil_bank import DEFAULT_TORQUE_SIGMA, SoilBankOdometry
+from rover_slip_loc.estimation.soil_evidence import CHANNELS, expected_log_likelihoods, sampled_log_likelihoods
+from rover_slip_loc.errors import RoverSlipLocError
+from rover_slip_loc.physics.config import Rover, load_rover, load_soil
+from rover_slip_loc.physics.rover_model import RoverModel, gravity_in_body
+from rover_sim.controllers import Command, PathGains, line_steer
+from rover_sim.runner import Trajectory, simulate
+from rover_sim.sensors import SensorNoise, load_sensor_set, sample_measurements
+from rover_sim.traverse import TraverseConfig
+
+SOILS = ("drift", "mixed", "cloddy")
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One segment type: a plane of ``slope_deg`` rising to +Y, driven from heading
+    ``heading_deg`` (90: uphill, -90: downhill, 0: across, left side up) with a constant
+    bicycle steer ``steer_deg`` or, when it is 0, along the initial line by Eq. 14."""
+
+    name: str
+    slope_deg: float
+    heading_deg: float
+    steer_deg: float = 0.0
+
+
+SEGMENTS = (
+    Segment("level, straight", 0.0, 0.0),
+    Segment("level, turning 1°", 0.0, 0.0, 1.0),
+    Segment("uphill 10°", 10.0, 90.0),
+    Segment("downhill 10°", 10.0, -90.0),
+    Segment("across 10°", 10.0, 0.0),
+    Segment("uphill 15°", 15.0, 90.0),
+    Segment("downhill 15°", 15.0, -90.0),
+    Segment("across 15°", 15.0, 0.0),
+)
+
+
+def segment_truth(rover: Rover, soil_name: str, segment: Segment, hours: float, cfg: TraverseConfig | None = None) -> tuple[Trajectory, np.ndarray]:
+    """The truth of ``segment`` on ``soil_name`` and each row's drive torques (n, 6) [N m]."""
+    cfg = cfg or TraverseConfig.load()
+    model = RoverModel(rover, load_soil(soil_name), vehicle_model=cfg.vehicle_model)
+    slope, psi0 = math.radians(segment.slope_deg), math.radians(segment.heading_deg)
+    gains = PathGains()
+
+    def controller(t, x, y, psi):
+        if segment.steer_deg:
+            delta = math.radians(segment.steer_deg)
+        else:
+            delta = line_steer(x, y, psi, (0.0, 0.0), psi0, gains, cfg.max_steer)
+        return Command(cfg.turn(rover, delta), target_speed=cfg.target_speed)
+
+    tr = simulate(model, slope, (0.0, 0.0, psi0), hours * 3600.0, controller, control_period=cfg.control_period, v_min=cfg.v_min)
+    torques = np.array([
+        model.wheel_state(tr.u[k], tr.v[k], tr.r[k], tr.wheel_rates[k], tr.steer[k],
+                          model.wheel_loads(gravity_in_body(slope, tr.psi[k], rover.gravity))).contact.torque
+        for k in range(len(tr.t))
+    ])
+    return tr, torques
+
+
+def with_torques(measurements: Sequence[Measurement], torques: np.ndarray, sigma: float, seed: int) -> list[Measurement]:
+    """``measurements`` with the period's drive torques: row k-1's (the inputs held over the
+    period k closes; sample 0 row 0's) plus white noise ``sigma`` [N m] from ``seed``."""
+    rng = np.random.default_rng([seed, 13])
+    held = np.concatenate([[0], np.arange(len(measurements) - 1)])
+    noisy = torques[held] + sigma * rng.standard_normal(torques[held].shape)
+    return [replace(m, wheel_torques=noisy[k]) for k, m in enumerate(measurements)]
+
+
+def fall_line_tilt(trajectory: Trajectory, sensors: SensorNoise, gravity: float):
+    """The true covariance (2, 2) of a period's tilt error in the model's (roll, pitch): the
+    sensors tilt the plane along its fall line (white ``tilt_noise`` at each of the period's two
+    samples, averaged, plus the drift's variance ``A^2 / 2``), i.e. rank one in the body axes."""
+    variance = 0.5 * math.radians(sensors.tilt_noise_deg) ** 2 + 0.5 * math.radians(sensors.tilt_drift_deg) ** 2
+    stamps = {float(t): k for k, t in enumerate(trajectory.t)}
+    i = trajectory.slope
+
+    def covariance(previous: Measurement, m: Measurement) -> np.ndarray:
+        k0, k1 = stamps[previous.stamp], stamps[m.stamp]
+        # d g_body / d i at each end (gravity_in_body), averaged as the model averages gravity.
+        dg = np.mean([[-gravity * math.cos(i) * math.sin(p), -gravity * math.cos(i) * math.cos(p), gravity * math.sin(i)]
+                      for p in (trajectory.psi[k0], trajectory.psi[k1])], axis=0)
+        g = -0.5 * (np.asarray(previous.specific_force) + np.asarray(m.specific_force))
+        axis = np.linalg.lstsq(_tilt_axes(g), dg, rcond=None)[0]  # (roll, pitch) per radian of slope
+        return variance * np.outer(axis, axis)
+
+    return covariance
+
+
+def evidence_table(rover: Rover, soils: Sequence[str], hours: float, seeds: int, torque_sigma: float,
+                   segments: Sequence[Segment] = SEGMENTS, sensor_set: str = "paper") -> list[dict]:
+    """Rows ``{segment, true, alternative, channel, analytic, monte_carlo, mc_sem}`` [nats/h]."""
+    sensors = load_sensor_set(sensor_set)
+    noise = sensors.filter_noise()
+    candidates = {name: load_soil(name) for name in soils}
+    rows = []
+    for segment in segments:
+        for true in soils:
+            tr, torques = segment_truth(rover, true, segment, hours)
+            duration_h = (tr.t[-1] - tr.t[0]) / 3600.0
+            bank = SoilBankOdometry(rover, candidates, (0.0, 0.0, tr.psi[0]), noise=noise, torque_sigma=torque_sigma)
+            perfect = with_torques(sample_measurements(tr, SensorNoise.perfect(), 0, rover.wheel_radius, rover.gravity), torques, 0.0, 0)
+            analytic = expected_log_likelihoods(bank, perfect, CHANNELS, fall_line_tilt(tr, sensors, rover.gravity))
+            sampled = {c: [] for c in CHANNELS}
+            for seed in range(seeds):
+                ms = with_torques(sample_measurements(tr, sensors, seed, rover.wheel_radius, rover.gravity), torques, torque_sigma, seed)
+                for c, values in sampled_log_likelihoods(bank, ms, CHANNELS).items():
+                    sampled[c].append(values)
+            t = soils.index(true)
+            for j, alternative in enumerate(soils):
+                if j == t:
+                    continue
+                for c in CHANNELS:
+                    row = {"segment": segment.name, "true": true, "alternative": alternative, "channel": c,
+                           "analytic": float(analytic[c][t] - analytic[c][j]) / duration_h}
+                    if seeds:
+                        llr = np.array(sampled[c])[:, t] - np.array(sampled[c])[:, j]
+                        row["monte_carlo"] = float(np.mean(llr)) / duration_h
+                        row["mc_sem"] = float(np.std(llr, ddof=1) / math.sqrt(seeds)) / duration_h if seeds > 1 else math.nan
+                    rows.append(row)
+    return rows
+
+
+def format_table(rows: list[dict], soils: Sequence[str]) -> str:
+    """Markdown: one row per segment and channel, one column per (true, alternative) pair."""
+    pairs = [(t, a) for t in soils for a in soils if a != t]
+    mc = "monte_carlo" in rows[0]
+    head = "| segment | channel | " + " | ".join(f"{t} vs {a}" for t, a in pairs) + " |"
+    lines = [head, "|---|---|" + "---:|" * len(pairs)]
+    index = {(r["segment"], r["channel"], r["true"], r["alternative"]): r for r in rows}
+    for segment in dict.fromkeys(r["segment"] for r in rows):
+        for c in CHANNELS:
+            cells = []
+            for t, a in pairs:
+                r = index[(segment, c, t, a)]
+                cells.append(f"{r['analytic']:.3g} ({r['monte_carlo']:.3g} ± {r['mc_sem']:.2g})" if mc else f"{r['analytic']:.3g}")
+            lines.append(f"| {segment} | {c} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m rover_sim.soil_evidence", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--hours", type=float, default=1.0, help="length of each segment [h] (default 1)")
+    parser.add_argument("--seeds", type=int, default=0, help="Monte-Carlo noise seeds 0..N-1 (default 0: analytic only)")
+    parser.add_argument("--torque-sigma", type=float, default=DEFAULT_TORQUE_SIGMA, help="drive-torque noise per wheel and sample [N m]")
+    parser.add_argument("--soils", nargs="+", default=list(SOILS), help="the candidate soils (config/soils.yaml names)")
+    parser.add_argument("--json", help="also write the rows to this file")
+    args = parser.parse_args(argv)
+    try:
+        if not args.hours > 0.0 or args.seeds < 0 or not args.torque_sigma > 0.0:
+            raise RoverSlipLocError("--hours and --torque-sigma must be > 0, --seeds >= 0")
+        rows = evidence_table(load_rover(), args.soils, args.hours, args.seeds, args.torque_sigma)
+    except RoverSlipLocError as exc:
+        print(f"soil_evidence: {exc}", file=sys.stderr)
+        return 2
+    print(f"Expected log-likelihood ratio, true soil vs alternative [nats/h], paper sensors, torque sigma "
+          f"{args.torque_sigma} N m, {args.hours} h segments" + (f"; analytic (Monte Carlo mean ± s.e., {args.seeds} seeds)" if args.seeds else ""))
+    print(format_table(rows, args.soils))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
