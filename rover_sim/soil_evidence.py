@@ -28,7 +28,7 @@ from rover_slip_loc.estimation.estimators import Measurement, _tilt_axes
 from rover_slip_loc.estimation.soil_bank import DEFAULT_TORQUE_SIGMA, SoilBankOdometry
 from rover_slip_loc.estimation.soil_evidence import CHANNELS, expected_log_likelihoods, sampled_log_likelihoods
 from rover_slip_loc.errors import RoverSlipLocError
-from rover_slip_loc.physics.config import Rover, load_rover, load_soil
+from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.physics.rover_model import RoverModel, gravity_in_body
 from rover_sim.controllers import Command, PathGains, line_steer
 from rover_sim.runner import Trajectory, simulate
@@ -62,10 +62,10 @@ SEGMENTS = (
 )
 
 
-def segment_truth(rover: Rover, soil_name: str, segment: Segment, hours: float, cfg: TraverseConfig | None = None) -> tuple[Trajectory, np.ndarray]:
-    """The truth of ``segment`` on ``soil_name`` and each row's drive torques (n, 6) [N m]."""
+def segment_truth(rover: Rover, soil: Soil, segment: Segment, hours: float, cfg: TraverseConfig | None = None) -> tuple[Trajectory, np.ndarray]:
+    """The truth of ``segment`` on ``soil`` and each row's drive torques (n, 6) [N m]."""
     cfg = cfg or TraverseConfig.load()
-    model = RoverModel(rover, load_soil(soil_name), vehicle_model=cfg.vehicle_model)
+    model = RoverModel(rover, soil, vehicle_model=cfg.vehicle_model)
     slope, psi0 = math.radians(segment.slope_deg), math.radians(segment.heading_deg)
     gains = PathGains()
 
@@ -77,12 +77,17 @@ def segment_truth(rover: Rover, soil_name: str, segment: Segment, hours: float, 
         return Command(cfg.turn(rover, delta), target_speed=cfg.target_speed)
 
     tr = simulate(model, slope, (0.0, 0.0, psi0), hours * 3600.0, controller, control_period=cfg.control_period, v_min=cfg.v_min)
-    torques = np.array([
+    return tr, trajectory_torques(model, tr)
+
+
+def trajectory_torques(model: RoverModel, tr: Trajectory) -> np.ndarray:
+    """Each row's drive torques (n, 6) [N m]: the contact solution of the row's balanced state
+    under its inputs (``ContactSolution.torque``, positive driving forward)."""
+    return np.array([
         model.wheel_state(tr.u[k], tr.v[k], tr.r[k], tr.wheel_rates[k], tr.steer[k],
-                          model.wheel_loads(gravity_in_body(slope, tr.psi[k], rover.gravity))).contact.torque
+                          model.wheel_loads(gravity_in_body(tr.slope, tr.psi[k], model.rover.gravity))).contact.torque
         for k in range(len(tr.t))
     ])
-    return tr, torques
 
 
 def with_torques(measurements: Sequence[Measurement], torques: np.ndarray, sigma: float, seed: int) -> list[Measurement]:
@@ -123,7 +128,7 @@ def evidence_table(rover: Rover, soils: Sequence[str], hours: float, seeds: int,
     rows = []
     for segment in segments:
         for true in soils:
-            tr, torques = segment_truth(rover, true, segment, hours)
+            tr, torques = segment_truth(rover, candidates[true], segment, hours)
             duration_h = (tr.t[-1] - tr.t[0]) / 3600.0
             bank = SoilBankOdometry(rover, candidates, (0.0, 0.0, tr.psi[0]), noise=noise, torque_sigma=torque_sigma)
             perfect = with_torques(sample_measurements(tr, SensorNoise.perfect(), 0, rover.wheel_radius, rover.gravity), torques, 0.0, 0)

@@ -187,6 +187,9 @@ class PlanarKalmanFilter:
     """
 
     fuses_gyro = False
+    # State indices the measurement updates must leave unestimated (Schmidt–Kalman "consider"
+    # states: their uncertainty is carried, their estimate stays at its prior mean).
+    consider_states: tuple[int, ...] = ()
 
     def __init__(
         self,
@@ -292,7 +295,7 @@ class PlanarKalmanFilter:
             h[n + 2] = 1.0
             if "gyro_bias" in self._bias_index:
                 h[self._bias_index["gyro_bias"]] = 1.0
-            z, p = _scalar_update(z, p, h, m.yaw_rate - h @ z, self.noise.gyro_sigma**2)
+            z, p = _scalar_update(z, p, h, m.yaw_rate - h @ z, self.noise.gyro_sigma**2, self.consider_states)
         # 3. Propagate the pose over the period (Eq. 11, trapezoidal rule) and the biases.
         u, v, r = z[n:]
         psi0 = z[2]
@@ -320,7 +323,7 @@ class PlanarKalmanFilter:
         if self.noise.heading_sigma is not None and m.heading is not None:
             h = np.zeros(n)
             h[2] = 1.0
-            new, cov = _scalar_update(new, cov, h, wrap_angle(m.heading - new[2]), self.noise.heading_sigma**2)
+            new, cov = _scalar_update(new, cov, h, wrap_angle(m.heading - new[2]), self.noise.heading_sigma**2, self.consider_states)
         self.state, self.covariance = new, 0.5 * (cov + cov.T)
         self._last = m
         self._estimate = Estimate(
@@ -330,10 +333,14 @@ class PlanarKalmanFilter:
         return self._estimate
 
 
-def _scalar_update(x: np.ndarray, p: np.ndarray, h: np.ndarray, innovation: float, variance: float) -> tuple[np.ndarray, np.ndarray]:
-    """Kalman update with one scalar measurement ``h x + noise`` (Joseph form, stays SPD)."""
+def _scalar_update(x: np.ndarray, p: np.ndarray, h: np.ndarray, innovation: float, variance: float,
+                   consider: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman update with one scalar measurement ``h x + noise`` (Joseph form, stays SPD; it is
+    exact for any gain, so the ``consider`` states' gain rows can be zero: Schmidt–Kalman)."""
     ph = p @ h
     gain = ph / (h @ ph + variance)
+    if consider:
+        gain[list(consider)] = 0.0
     i_kh = np.eye(len(x)) - np.outer(gain, h)
     p = i_kh @ p @ i_kh.T + variance * np.outer(gain, gain)
     return x + gain * innovation, p

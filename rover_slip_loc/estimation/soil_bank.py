@@ -62,6 +62,7 @@ from rover_slip_loc.estimation.estimators import (
     FD_VELOCITY,
     SOIL_PARAMETERS,
     VELOCITY_FLOOR,
+    Bias,
     FilterNoise,
     Measurement,
     ModelUncertainty,
@@ -86,6 +87,7 @@ EVIDENCE_LENGTH = 20.0  # [m] default: the residual evidence decays as exp(-dist
 # the wheel for a rover of this class); used until the sensor set states its own.
 DEFAULT_TORQUE_SIGMA = 0.1
 CHANNELS = ("gyro", "torque", "both")  # which residuals weigh the soils
+CLASS_FLOOR = 1e-6  # sigma floor of the class indicators, keeps their covariance positive definite
 
 
 def single_soil_prior(name: str) -> SoilPrior:
@@ -211,7 +213,22 @@ class SoilBankOdometry(PlanarKalmanFilter):
         super().__init__(rover, initial_pose, noise=noise, uncertainty=uncertainty)
 
     def _biases(self):
-        return list(self._members[0].odometry.biases)  # every member has the same bias states
+        common = list(self._members[0].odometry.biases)  # every member has the same bias states
+        self._n_common = len(common)
+        if len(self.names) == 1:
+            return common
+        # The class indicators (module step 3), consider states of the updates.
+        return [*common, *(Bias(f"class_{name}", CLASS_FLOOR) for name in self.names)]
+
+    @property
+    def consider_states(self) -> tuple[int, ...]:
+        start = 3 + self._n_common
+        return tuple(range(start, 3 + len(self.biases)))
+
+    @property
+    def bias_covariance(self) -> np.ndarray:
+        """The covariance of the soil-model bias states (soil error, tilt, gyro bias), (m, m)."""
+        return self.covariance[3:3 + self._n_common, 3:3 + self._n_common]
 
     def reset(self) -> None:
         super().reset()
@@ -220,6 +237,9 @@ class SoilBankOdometry(PlanarKalmanFilter):
         self.log_evidence = np.zeros(len(self._members))  # lambda_i, relative (max 0)
         self.weights = self._weights(*self.initial_pose[:2])
         self.evaluated: tuple[str, ...] = ()
+        if self.consider_states:
+            c = list(self.consider_states)
+            self.covariance[np.ix_(c, c)] = _indicator_covariance(np.array(list(self.weights.values())))
 
     # -- weights -------------------------------------------------------------------------------
 
@@ -246,6 +266,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
         carries them — of the six drive torques), with the Jacobians of module step 4."""
         member = self._members[index]
         odo = member.odometry
+        bias = bias[: self._n_common]
         prior = odo.velocity_prior(m, previous, bias)
         index_of = odo._bias_index
         i_soil = [index_of[f"soil_{k}"] - 3 for k in SOIL_PARAMETERS]
@@ -314,28 +335,45 @@ class SoilBankOdometry(PlanarKalmanFilter):
             active = [int(np.argmax(weights))]
         w = weights[active] / np.sum(weights[active])
         self.evaluated = tuple(self.names[i] for i in active)
+        common = bias[: self._n_common]
         wants_evidence = len(active) > 1 and (self.gyro_evidence or self.torque_evidence)
         if not wants_evidence:
-            predictions = [self._members[i].odometry.velocity_prior(m, previous, bias) for i in active]
+            predictions = [self._members[i].odometry.velocity_prior(m, previous, common) for i in active]
             priors = predictions
         else:
-            predictions = [self.predict(i, m, previous, bias) for i in active]
+            predictions = [self.predict(i, m, previous, common) for i in active]
             priors = [p.prior for p in predictions]
-        if len(active) == 1:
-            mixed = priors[0]
-        else:
-            mixed = _mix(priors, w, self.covariance[3:, 3:])
+        mixed = priors[0] if len(active) == 1 else _mix(priors, w, self.bias_covariance)
+        distance = math.hypot(mixed.mean[0], mixed.mean[1]) * (m.stamp - previous.stamp)
+        if self.consider_states:
+            # The class indicators over the period: Gauss–Markov in the distance driven, towards
+            # the covariance of the period's weights; their Jacobian is each model's offset.
+            period_weights = np.zeros(len(self.names))
+            period_weights[active] = w
+            self._advance_indicators(period_weights, distance)
+            offsets = np.zeros((3, len(self.names)))
+            for i, p in zip(active, priors):
+                offsets[:, i] = p.mean - mixed.mean
+            mixed = replace(mixed, bias_jacobian=np.hstack([mixed.bias_jacobian, offsets]))
         if wants_evidence:
-            self._update_evidence(active, w, predictions, m, previous, mixed)
+            self._update_evidence(active, w, predictions, distance)
         self.weights = dict(zip(self.names, _normalised(self.map_prior(x, y), self.log_evidence).tolist()))
         return mixed
 
-    def _update_evidence(self, active, w, predictions, m, previous, mixed) -> None:
+    def _advance_indicators(self, weights: np.ndarray, distance: float) -> None:
+        """``c+ = phi c + n``, ``phi = exp(-distance / L)``, stationary covariance that of the
+        one-hot indicator under ``weights`` (plus a floor): applied to the filter's covariance."""
+        phi = math.exp(-distance / self.evidence_length)
+        c = list(self.consider_states)
+        p = self.covariance
+        p[c, :] *= phi
+        p[:, c] *= phi
+        p[np.ix_(c, c)] += (1.0 - phi * phi) * _indicator_covariance(weights)
+
+    def _update_evidence(self, active, w, predictions, distance: float) -> None:
         """Step 4: decay with the distance of the period, add each soil's log-likelihood."""
-        dt = m.stamp - previous.stamp
-        distance = abs(math.hypot(mixed.mean[0], mixed.mean[1]) * dt)
-        decay = math.exp(-distance / self.evidence_length)
-        p_b = self.covariance[3:, 3:]
+        decay = math.exp(-abs(distance) / self.evidence_length)
+        p_b = self.bias_covariance
         log_l = np.empty(len(active))
         torques = len(predictions[0].measured) > 1
         channel = ("both" if self.gyro_evidence else "torque") if torques else "gyro"
@@ -360,14 +398,20 @@ def _normalised(pi: np.ndarray, log_evidence: np.ndarray) -> np.ndarray:
     return w / np.sum(w)
 
 
+def _indicator_covariance(weights: np.ndarray) -> np.ndarray:
+    """Covariance of a one-hot class indicator with probabilities ``weights`` (n,),
+    ``diag(w) - w w^T`` (singular: the indicators sum to one), plus the floor ``CLASS_FLOOR^2``."""
+    return np.diag(weights) - np.outer(weights, weights) + CLASS_FLOOR**2 * np.eye(len(weights))
+
+
 def _mix(priors: list[VelocityPrior], w: np.ndarray, bias_covariance: np.ndarray) -> VelocityPrior:
-    """Moment-matched mixture of velocity priors with weights ``w`` (module step 3)."""
+    """Moment-matched mixture of velocity priors with weights ``w`` (module step 3), without
+    the spread of the means, which the class indicators carry."""
     mean = sum(wi * p.mean for wi, p in zip(w, priors))
     jac = sum(wi * p.bias_jacobian for wi, p in zip(w, priors))
     noise = np.zeros((3, 3))
     for wi, p in zip(w, priors):
-        d = p.mean - mean
         dj = p.bias_jacobian - jac
-        noise += wi * (p.noise + np.outer(d, d) + dj @ bias_covariance @ dj.T)
+        noise += wi * (p.noise + dj @ bias_covariance @ dj.T)
     slip = sum(wi * p.slip for wi, p in zip(w, priors))
     return VelocityPrior(mean, 0.5 * (noise + noise.T), jac, slip)

@@ -59,7 +59,7 @@ def expected_log_density(prediction: SoilPrediction, bias_covariance: np.ndarray
 
 def period_predictions(bank: SoilBankOdometry, measurements: Sequence[Measurement], torques: bool) -> list[list[SoilPrediction]]:
     """Each soil's prediction of every period of ``measurements``, in order, from the bank's
-    prior (the bank is reset): bias estimate zero, bias covariance ``bank.covariance[3:, 3:]``."""
+    prior (the bank is reset): bias estimate zero, bias covariance ``bank.bias_covariance``."""
     bank.reset()
     bias = np.zeros(len(bank.biases))
     out = []
@@ -84,7 +84,7 @@ def expected_log_likelihoods(bank: SoilBankOdometry, perfect: Sequence[Measureme
     and ``actual_bias_covariance`` as :func:`expected_log_density`."""
     _check(channels)
     periods = period_predictions(bank, perfect, any(c != "gyro" for c in channels))
-    p_b = bank.covariance[3:, 3:]
+    p_b = bank.bias_covariance
     tilts = [None if tilt_covariance is None else tilt_covariance(previous, m) for previous, m in zip(perfect[:-1], perfect[1:])]
     return {c: np.sum([[expected_log_density(p.channel(c), p_b, n_t, actual_bias_covariance) for p in ps]
                        for ps, n_t in zip(periods, tilts)], axis=0) for c in channels}
@@ -96,5 +96,5 @@ def sampled_log_likelihoods(bank: SoilBankOdometry, measurements: Sequence[Measu
     measurement series, per soil (n,)."""
     _check(channels)
     periods = period_predictions(bank, measurements, any(c != "gyro" for c in channels))
-    p_b = bank.covariance[3:, 3:]
+    p_b = bank.bias_covariance
     return {c: np.sum([[p.channel(c).log_likelihood(p_b) for p in ps] for ps in periods], axis=0) for c in channels}

@@ -1,0 +1,251 @@
+"""The soil bank: one soil is the slip-corrected filter, the map's confidence and the residual
+evidence move the weights where (and only where) the sensors carry information, the models'
+spread enters the covariance, bad input is refused without harm, and the evidence of the
+residuals computed analytically agrees with Monte Carlo."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from rover_slip_loc.errors import ConfigError, MeasurementError, StaleMeasurementError
+from rover_slip_loc.estimation.estimators import SlipCorrectedOdometry
+from rover_slip_loc.estimation.soil_bank import SoilBankOdometry
+from rover_slip_loc.estimation.soil_evidence import expected_log_likelihoods, sampled_log_likelihoods
+from rover_slip_loc.physics.config import load_rover, load_soil
+from rover_sim.sensors import SensorNoise, load_sensor_set, sample_measurements
+from rover_sim.soil_evidence import Segment, fall_line_tilt, segment_truth, with_torques
+from rover_sim.traverse import TraverseConfig, run_traverse
+
+ROVER = load_rover()
+NAMES = ("drift", "mixed", "cloddy")
+SOILS = {name: load_soil(name) for name in NAMES}
+UNIFORM = staticmethod(lambda x, y: {name: 1.0 / len(NAMES) for name in NAMES})
+TORQUE_SIGMA = 0.1  # [N m]
+ACROSS_15 = Segment("across 15°", 15.0, 0.0)
+LEVEL = Segment("level, straight", 0.0, 0.0)
+UPHILL_15 = Segment("uphill 15°", 15.0, 90.0)
+# A soil that differs from drift in bearing (half the frictional modulus: it sinks deeper and
+# resists more), where Table 2's soils share kc, kphi and n.
+SOFT = dataclasses.replace(SOILS["drift"], name="soft_drift", kphi=SOILS["drift"].kphi / 2.0)
+
+
+def uniform(names):
+    return lambda x, y: {name: 1.0 / len(names) for name in names}
+
+
+def confident(name):
+    return lambda x, y: {name: 1.0}
+
+
+def _noisy(tr, torques, seed, sensors=None):
+    sensors = sensors or SensorNoise()
+    return with_torques(sample_measurements(tr, sensors, seed, ROVER.wheel_radius, ROVER.gravity), torques, TORQUE_SIGMA, seed)
+
+
+@pytest.fixture(scope="module")
+def traverse():
+    cfg = dataclasses.replace(TraverseConfig.load(), max_duration=2 * 3600.0)  # leg and turn
+    tr = run_traverse(ROVER, cfg).trajectory
+    from rover_slip_loc.physics.rover_model import RoverModel
+    from rover_sim.soil_evidence import trajectory_torques
+
+    return tr, trajectory_torques(RoverModel(ROVER, SOILS["drift"]), tr)
+
+
+@pytest.fixture(scope="module")
+def across_drift():
+    return segment_truth(ROVER, SOILS["drift"], ACROSS_15, 1.0)
+
+
+@pytest.fixture(scope="module")
+def across_mixed():
+    return segment_truth(ROVER, SOILS["mixed"], ACROSS_15, 1.0)
+
+
+@pytest.fixture(scope="module")
+def uphill_mixed():
+    return segment_truth(ROVER, SOILS["mixed"], UPHILL_15, 1.0)
+
+
+@pytest.fixture(scope="module")
+def level_soft():
+    return segment_truth(ROVER, SOFT, LEVEL, 1.0)
+
+
+def _pose(tr):
+    return (tr.x[0], tr.y[0], tr.psi[0])
+
+
+def _run(estimator, ms):
+    for m in ms:
+        e = estimator.step(m)
+    return e
+
+
+@pytest.mark.parametrize("soils, prior", [({"drift": SOILS["drift"]}, None), (SOILS, confident("drift"))],
+                         ids=["default map", "three soils, map certain"])
+def test_one_soil_is_the_slip_corrected_filter(traverse, soils, prior):
+    """The flat reference traverse with a uniform map: the bank's estimates equal
+    SlipCorrectedOdometry's (the others get weight 0 and are pruned)."""
+    tr, torques = traverse
+    ms = _noisy(tr, torques, 11, load_sensor_set("paper_gyro_bias"))
+    noise = load_sensor_set("paper_gyro_bias").filter_noise()
+    reference = SlipCorrectedOdometry(ROVER, SOILS["drift"], _pose(tr), noise=noise)
+    bank = SoilBankOdometry(ROVER, soils, _pose(tr), prior, noise=noise, torque_sigma=TORQUE_SIGMA)
+    for m in ms:
+        a, b = reference.step(m), bank.step(m)
+        assert abs(a.x - b.x) <= 1e-12 and abs(a.y - b.y) <= 1e-12 and abs(a.psi - b.psi) <= 1e-12
+        n = len(reference.covariance)  # the bank's class indicators (several soils) come after
+        assert np.max(np.abs(reference.covariance - bank.covariance[:n, :n])) <= 1e-12
+        assert not np.any(bank.covariance[:n, n:])
+        assert np.max(np.abs(a.twist_covariance - b.twist_covariance)) <= 1e-12
+    assert bank.evaluated == ("drift",)
+    assert tr.distance > 50.0
+
+
+def test_confident_map_on_the_true_soil_beats_one_on_a_wrong_soil(uphill_mixed):
+    """An hour (40 m) straight up a 15° slope of mixed soil: the soil sets the slip (18 % on
+    mixed), so a map certain of the wrong class mis-predicts the speed by percent. Mean final
+    error over five noise seeds of the paper sensors."""
+    tr, torques = uphill_mixed
+    errors = {name: [] for name in NAMES}
+    for seed in range(5, 10):
+        ms = _noisy(tr, torques, seed)
+        for name in NAMES:
+            e = _run(SoilBankOdometry(ROVER, SOILS, _pose(tr), confident(name), torque_sigma=TORQUE_SIGMA), ms)
+            errors[name].append(math.hypot(e.x - tr.x[-1], e.y - tr.y[-1]))
+    mean = {name: float(np.mean(v)) for name, v in errors.items()}
+    assert mean["mixed"] < 0.5 * min(mean["drift"], mean["cloddy"]), mean
+
+
+def test_gyro_identifies_the_soil_across_a_slope_and_not_on_level_ground(across_drift, level_soft):
+    """Across a 15° slope the soils yaw the rover uphill by different rates: with a uniform map
+    the gyro's residuals pick the true soil within the hour (the evidence table: >30 nats/h).
+    On level ground straight the models agree on r = 0 and the weights must stay near the map's."""
+    tr, torques = across_drift
+    bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), torque_evidence=False, evidence_length=math.inf)
+    _run(bank, _noisy(tr, torques, 2))
+    assert bank.weights["drift"] > 0.99, bank.weights
+    tr, torques = segment_truth(ROVER, SOILS["drift"], LEVEL, 1.0)
+    bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), torque_evidence=False, evidence_length=math.inf)
+    _run(bank, _noisy(tr, torques, 2))
+    assert all(abs(w - 1.0 / 3.0) < 0.05 for w in bank.weights.values()), bank.weights
+
+
+def test_torques_identify_a_soil_of_other_bearing_only_when_on(level_soft):
+    """Table 2's soils share their bearing (kc, kphi, n), so their torques hardly differ (the
+    evidence table); a soil that sinks deeper needs more torque on level ground, where the gyro
+    says nothing: with torques on the bank finds it, with them off the weights stay put."""
+    tr, torques = level_soft
+    soils = {"drift": SOILS["drift"], "soft_drift": SOFT}
+    ms = _noisy(tr, torques, 3)
+    on = SoilBankOdometry(ROVER, soils, _pose(tr), uniform(soils), torque_sigma=TORQUE_SIGMA)
+    off = SoilBankOdometry(ROVER, soils, _pose(tr), uniform(soils), torque_sigma=TORQUE_SIGMA, torque_evidence=False)
+    _run(on, ms)
+    _run(off, ms)
+    assert on.weights["soft_drift"] > 0.999, on.weights
+    assert abs(off.weights["soft_drift"] - 0.5) < 0.05, off.weights
+
+
+def test_the_models_spread_enters_the_covariance(uphill_mixed):
+    """Uniform weights held (no evidence, one soil over the whole run: no forgetting) up a 15°
+    slope, where the soils' slips differ by percent and no sensor measures the speed: the final
+    position is the mixture of the three single-soil filters', so its variance must follow the
+    law of total variance, ``E[Var_i] + Var[E_i]`` (the spread persists: it is not white); and
+    one period's mixed prior has the exact mixture covariance ``sum w_i (B_i P B_i^T + Q_i +
+    d_i d_i^T)`` of its members."""
+    tr, torques = uphill_mixed
+    ms = _noisy(tr, torques, 4)
+    bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), gyro_evidence=False, torque_evidence=False,
+                            evidence_length=math.inf)
+    final = _run(bank, ms)
+    singles = [_run(SlipCorrectedOdometry(ROVER, SOILS[name], _pose(tr)), ms) for name in NAMES]
+    along = [e.y for e in singles]  # uphill is +y
+    total = np.mean([e.covariance[1, 1] for e in singles]) + np.var(along)
+    assert final.y == pytest.approx(np.mean(along), abs=0.01)
+    assert np.var(along) > 0.5 * np.mean([e.covariance[1, 1] for e in singles])  # the spread matters here
+    assert final.covariance[1, 1] == pytest.approx(total, rel=0.1), (final.covariance[1, 1], total)
+    # One period in detail, at the bank's prior state.
+    bank.reset()
+    bank.step(ms[0])
+    bias, p_full = bank.state[3:].copy(), bank.covariance[3:, 3:].copy()
+    p_b = bank.bias_covariance.copy()
+    mixed = bank.velocity_prior(ms[1], ms[0], bias)
+    members = [SlipCorrectedOdometry(ROVER, SOILS[name], _pose(tr)).velocity_prior(ms[1], ms[0], bias[:len(p_b)]) for name in NAMES]
+    mean = sum(p.mean for p in members) / 3.0
+    total = sum(p.bias_jacobian @ p_b @ p.bias_jacobian.T + p.noise + np.outer(p.mean - mean, p.mean - mean) for p in members) / 3.0
+    np.testing.assert_allclose(mixed.mean, mean, rtol=1e-12, atol=1e-15)
+    # The spread of the means is carried by the class indicators, whose covariance is that of
+    # the one-hot indicator under the weights: together the exact mixture covariance.
+    np.testing.assert_allclose(mixed.bias_jacobian @ p_full @ mixed.bias_jacobian.T + mixed.noise, total, rtol=1e-9, atol=1e-20)
+    spread = np.ptp([p.mean[0] for p in members])
+    assert spread > math.sqrt(members[0].noise[0, 0])  # the models disagree by more than the rate noise
+
+
+def test_covariance_stays_symmetric_positive_definite(traverse, across_mixed):
+    for tr, torques in (traverse, across_mixed):
+        bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), torque_sigma=TORQUE_SIGMA)
+        for m in _noisy(tr, torques, 6, load_sensor_set("paper_gyro_bias")):
+            bank.step(m)
+            p = bank.covariance
+            assert np.array_equal(p, p.T)
+            assert np.linalg.eigvalsh(p).min() > 0.0
+            assert np.linalg.eigvalsh(bank.estimate.twist_covariance).min() > 0.0
+            assert abs(sum(bank.weights.values()) - 1.0) < 1e-12
+
+
+def test_bad_input_is_refused_without_harm(across_mixed):
+    tr, torques = across_mixed
+    ms = _noisy(tr, torques, 7)[:30]
+    maps = iter([uniform(NAMES), lambda x, y: {"drift": math.nan}, lambda x, y: {}, lambda x, y: {"basalt": 1.0},
+                 lambda x, y: {"drift": -1.0, "mixed": 2.0}])
+    for prior in maps:
+        bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), prior, torque_sigma=TORQUE_SIGMA)
+        for k, m in enumerate(ms):
+            if k % 7 == 3:
+                continue  # dropped: the next period is longer
+            e = bank.step(m)
+            assert bank.step(m) is e  # repeated stamp: unchanged
+            assert all(math.isfinite(v) for v in (e.x, e.y, e.psi, e.u, e.v, e.yaw_rate))
+            assert np.all(np.isfinite(bank.covariance)) and all(math.isfinite(w) for w in bank.weights.values())
+        before, state = bank.estimate, bank.state.copy()
+        with pytest.raises(StaleMeasurementError):
+            bank.step(ms[5])
+        late = dataclasses.replace(ms[-1], stamp=ms[-1].stamp + 60.0)
+        for bad, field in ((dataclasses.replace(late, wheel_torques=np.full(6, np.nan)), "wheel_torques"),
+                           (dataclasses.replace(late, wheel_torques=np.zeros(4)), "wheel_torques"),
+                           (dataclasses.replace(late, wheel_rates=np.full(6, np.inf)), "wheel_rates")):
+            with pytest.raises(MeasurementError, match=field):
+                bank.step(bad)
+        assert bank.estimate is before and np.array_equal(bank.state, state)
+    for kwargs in ({"prune_below": 1.0}, {"evidence_length": 0.0}, {"torque_sigma": -1.0}):
+        with pytest.raises(ConfigError):
+            SoilBankOdometry(ROVER, SOILS, _pose(tr), **kwargs)
+    with pytest.raises(ConfigError):
+        SoilBankOdometry(ROVER, {}, _pose(tr))
+
+
+@pytest.mark.parametrize("case", ["gyro across 15°", "torques, soft soil"])
+def test_evidence_analytic_agrees_with_monte_carlo(case, across_drift, level_soft):
+    """The expected log-likelihood ratio of the true soil over the alternative, from the
+    residual means and variances, against its Monte-Carlo mean over 20 fixed seeds (< 1000)."""
+    sensors = SensorNoise()
+    if case.startswith("gyro"):
+        (tr, torques), soils, channel = across_drift, {"drift": SOILS["drift"], "cloddy": SOILS["cloddy"]}, "gyro"
+    else:
+        (tr, torques), soils, channel = level_soft, {"soft_drift": SOFT, "drift": SOILS["drift"]}, "torque"
+    bank = SoilBankOdometry(ROVER, soils, _pose(tr), torque_sigma=TORQUE_SIGMA)
+    perfect = with_torques(sample_measurements(tr, SensorNoise.perfect(), 0, ROVER.wheel_radius, ROVER.gravity), torques, 0.0, 0)
+    analytic = expected_log_likelihoods(bank, perfect, (channel,), fall_line_tilt(tr, sensors, ROVER.gravity))[channel]
+    analytic_llr = analytic[0] - analytic[1]
+    samples = []
+    for seed in range(20):
+        sampled = sampled_log_likelihoods(bank, _noisy(tr, torques, 200 + seed, sensors), (channel,))[channel]
+        samples.append(sampled[0] - sampled[1])
+    mean, sem = np.mean(samples), np.std(samples, ddof=1) / math.sqrt(len(samples))
+    assert analytic_llr > 5.0  # there is evidence to measure
+    assert abs(mean - analytic_llr) < 3.0 * sem + 0.05 * analytic_llr, (analytic_llr, mean, sem)
+    assert sem < 0.2 * analytic_llr
