@@ -1,15 +1,14 @@
 """The soil-evidence table (issue 13 item 4): how many nats per hour the gyro and the wheel
 drive torques give the true soil class over each alternative, per segment type.
 
-    .venv/bin/python -m rover_sim.soil_evidence [--hours 1] [--seeds 10] [--torque-sigma 0.1] [--json FILE]
+    .venv/bin/python -m rover_sim.soil_evidence [--hours 1] [--seeds 10] [--sensors paper_torque] [--json FILE]
 
 Each segment is simulated for ``--hours`` on each soil of ``--soils`` (the truth), with the
 reference traverse's steering, speed (Vd = 40 m/h) and control period: on level ground straight
 and in the traverse's 1° turn, and on planes of 10° and 15° driven straight uphill, downhill
 and across the slope (left side up), the heading held by Eq. 14. The measurements are the paper
-sensor set's (``rover_sim.sensors``) plus each drive wheel's torque over the period (the truth's
-``ContactSolution.torque`` at the period's balanced start state) with white noise of
-``--torque-sigma``. The bank's residual likelihoods (``rover_slip_loc.estimation.soil_evidence``)
+sensor set's (``rover_sim.sensors``, default ``paper_torque``: the paper's sensors plus each
+drive wheel's torque, 0.3 N m white and a 3 % per-wheel scale error). The bank's residual likelihoods (``rover_slip_loc.estimation.soil_evidence``)
 give the expected log-likelihood ratio true-vs-alternative analytically and, with ``--seeds``
 N > 0, by Monte Carlo over the noise seeds 0..N-1 (both printed).
 """
@@ -25,11 +24,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from rover_slip_loc.estimation.estimators import Measurement, _tilt_axes
-from rover_slip_loc.estimation.soil_bank import DEFAULT_TORQUE_SIGMA, SoilBankOdometry
+from rover_slip_loc.estimation.soil_bank import SoilBankOdometry
 from rover_slip_loc.estimation.soil_evidence import CHANNELS, expected_log_likelihoods, sampled_log_likelihoods
 from rover_slip_loc.errors import RoverSlipLocError
 from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
-from rover_slip_loc.physics.rover_model import RoverModel, gravity_in_body
+from rover_slip_loc.physics.rover_model import RoverModel
 from rover_sim.controllers import Command, PathGains, line_steer
 from rover_sim.runner import Trajectory, simulate
 from rover_sim.sensors import SensorNoise, load_sensor_set, sample_measurements
@@ -62,11 +61,11 @@ SEGMENTS = (
 )
 
 
-def segment_truth(rover: Rover, soil: Soil, segment: Segment, hours: float, cfg: TraverseConfig | None = None) -> tuple[Trajectory, np.ndarray]:
-    """The truth of ``segment`` on ``soil`` and each row's drive torques (n, 6) [N m]."""
+def segment_truth(rover: Rover, soil: Soil, segment: Segment, hours: float, cfg: TraverseConfig | None = None) -> Trajectory:
+    """The truth of ``segment`` on ``soil`` (with its drive torques, ``Trajectory.wheel_torques``)."""
     cfg = cfg or TraverseConfig.load()
     model = RoverModel(rover, soil, vehicle_model=cfg.vehicle_model)
-    slope, psi0 = math.radians(segment.slope_deg), math.radians(segment.heading_deg)
+    psi0 = math.radians(segment.heading_deg)
     gains = PathGains()
 
     def controller(t, x, y, psi):
@@ -76,27 +75,13 @@ def segment_truth(rover: Rover, soil: Soil, segment: Segment, hours: float, cfg:
             delta = line_steer(x, y, psi, (0.0, 0.0), psi0, gains, cfg.max_steer)
         return Command(cfg.turn(rover, delta), target_speed=cfg.target_speed)
 
-    tr = simulate(model, slope, (0.0, 0.0, psi0), hours * 3600.0, controller, control_period=cfg.control_period, v_min=cfg.v_min)
-    return tr, trajectory_torques(model, tr)
+    return simulate(model, math.radians(segment.slope_deg), (0.0, 0.0, psi0), hours * 3600.0, controller,
+                    control_period=cfg.control_period, v_min=cfg.v_min)
 
 
-def trajectory_torques(model: RoverModel, tr: Trajectory) -> np.ndarray:
-    """Each row's drive torques (n, 6) [N m]: the contact solution of the row's balanced state
-    under its inputs (``ContactSolution.torque``, positive driving forward)."""
-    return np.array([
-        model.wheel_state(tr.u[k], tr.v[k], tr.r[k], tr.wheel_rates[k], tr.steer[k],
-                          model.wheel_loads(gravity_in_body(tr.slope, tr.psi[k], model.rover.gravity))).contact.torque
-        for k in range(len(tr.t))
-    ])
-
-
-def with_torques(measurements: Sequence[Measurement], torques: np.ndarray, sigma: float, seed: int) -> list[Measurement]:
-    """``measurements`` with the period's drive torques: row k-1's (the inputs held over the
-    period k closes; sample 0 row 0's) plus white noise ``sigma`` [N m] from ``seed``."""
-    rng = np.random.default_rng([seed, 13])
-    held = np.concatenate([[0], np.arange(len(measurements) - 1)])
-    noisy = torques[held] + sigma * rng.standard_normal(torques[held].shape)
-    return [replace(m, wheel_torques=noisy[k]) for k, m in enumerate(measurements)]
+def perfect_with_torques() -> SensorNoise:
+    """Noise-free sensors that do measure the torques (the analytic evidence's input)."""
+    return replace(SensorNoise.perfect(), wheel_torque_sigma_nm=0.0, name="perfect_torque")
 
 
 def fall_line_tilt(trajectory: Trajectory, sensors: SensorNoise, gravity: float):
@@ -119,23 +104,25 @@ def fall_line_tilt(trajectory: Trajectory, sensors: SensorNoise, gravity: float)
     return covariance
 
 
-def evidence_table(rover: Rover, soils: Sequence[str], hours: float, seeds: int, torque_sigma: float,
-                   segments: Sequence[Segment] = SEGMENTS, sensor_set: str = "paper") -> list[dict]:
-    """Rows ``{segment, true, alternative, channel, analytic, monte_carlo, mc_sem}`` [nats/h]."""
-    sensors = load_sensor_set(sensor_set)
+def evidence_table(rover: Rover, soils: Sequence[str], hours: float, seeds: int, sensors: SensorNoise,
+                   segments: Sequence[Segment] = SEGMENTS) -> list[dict]:
+    """Rows ``{segment, true, alternative, channel, analytic, monte_carlo, mc_sem}`` [nats/h]
+    for the sensor set ``sensors`` (it must measure the torques)."""
+    if not sensors.has_wheel_torques:
+        raise RoverSlipLocError(f"sensor set {sensors.name!r} has no torque sensor (wheel_torque_sigma_nm); try paper_torque")
     noise = sensors.filter_noise()
     candidates = {name: load_soil(name) for name in soils}
     rows = []
     for segment in segments:
         for true in soils:
-            tr, torques = segment_truth(rover, candidates[true], segment, hours)
+            tr = segment_truth(rover, candidates[true], segment, hours)
             duration_h = (tr.t[-1] - tr.t[0]) / 3600.0
-            bank = SoilBankOdometry(rover, candidates, (0.0, 0.0, tr.psi[0]), noise=noise, torque_sigma=torque_sigma)
-            perfect = with_torques(sample_measurements(tr, SensorNoise.perfect(), 0, rover.wheel_radius, rover.gravity), torques, 0.0, 0)
+            bank = SoilBankOdometry(rover, candidates, (0.0, 0.0, tr.psi[0]), noise=noise)
+            perfect = sample_measurements(tr, perfect_with_torques(), 0, rover.wheel_radius, rover.gravity)
             analytic = expected_log_likelihoods(bank, perfect, CHANNELS, fall_line_tilt(tr, sensors, rover.gravity))
             sampled = {c: [] for c in CHANNELS}
             for seed in range(seeds):
-                ms = with_torques(sample_measurements(tr, sensors, seed, rover.wheel_radius, rover.gravity), torques, torque_sigma, seed)
+                ms = sample_measurements(tr, sensors, seed, rover.wheel_radius, rover.gravity)
                 for c, values in sampled_log_likelihoods(bank, ms, CHANNELS).items():
                     sampled[c].append(values)
             t = soils.index(true)
@@ -174,19 +161,20 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rover_sim.soil_evidence", description=__doc__.split("\n\n")[0])
     parser.add_argument("--hours", type=float, default=1.0, help="length of each segment [h] (default 1)")
     parser.add_argument("--seeds", type=int, default=0, help="Monte-Carlo noise seeds 0..N-1 (default 0: analytic only)")
-    parser.add_argument("--torque-sigma", type=float, default=DEFAULT_TORQUE_SIGMA, help="drive-torque noise per wheel and sample [N m]")
+    parser.add_argument("--sensors", default="paper_torque", help="sensor set of config/sensor_sets.yaml, with torques (default paper_torque)")
     parser.add_argument("--soils", nargs="+", default=list(SOILS), help="the candidate soils (config/soils.yaml names)")
     parser.add_argument("--json", help="also write the rows to this file")
     args = parser.parse_args(argv)
     try:
-        if not args.hours > 0.0 or args.seeds < 0 or not args.torque_sigma > 0.0:
-            raise RoverSlipLocError("--hours and --torque-sigma must be > 0, --seeds >= 0")
-        rows = evidence_table(load_rover(), args.soils, args.hours, args.seeds, args.torque_sigma)
+        if not args.hours > 0.0 or args.seeds < 0:
+            raise RoverSlipLocError("--hours must be > 0, --seeds >= 0")
+        sensors = load_sensor_set(args.sensors)
+        rows = evidence_table(load_rover(), args.soils, args.hours, args.seeds, sensors)
     except RoverSlipLocError as exc:
         print(f"soil_evidence: {exc}", file=sys.stderr)
         return 2
-    print(f"Expected log-likelihood ratio, true soil vs alternative [nats/h], paper sensors, torque sigma "
-          f"{args.torque_sigma} N m, {args.hours} h segments" + (f"; analytic (Monte Carlo mean ± s.e., {args.seeds} seeds)" if args.seeds else ""))
+    print(f"Expected log-likelihood ratio, true soil vs alternative [nats/h], sensor set {args.sensors} (torque "
+          f"{sensors.wheel_torque_sigma_nm} N m, scale {sensors.wheel_torque_scale_error:.0%}), {args.hours} h segments" + (f"; analytic (Monte Carlo mean ± s.e., {args.seeds} seeds)" if args.seeds else ""))
     print(format_table(rows, args.soils))
     if args.json:
         with open(args.json, "w") as f:

@@ -82,10 +82,9 @@ SoilPrior = Callable[[float, float], Mapping[str, float]]
 
 PRUNE_BELOW = 1e-3  # default: a soil whose period weight is below this is not evaluated
 EVIDENCE_LENGTH = 20.0  # [m] default: the residual evidence decays as exp(-distance / this)
-# Default drive-torque noise [N m], white per wheel and sample, when FilterNoise has none: a
-# motor-current torque estimate is good to about 1 % of the motor's full scale (tens of N m at
-# the wheel for a rover of this class); used until the sensor set states its own.
-DEFAULT_TORQUE_SIGMA = 0.1
+# Drive-torque noise [N m] per wheel and sample when FilterNoise states none: the paper_torque
+# sensor set's (config/sensor_sets.yaml: 1.1 % of a +-25 N m full scale).
+DEFAULT_TORQUE_SIGMA = 0.3
 CHANNELS = ("gyro", "torque", "both")  # which residuals weigh the soils
 CLASS_FLOOR = 1e-6  # sigma floor of the class indicators, keeps their covariance positive definite
 
@@ -171,7 +170,10 @@ class SoilBankOdometry(PlanarKalmanFilter):
     evidence_length: decay length of the residual evidence [m], > 0 (``inf``: never forgets).
     gyro_evidence, torque_evidence: whether the gyro's / the torques' residuals weigh the soils.
     torque_sigma: the torque sensor's white noise [N m] per wheel and sample; default
-    ``noise.torque_sigma`` where FilterNoise has it, else :data:`DEFAULT_TORQUE_SIGMA`.
+    ``noise.wheel_torque_sigma``, else :data:`DEFAULT_TORQUE_SIGMA`. torque_scale_sigma: its
+    per-wheel scale-factor error (relative, 1-sigma); default ``noise.wheel_torque_scale_sigma``.
+    A constant per wheel, it enters each period's residual as the variance
+    ``(torque_scale_sigma tau)^2`` (conservative: it is common to all soils' residuals).
     """
 
     def __init__(
@@ -190,6 +192,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
         gyro_evidence: bool = True,
         torque_evidence: bool = True,
         torque_sigma: float | None = None,
+        torque_scale_sigma: float | None = None,
     ) -> None:
         if not soils:
             raise ConfigError("soils: the bank needs at least one candidate soil")
@@ -206,10 +209,14 @@ class SoilBankOdometry(PlanarKalmanFilter):
         self.evidence_length = float(evidence_length)
         self.gyro_evidence = bool(gyro_evidence)
         self.torque_evidence = bool(torque_evidence)
-        sigma = torque_sigma if torque_sigma is not None else getattr(noise, "torque_sigma", None)
+        sigma = torque_sigma if torque_sigma is not None else noise.wheel_torque_sigma
         self.torque_sigma = float(sigma) if sigma is not None else DEFAULT_TORQUE_SIGMA
         if not self.torque_sigma > 0.0:
             raise ConfigError(f"torque_sigma = {self.torque_sigma!r}: must be > 0 [N m]")
+        scale = noise.wheel_torque_scale_sigma if torque_scale_sigma is None else torque_scale_sigma
+        self.torque_scale_sigma = float(scale)
+        if not 0.0 <= self.torque_scale_sigma < 1.0:
+            raise ConfigError(f"torque_scale_sigma = {self.torque_scale_sigma!r}: allowed range is [0, 1)")
         super().__init__(rover, initial_pose, noise=noise, uncertainty=uncertainty)
 
     def _biases(self):
@@ -324,7 +331,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
             np.vstack([h_gyro[None, :], h_tau]),
             np.vstack([g_gyro[None, :], g_tau]),
             input_variance,
-            np.concatenate([[gyro_variance], np.full(6, self.torque_sigma**2)]),
+            np.concatenate([[gyro_variance], self.torque_sigma**2 + (self.torque_scale_sigma * predicted_tau) ** 2]),
         )
 
     def velocity_prior(self, m, previous, bias):

@@ -16,14 +16,13 @@ from rover_slip_loc.estimation.soil_bank import SoilBankOdometry
 from rover_slip_loc.estimation.soil_evidence import expected_log_likelihoods, sampled_log_likelihoods
 from rover_slip_loc.physics.config import load_rover, load_soil
 from rover_sim.sensors import SensorNoise, load_sensor_set, sample_measurements
-from rover_sim.soil_evidence import Segment, fall_line_tilt, segment_truth, with_torques
+from rover_sim.soil_evidence import Segment, fall_line_tilt, perfect_with_torques, segment_truth
 from rover_sim.traverse import TraverseConfig, run_traverse
 
 ROVER = load_rover()
 NAMES = ("drift", "mixed", "cloddy")
 SOILS = {name: load_soil(name) for name in NAMES}
-UNIFORM = staticmethod(lambda x, y: {name: 1.0 / len(NAMES) for name in NAMES})
-TORQUE_SIGMA = 0.1  # [N m]
+TORQUED = load_sensor_set("paper_torque")  # the paper's sensors + drive torques (0.3 N m, 3 % scale)
 ACROSS_15 = Segment("across 15°", 15.0, 0.0)
 LEVEL = Segment("level, straight", 0.0, 0.0)
 UPHILL_15 = Segment("uphill 15°", 15.0, 90.0)
@@ -40,19 +39,14 @@ def confident(name):
     return lambda x, y: {name: 1.0}
 
 
-def _noisy(tr, torques, seed, sensors=None):
-    sensors = sensors or SensorNoise()
-    return with_torques(sample_measurements(tr, sensors, seed, ROVER.wheel_radius, ROVER.gravity), torques, TORQUE_SIGMA, seed)
+def _noisy(tr, seed, sensors=TORQUED):
+    return sample_measurements(tr, sensors, seed, ROVER.wheel_radius, ROVER.gravity)
 
 
 @pytest.fixture(scope="module")
 def traverse():
     cfg = dataclasses.replace(TraverseConfig.load(), max_duration=2 * 3600.0)  # leg and turn
-    tr = run_traverse(ROVER, cfg).trajectory
-    from rover_slip_loc.physics.rover_model import RoverModel
-    from rover_sim.soil_evidence import trajectory_torques
-
-    return tr, trajectory_torques(RoverModel(ROVER, SOILS["drift"]), tr)
+    return run_traverse(ROVER, cfg).trajectory
 
 
 @pytest.fixture(scope="module")
@@ -90,11 +84,12 @@ def _run(estimator, ms):
 def test_one_soil_is_the_slip_corrected_filter(traverse, soils, prior):
     """The flat reference traverse with a uniform map: the bank's estimates equal
     SlipCorrectedOdometry's (the others get weight 0 and are pruned)."""
-    tr, torques = traverse
-    ms = _noisy(tr, torques, 11, load_sensor_set("paper_gyro_bias"))
-    noise = load_sensor_set("paper_gyro_bias").filter_noise()
+    tr = traverse
+    sensors = dataclasses.replace(load_sensor_set("paper_gyro_bias"), wheel_torque_sigma_nm=0.3)
+    ms = _noisy(tr, 11, sensors)
+    noise = sensors.filter_noise()
     reference = SlipCorrectedOdometry(ROVER, SOILS["drift"], _pose(tr), noise=noise)
-    bank = SoilBankOdometry(ROVER, soils, _pose(tr), prior, noise=noise, torque_sigma=TORQUE_SIGMA)
+    bank = SoilBankOdometry(ROVER, soils, _pose(tr), prior, noise=noise)
     for m in ms:
         a, b = reference.step(m), bank.step(m)
         assert abs(a.x - b.x) <= 1e-12 and abs(a.y - b.y) <= 1e-12 and abs(a.psi - b.psi) <= 1e-12
@@ -110,12 +105,12 @@ def test_confident_map_on_the_true_soil_beats_one_on_a_wrong_soil(uphill_mixed):
     """An hour (40 m) straight up a 15° slope of mixed soil: the soil sets the slip (18 % on
     mixed), so a map certain of the wrong class mis-predicts the speed by percent. Mean final
     error over five noise seeds of the paper sensors."""
-    tr, torques = uphill_mixed
+    tr = uphill_mixed
     errors = {name: [] for name in NAMES}
     for seed in range(5, 10):
-        ms = _noisy(tr, torques, seed)
+        ms = _noisy(tr, seed)
         for name in NAMES:
-            e = _run(SoilBankOdometry(ROVER, SOILS, _pose(tr), confident(name), torque_sigma=TORQUE_SIGMA), ms)
+            e = _run(SoilBankOdometry(ROVER, SOILS, _pose(tr), confident(name)), ms)
             errors[name].append(math.hypot(e.x - tr.x[-1], e.y - tr.y[-1]))
     mean = {name: float(np.mean(v)) for name, v in errors.items()}
     assert mean["mixed"] < 0.5 * min(mean["drift"], mean["cloddy"]), mean
@@ -125,13 +120,13 @@ def test_gyro_identifies_the_soil_across_a_slope_and_not_on_level_ground(across_
     """Across a 15° slope the soils yaw the rover uphill by different rates: with a uniform map
     the gyro's residuals pick the true soil within the hour (the evidence table: >30 nats/h).
     On level ground straight the models agree on r = 0 and the weights must stay near the map's."""
-    tr, torques = across_drift
+    tr = across_drift
     bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), torque_evidence=False, evidence_length=math.inf)
-    _run(bank, _noisy(tr, torques, 2))
+    _run(bank, _noisy(tr, 2))
     assert bank.weights["drift"] > 0.99, bank.weights
-    tr, torques = segment_truth(ROVER, SOILS["drift"], LEVEL, 1.0)
+    tr = segment_truth(ROVER, SOILS["drift"], LEVEL, 1.0)
     bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), torque_evidence=False, evidence_length=math.inf)
-    _run(bank, _noisy(tr, torques, 2))
+    _run(bank, _noisy(tr, 2))
     assert all(abs(w - 1.0 / 3.0) < 0.05 for w in bank.weights.values()), bank.weights
 
 
@@ -139,11 +134,11 @@ def test_torques_identify_a_soil_of_other_bearing_only_when_on(level_soft):
     """Table 2's soils share their bearing (kc, kphi, n), so their torques hardly differ (the
     evidence table); a soil that sinks deeper needs more torque on level ground, where the gyro
     says nothing: with torques on the bank finds it, with them off the weights stay put."""
-    tr, torques = level_soft
+    tr = level_soft
     soils = {"drift": SOILS["drift"], "soft_drift": SOFT}
-    ms = _noisy(tr, torques, 3)
-    on = SoilBankOdometry(ROVER, soils, _pose(tr), uniform(soils), torque_sigma=TORQUE_SIGMA)
-    off = SoilBankOdometry(ROVER, soils, _pose(tr), uniform(soils), torque_sigma=TORQUE_SIGMA, torque_evidence=False)
+    ms = _noisy(tr, 3)
+    on = SoilBankOdometry(ROVER, soils, _pose(tr), uniform(soils))
+    off = SoilBankOdometry(ROVER, soils, _pose(tr), uniform(soils), torque_evidence=False)
     _run(on, ms)
     _run(off, ms)
     assert on.weights["soft_drift"] > 0.999, on.weights
@@ -157,8 +152,8 @@ def test_the_models_spread_enters_the_covariance(uphill_mixed):
     law of total variance, ``E[Var_i] + Var[E_i]`` (the spread persists: it is not white); and
     one period's mixed prior has the exact mixture covariance ``sum w_i (B_i P B_i^T + Q_i +
     d_i d_i^T)`` of its members."""
-    tr, torques = uphill_mixed
-    ms = _noisy(tr, torques, 4)
+    tr = uphill_mixed
+    ms = _noisy(tr, 4)
     bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), gyro_evidence=False, torque_evidence=False,
                             evidence_length=math.inf)
     final = _run(bank, ms)
@@ -186,9 +181,9 @@ def test_the_models_spread_enters_the_covariance(uphill_mixed):
 
 
 def test_covariance_stays_symmetric_positive_definite(traverse, across_mixed):
-    for tr, torques in (traverse, across_mixed):
-        bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), torque_sigma=TORQUE_SIGMA)
-        for m in _noisy(tr, torques, 6, load_sensor_set("paper_gyro_bias")):
+    for tr in (traverse, across_mixed):
+        bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES))
+        for m in _noisy(tr, 6, dataclasses.replace(load_sensor_set("paper_gyro_bias"), wheel_torque_sigma_nm=0.3)):
             bank.step(m)
             p = bank.covariance
             assert np.array_equal(p, p.T)
@@ -198,12 +193,12 @@ def test_covariance_stays_symmetric_positive_definite(traverse, across_mixed):
 
 
 def test_bad_input_is_refused_without_harm(across_mixed):
-    tr, torques = across_mixed
-    ms = _noisy(tr, torques, 7)[:30]
+    tr = across_mixed
+    ms = _noisy(tr, 7)[:30]
     maps = iter([uniform(NAMES), lambda x, y: {"drift": math.nan}, lambda x, y: {}, lambda x, y: {"basalt": 1.0},
                  lambda x, y: {"drift": -1.0, "mixed": 2.0}])
     for prior in maps:
-        bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), prior, torque_sigma=TORQUE_SIGMA)
+        bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), prior)
         for k, m in enumerate(ms):
             if k % 7 == 3:
                 continue  # dropped: the next period is longer
@@ -221,7 +216,7 @@ def test_bad_input_is_refused_without_harm(across_mixed):
             with pytest.raises(MeasurementError, match=field):
                 bank.step(bad)
         assert bank.estimate is before and np.array_equal(bank.state, state)
-    for kwargs in ({"prune_below": 1.0}, {"evidence_length": 0.0}, {"torque_sigma": -1.0}):
+    for kwargs in ({"prune_below": 1.0}, {"evidence_length": 0.0}, {"torque_sigma": -1.0}, {"torque_scale_sigma": 1.0}):
         with pytest.raises(ConfigError):
             SoilBankOdometry(ROVER, SOILS, _pose(tr), **kwargs)
     with pytest.raises(ConfigError):
@@ -232,18 +227,18 @@ def test_bad_input_is_refused_without_harm(across_mixed):
 def test_evidence_analytic_agrees_with_monte_carlo(case, across_drift, level_soft):
     """The expected log-likelihood ratio of the true soil over the alternative, from the
     residual means and variances, against its Monte-Carlo mean over 20 fixed seeds (< 1000)."""
-    sensors = SensorNoise()
+    sensors = TORQUED
     if case.startswith("gyro"):
-        (tr, torques), soils, channel = across_drift, {"drift": SOILS["drift"], "cloddy": SOILS["cloddy"]}, "gyro"
+        tr, soils, channel = across_drift, {"drift": SOILS["drift"], "cloddy": SOILS["cloddy"]}, "gyro"
     else:
-        (tr, torques), soils, channel = level_soft, {"soft_drift": SOFT, "drift": SOILS["drift"]}, "torque"
-    bank = SoilBankOdometry(ROVER, soils, _pose(tr), torque_sigma=TORQUE_SIGMA)
-    perfect = with_torques(sample_measurements(tr, SensorNoise.perfect(), 0, ROVER.wheel_radius, ROVER.gravity), torques, 0.0, 0)
+        tr, soils, channel = level_soft, {"soft_drift": SOFT, "drift": SOILS["drift"]}, "torque"
+    bank = SoilBankOdometry(ROVER, soils, _pose(tr))
+    perfect = sample_measurements(tr, perfect_with_torques(), 0, ROVER.wheel_radius, ROVER.gravity)
     analytic = expected_log_likelihoods(bank, perfect, (channel,), fall_line_tilt(tr, sensors, ROVER.gravity))[channel]
     analytic_llr = analytic[0] - analytic[1]
     samples = []
     for seed in range(20):
-        sampled = sampled_log_likelihoods(bank, _noisy(tr, torques, 200 + seed, sensors), (channel,))[channel]
+        sampled = sampled_log_likelihoods(bank, _noisy(tr, 200 + seed, sensors), (channel,))[channel]
         samples.append(sampled[0] - sampled[1])
     mean, sem = np.mean(samples), np.std(samples, ddof=1) / math.sqrt(len(samples))
     assert analytic_llr > 5.0  # there is evidence to measure
