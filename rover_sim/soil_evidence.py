@@ -141,20 +141,22 @@ def evidence_table(rover: Rover, soils: Sequence[str], hours: float, seeds: int,
 
 
 def format_table(rows: list[dict], soils: Sequence[str]) -> str:
-    """Markdown: one row per segment and channel, one column per (true, alternative) pair."""
+    """Markdown, one table per channel: a row per segment, a column per (true, alternative)
+    pair; analytic, with the Monte-Carlo mean ± its standard error where computed [nats/h]."""
     pairs = [(t, a) for t in soils for a in soils if a != t]
-    mc = "monte_carlo" in rows[0]
-    head = "| segment | channel | " + " | ".join(f"{t} vs {a}" for t, a in pairs) + " |"
-    lines = [head, "|---|---|" + "---:|" * len(pairs)]
     index = {(r["segment"], r["channel"], r["true"], r["alternative"]): r for r in rows}
-    for segment in dict.fromkeys(r["segment"] for r in rows):
-        for c in CHANNELS:
+    out = []
+    for c in dict.fromkeys(r["channel"] for r in rows):
+        out += [f"\n{c}:\n", "| segment | " + " | ".join(f"{t} vs {a}" for t, a in pairs) + " |",
+                "|---|" + "---:|" * len(pairs)]
+        for segment in dict.fromkeys(r["segment"] for r in rows):
             cells = []
             for t, a in pairs:
                 r = index[(segment, c, t, a)]
-                cells.append(f"{r['analytic']:.3g} ({r['monte_carlo']:.3g} ± {r['mc_sem']:.2g})" if mc else f"{r['analytic']:.3g}")
-            lines.append(f"| {segment} | {c} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+                cells.append(f"{r['analytic']:.2f} ({r['monte_carlo']:.2f} ± {r['mc_sem']:.2f})" if "monte_carlo" in r
+                             else f"{r['analytic']:.2f}")
+            out.append(f"| {segment} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -164,7 +166,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sensors", default="paper_torque", help="sensor set of config/sensor_sets.yaml, with torques (default paper_torque)")
     parser.add_argument("--soils", nargs="+", default=list(SOILS), help="the candidate soils (config/soils.yaml names)")
     parser.add_argument("--json", help="also write the rows to this file")
+    parser.add_argument("--from-json", help="only print the table of rows written by --json")
     args = parser.parse_args(argv)
+    if args.from_json:
+        with open(args.from_json) as f:
+            rows = json.load(f)
+        print(format_table(rows, list(dict.fromkeys(r["true"] for r in rows))))
+        return 0
     try:
         if not args.hours > 0.0 or args.seeds < 0:
             raise RoverSlipLocError("--hours must be > 0, --seeds >= 0")

@@ -17,21 +17,36 @@ with a set of candidate soils instead of one assumed soil. Per sample period ``(
    interacting-multiple-model bank with one filter per soil because the soils share every
    state (pose, soil-error, tilt and gyro biases): one EKF with a mixed velocity prior keeps
    one covariance and one cost per soil of a quasi-static solve, and with one soil it *is*
-   the slip-corrected filter, bit for bit.
+   the slip-corrected filter, bit for bit. (The weights mixing a period are its prior
+   weights; the period's residuals then update the evidence for the next, so no measurement
+   is used twice within a period.)
 2. **Models.** Each soil with ``w_i >= prune_below`` runs its quasi-static balance (Eqs. 10–11
    with ``du/dt = dv/dt = dr/dt = 0``) through ``SlipCorrectedOdometry.velocity_prior`` on the
    shared bias estimate: mean ``mu_i``, white covariance ``Q_i``, bias Jacobian ``B_i``
    (implicit-function sensitivities ``dw/dp = -A^-1 dF/dp``). Each soil has its own solver,
-   so each warm-starts from its own previous balance. Soils below the threshold are skipped
-   for the period (they hold less than ``prune_below`` of the mass each, so the mixed mean
-   moves by at most ``prune_below`` times the models' spread); their weights are renormalised
-   away for the period and their evidence gets no news (below).
+   so each warm-starts from its own previous balance. Soils below the threshold (default
+   ``1e-3``) are skipped for the period: each holds less than ``prune_below`` of the mass, so
+   the mixed mean moves by at most ``prune_below`` times the models' spread and the covariance
+   by as much of the spread squared; the step then costs one balance instead of three (a
+   confident map, benchmarks/bench_soil_bank.py). Their weights are renormalised away for the
+   period and their evidence gets no news (below); they come back as soon as the map or the
+   decaying evidence lifts them over the threshold.
 3. **Mixture (moment matching).** ``mu = sum w_i mu_i``, ``B = sum w_i B_i``,
-   ``Q = sum w_i [Q_i + (mu_i - mu)(mu_i - mu)^T + (B_i - B) P_b (B_i - B)^T]``: the exact
-   covariance of the mixture, ``Cov(w) = sum w_i (B_i P_b B_i^T + Q_i) + spread - B P_b B^T``,
-   written so that ``B P_b B^T`` stays with the bias states (``P_b``: their covariance). The
-   spread between the models thus enters the covariance; the filter then runs as before
-   (gyro update, Eq. 11 propagation).
+   ``Q = sum w_i [Q_i + (B_i - B) P_b (B_i - B)^T]`` (``P_b``: the bias states' covariance),
+   and the spread of the means ``sum w_i (mu_i - mu)(mu_i - mu)^T`` through one *class
+   indicator* state ``c_i`` per soil (the one-hot indicator of the soil under the wheels minus
+   its probability): ``w = mu + B (b - b_hat) + D c + n``, ``D = [mu_i - mu]``,
+   ``Cov(c) = diag(w) - w w^T``, so that the first period's ``Cov(w)`` is the exact mixture
+   covariance ``sum w_i (B_i P_b B_i^T + Q_i + (mu_i - mu)(mu_i - mu)^T)``. The spread is
+   not white: the soil under the wheels stays for tens of metres, and a wrong mix biases the
+   speed and the yaw rate coherently, so ``c`` is Gauss–Markov in the distance driven
+   (``phi = exp(-d / L)``, stationary covariance that of the period's weights) and the pose
+   error it causes stays correlated with it (the final position then follows the law of total
+   variance over the soils, ``test_the_models_spread_enters_the_covariance``). The
+   indicators are *consider* states (Schmidt–Kalman): the gyro update leaves their estimate
+   at 0, the weights (step 4) are what learns the class. Only a bank of two soils or more has
+   them. The Jacobians' spread ``(B_i - B)`` is second order (bias times class) and stays white.
+   The filter then runs as before (gyro update, Eq. 11 propagation).
 4. **Evidence.** Each evaluated soil predicts what the sensors read: the gyro
    ``z_g = r_i + b_g + e_g`` and, where the measurement carries ``wheel_torques`` and
    ``torque_evidence`` is on, the six drive torques ``tau_i`` of its contact solutions at its
@@ -41,8 +56,13 @@ with a set of candidate soils instead of one assumed soil. Per sample period ``(
    the second through the balance's implicit-function sensitivities), ``G_i`` its sensitivity
    to the white inputs (the wheel-rate scale: ``dw/ds = w`` and ``dtau/ds = 0`` since the
    contact forces depend on speed ratios only; the tilt's white noise), ``R`` the gyro's and
-   the torque sensor's variances. ``lambda_i += log N(e_i; 0, S_i)``; a pruned soil gets the
-   log-likelihood of the mixture, i.e. no evidence for or against it.
+   the torque sensor's variances (white, and the per-wheel scale error as ``(s tau_i)^2``).
+   ``lambda_i += log N(e_i; 0, S_i)``; a pruned soil gets the log-likelihood of the mixture,
+   i.e. no evidence for or against it. The periods are taken as independent although the soil
+   error ``H_i P_b H_i^T`` is a constant: each period is conservative, a long run of them over-
+   counts a persistent offset, which the decay length bounds to about ``L / d`` periods.
+   How much evidence each sensor carries where: :mod:`rover_slip_loc.estimation.soil_evidence`
+   and the table in docs/localization.md.
 
 With one soil (the default map) every weight is 1 and the filter equals
 ``SlipCorrectedOdometry`` on that soil. Units SI; torques [N m], positive driving forward.
