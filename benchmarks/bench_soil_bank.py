@@ -27,13 +27,16 @@ from rover_sim.traverse import run_traverse
 SOILS = ("drift", "mixed", "cloddy")
 
 
-def median_step_ms(estimator, measurements) -> float:
-    times = []
+def median_step_ms(estimators: dict, measurements) -> dict[str, float]:
+    """Median step time [ms] of each estimator, stepped in turn on each measurement (the
+    machine's load then falls on all alike)."""
+    times = {name: [] for name in estimators}
     for m in measurements:
-        start = time.perf_counter()
-        estimator.step(m)
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times[1:])  # the first step only initialises
+        for name, estimator in estimators.items():
+            start = time.perf_counter()
+            estimator.step(m)
+            times[name].append(time.perf_counter() - start)
+    return {name: 1e3 * statistics.median(t[1:]) for name, t in times.items()}  # the first step only initialises
 
 
 def main() -> None:
@@ -48,18 +51,19 @@ def main() -> None:
     def prior(weights):
         return lambda x, y: dict(zip(SOILS, weights))
 
-    single = median_step_ms(SlipCorrectedOdometry(rover, soils["drift"], pose, noise=noise), ms)
     cases = [
         ("3 soils, uniform map, gyro + torques", {"soil_probabilities": prior((1 / 3, 1 / 3, 1 / 3))}),
         ("3 soils, uniform map, gyro only", {"soil_probabilities": prior((1 / 3, 1 / 3, 1 / 3)), "torque_evidence": False}),
         ("3 soils, 70 % map, gyro + torques", {"soil_probabilities": prior((0.7, 0.15, 0.15))}),
         ("3 soils, 99.8 % map (2 pruned)", {"soil_probabilities": prior((0.998, 0.001, 0.001))}),
     ]
-    print(f"{len(ms)} steps of 60 s, paper truth, paper_torque sensors")
-    print(f"SlipCorrectedOdometry (drift) step:  median {single:.3f} ms")
+    print(f"{len(ms)} steps of 60 s, paper truth, paper_torque sensors; each bank stepped in turn with a "
+          f"SlipCorrectedOdometry on drift (the baseline of its ratio)")
     for label, kwargs in cases:
-        bank = median_step_ms(SoilBankOdometry(rover, soils, pose, noise=noise, **kwargs), ms)
-        print(f"SoilBankOdometry, {label + ':':40s} median {bank:.3f} ms  ({bank / single:.2f}x single; goal <= 5 ms)")
+        medians = median_step_ms({"single": SlipCorrectedOdometry(rover, soils["drift"], pose, noise=noise),
+                                  "bank": SoilBankOdometry(rover, soils, pose, noise=noise, **kwargs)}, ms)
+        bank, single = medians["bank"], medians["single"]
+        print(f"SoilBankOdometry, {label + ':':40s} median {bank:.3f} ms  (single {single:.3f} ms: {bank / single:.2f}x; goal <= 5 ms)")
 
 
 if __name__ == "__main__":
