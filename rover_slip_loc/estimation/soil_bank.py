@@ -75,7 +75,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rover_slip_loc.errors import ConfigError
+from rover_slip_loc.errors import ConfigError, RoverSlipLocError
 from rover_slip_loc.estimation.estimators import (
     FD_GRAVITY,
     FD_REL,
@@ -258,6 +258,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
         return self.covariance[3:3 + self._n_common, 3:3 + self._n_common]
 
     def reset(self) -> None:
+        self.map_fallbacks = 0  # look-ups where the map gave nothing usable (uniform instead)
         super().reset()
         for member in self._members:
             member.odometry.reset()
@@ -272,11 +273,17 @@ class SoilBankOdometry(PlanarKalmanFilter):
 
     def map_prior(self, x: float, y: float) -> np.ndarray:
         """The map's probabilities ``pi_i`` (n,) at (x, y) in the order of :attr:`names`,
-        normalised; a map naming no candidate, or a bad value, falls back to uniform."""
-        given = self.soil_probabilities(float(x), float(y))
-        pi = np.array([float(given.get(k, 0.0)) for k in self.names])
+        normalised. A map that fails there (raises a ValueError, KeyError, IndexError,
+        TypeError, AttributeError or one of ours) or gives no usable value (non-finite, negative, no candidate
+        named) counts as uniform over the candidates and is counted in :attr:`map_fallbacks`."""
+        try:
+            given = self.soil_probabilities(float(x), float(y))
+            pi = np.array([float(given.get(k, 0.0)) for k in self.names])
+        except (RoverSlipLocError, ValueError, KeyError, IndexError, TypeError, AttributeError):
+            pi = np.full(len(self.names), math.nan)
         total = float(np.sum(pi))
         if not (np.all(np.isfinite(pi)) and np.all(pi >= 0.0) and total > 0.0):
+            self.map_fallbacks += 1
             return np.full(len(self.names), 1.0 / len(self.names))
         return pi / total
 

@@ -195,9 +195,12 @@ def test_covariance_stays_symmetric_positive_definite(traverse, across_mixed):
 def test_bad_input_is_refused_without_harm(across_mixed):
     tr = across_mixed
     ms = _noisy(tr, 7)[:30]
-    maps = iter([uniform(NAMES), lambda x, y: {"drift": math.nan}, lambda x, y: {}, lambda x, y: {"basalt": 1.0},
-                 lambda x, y: {"drift": -1.0, "mixed": 2.0}])
-    for prior in maps:
+    def off_the_map(x, y):
+        raise KeyError(f"({x}, {y}) is outside the map")
+
+    maps = [uniform(NAMES), lambda x, y: {"drift": math.nan}, lambda x, y: {}, lambda x, y: {"basalt": 1.0},
+            lambda x, y: {"drift": -1.0, "mixed": 2.0}, off_the_map, lambda x, y: None]
+    for n, prior in enumerate(maps):
         bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), prior)
         for k, m in enumerate(ms):
             if k % 7 == 3:
@@ -206,6 +209,7 @@ def test_bad_input_is_refused_without_harm(across_mixed):
             assert bank.step(m) is e  # repeated stamp: unchanged
             assert all(math.isfinite(v) for v in (e.x, e.y, e.psi, e.u, e.v, e.yaw_rate))
             assert np.all(np.isfinite(bank.covariance)) and all(math.isfinite(w) for w in bank.weights.values())
+        assert (bank.map_fallbacks > 0) is (n > 0)  # counted, and only for the bad maps
         before, state = bank.estimate, bank.state.copy()
         with pytest.raises(StaleMeasurementError):
             bank.step(ms[5])
