@@ -210,6 +210,26 @@ MUTATIONS: list[Mutation] = [
         "torques = np.array([msg.velocity[index[j]] for j in DRIVE_JOINTS], dtype=float)",
         ("test/ros/test_conversions_torque.py::test_torques_ride_in_the_drive_joints_effort_and_come_back_exactly",),
     ),
+    # --- soil bank (issue 13) ------------------------------------------------------------------
+    Mutation(
+        "bank-spread-dropped", "the models' spread left out of the bank's covariance", "rover_slip_loc/estimation/soil_bank.py",
+        "offsets[:, i] = p.mean - mixed.mean",
+        "offsets[:, i] = 0.0 * p.mean",
+        ("test/estimation/test_soil_bank.py::test_the_models_spread_enters_the_covariance",),
+    ),
+    Mutation(
+        "bank-no-evidence", "the residuals' log-likelihoods never reach the weights", "rover_slip_loc/estimation/soil_bank.py",
+        "increment[active] = log_l",
+        "increment[active] = mixture",
+        ("test/estimation/test_soil_bank.py::test_gyro_identifies_the_soil_across_a_slope_and_not_on_level_ground",
+         "test/estimation/test_soil_bank.py::test_torques_identify_a_soil_of_other_bearing_only_when_on"),
+    ),
+    Mutation(
+        "evidence-mean-halved", "the analytic evidence counts half the residual mean's term", "rover_slip_loc/estimation/soil_evidence.py",
+        "+ float(mean @ np.linalg.solve(s, mean)))",
+        "+ 0.5 * float(mean @ np.linalg.solve(s, mean)))",
+        ("test/estimation/test_soil_bank.py::test_evidence_analytic_agrees_with_monte_carlo",),
+    ),
 ]
 
 
