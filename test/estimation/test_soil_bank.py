@@ -45,6 +45,11 @@ def _noisy(tr, seed, sensors=TORQUED):
 
 @pytest.fixture(scope="module")
 def traverse():
+    return run_traverse(ROVER).trajectory  # the flat reference traverse, 11 h
+
+
+@pytest.fixture(scope="module")
+def traverse_start():
     cfg = dataclasses.replace(TraverseConfig.load(), max_duration=2 * 3600.0)  # leg and turn
     return run_traverse(ROVER, cfg).trajectory
 
@@ -82,8 +87,9 @@ def _run(estimator, ms):
 @pytest.mark.parametrize("soils, prior", [({"drift": SOILS["drift"]}, None), (SOILS, confident("drift"))],
                          ids=["default map", "three soils, map certain"])
 def test_one_soil_is_the_slip_corrected_filter(traverse, soils, prior):
-    """The flat reference traverse with a uniform map: the bank's estimates equal
-    SlipCorrectedOdometry's (the others get weight 0 and are pruned)."""
+    """The whole flat reference traverse with a uniform map: the bank's estimates equal
+    SlipCorrectedOdometry's at every step (with three candidates the others get weight 0 and
+    are pruned), with torques measured and a gyro bias state."""
     tr = traverse
     sensors = dataclasses.replace(load_sensor_set("paper_gyro_bias"), wheel_torque_sigma_nm=0.3)
     ms = _noisy(tr, 11, sensors)
@@ -98,7 +104,7 @@ def test_one_soil_is_the_slip_corrected_filter(traverse, soils, prior):
         assert not np.any(bank.covariance[:n, n:])
         assert np.max(np.abs(a.twist_covariance - b.twist_covariance)) <= 1e-12
     assert bank.evaluated == ("drift",)
-    assert tr.distance > 50.0
+    assert tr.distance > 390.0
 
 
 def test_confident_map_on_the_true_soil_beats_one_on_a_wrong_soil(uphill_mixed):
@@ -180,8 +186,8 @@ def test_the_models_spread_enters_the_covariance(uphill_mixed):
     assert spread > math.sqrt(members[0].noise[0, 0])  # the models disagree by more than the rate noise
 
 
-def test_covariance_stays_symmetric_positive_definite(traverse, across_mixed):
-    for tr in (traverse, across_mixed):
+def test_covariance_stays_symmetric_positive_definite(traverse_start, across_mixed):
+    for tr in (traverse_start, across_mixed):
         bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES))
         for m in _noisy(tr, 6, dataclasses.replace(load_sensor_set("paper_gyro_bias"), wheel_torque_sigma_nm=0.3)):
             bank.step(m)
