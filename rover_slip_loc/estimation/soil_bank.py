@@ -57,10 +57,14 @@ with a set of candidate soils instead of one assumed soil. Per sample period ``(
    to the white inputs (the wheel-rate scale: ``dw/ds = w`` and ``dtau/ds = 0`` since the
    contact forces depend on speed ratios only; the tilt's white noise), ``R`` the gyro's and
    the torque sensor's variances (white, and the per-wheel scale error as ``(s tau_i)^2``).
-   ``lambda_i += log N(e_i; 0, S_i)``; a pruned soil gets the log-likelihood of the mixture,
-   i.e. no evidence for or against it. The periods are taken as independent although the soil
-   error ``H_i P_b H_i^T`` is a constant: each period is conservative, a long run of them over-
-   counts a persistent offset, which the decay length bounds to about ``L / d`` periods.
+   Each soil keeps its own estimate ``(b_i, P_i)`` of the bias states given its class (a
+   small Kalman filter on its residuals, same dynamics as the shared biases): its innovation
+   ``e_i = z - h_i - H_i (b_i - b)`` has ``S_i = H_i P_i H_i^T + G_i N G_i^T + R``, and
+   ``lambda_i += log N(e_i; 0, S_i)`` before ``(b_i, P_i)`` is updated. The log-likelihoods
+   then add up to each class's marginal likelihood: a constant soil error within the tolerance
+   is learned once per class, not counted against it every period (which made a bank on
+   mismodelled soils confidently wrong). A pruned soil gets the log-likelihood of the mixture,
+   i.e. no evidence for or against it.
    How much evidence each sensor carries where: :mod:`rover_slip_loc.estimation.soil_evidence`
    and the table in docs/localization.md.
 
@@ -263,6 +267,9 @@ class SoilBankOdometry(PlanarKalmanFilter):
         for member in self._members:
             member.odometry.reset()
         self.log_evidence = np.zeros(len(self._members))  # lambda_i, relative (max 0)
+        # Each soil's own estimate of the bias states given its class (step 4).
+        self._member_bias = [np.zeros(self._n_common) for _ in self._members]
+        self._member_covariance = [self.bias_covariance.copy() for _ in self._members]
         self.weights = self._weights(*self.initial_pose[:2])
         self.evaluated: tuple[str, ...] = ()
         if self.consider_states:
@@ -389,8 +396,10 @@ class SoilBankOdometry(PlanarKalmanFilter):
             for i, p in zip(active, priors):
                 offsets[:, i] = p.mean - mixed.mean
             mixed = replace(mixed, bias_jacobian=np.hstack([mixed.bias_jacobian, offsets]))
+        if len(self.names) > 1:
+            self._advance_members(m.stamp - previous.stamp)
         if wants_evidence:
-            self._update_evidence(active, w, predictions, distance)
+            self._update_evidence(active, w, predictions, distance, common)
         self.weights = dict(zip(self.names, _normalised(self.map_prior(x, y), self.log_evidence).tolist()))
         return mixed
 
@@ -404,15 +413,17 @@ class SoilBankOdometry(PlanarKalmanFilter):
         p[:, c] *= phi
         p[np.ix_(c, c)] += (1.0 - phi * phi) * _indicator_covariance(weights)
 
-    def _update_evidence(self, active, w, predictions, distance: float) -> None:
-        """Step 4: decay with the distance of the period, add each soil's log-likelihood."""
+    def _update_evidence(self, active, w, predictions, distance: float, bias: np.ndarray) -> None:
+        """Step 4: decay with the distance of the period, add each soil's log-likelihood (the
+        innovation likelihood of its own bias filter, which it then updates)."""
         decay = math.exp(-abs(distance) / self.evidence_length)
-        p_b = self.bias_covariance
-        log_l = np.empty(len(active))
         torques = len(predictions[0].measured) > 1
         channel = ("both" if self.gyro_evidence else "torque") if torques else "gyro"
-        for j, prediction in enumerate(predictions):
-            log_l[j] = prediction.channel(channel).log_likelihood(p_b) if channel != "gyro" or self.gyro_evidence else 0.0
+        if channel == "gyro" and not self.gyro_evidence:
+            return
+        log_l = np.empty(len(active))
+        for j, (i, prediction) in enumerate(zip(active, predictions)):
+            log_l[j] = self._member_update(i, prediction.channel(channel), bias)
         # Pruned soils: the mixture's predictive log-likelihood, so the data moves them not at all.
         peak = float(np.max(log_l))
         mixture = peak + math.log(float(np.sum(w * np.exp(log_l - peak))))
@@ -421,6 +432,35 @@ class SoilBankOdometry(PlanarKalmanFilter):
         evidence = decay * self.log_evidence + increment
         if np.all(np.isfinite(evidence)):
             self.log_evidence = evidence - np.max(evidence)
+
+    def _member_update(self, i: int, prediction: SoilPrediction, bias: np.ndarray) -> float:
+        """Soil ``i``'s own estimate of the bias states (soil error, tilt, gyro bias) given its
+        class: the innovation ``e = z - h_i - H_i (b_i - b)`` (first order from the shared
+        estimate ``b`` the prediction was made at), its log-likelihood ``log N(e; 0, S)``,
+        ``S = H P_i H^T + W``, and the Kalman update of ``(b_i, P_i)`` (Joseph form). So a
+        constant soil error is learned once per class instead of counted against it every
+        period: the log-likelihoods add up to the class's marginal likelihood."""
+        h = prediction.jacobian
+        p_i = self._member_covariance[i]
+        e = prediction.measured - prediction.predicted - h @ (self._member_bias[i] - bias)
+        white = prediction.white
+        s = h @ p_i @ h.T + white
+        log_l = gaussian_log_density(e, s)
+        gain = np.linalg.solve(s, h @ p_i).T  # P H^T S^-1 (S symmetric)
+        i_kh = np.eye(len(p_i)) - gain @ h
+        self._member_bias[i] = self._member_bias[i] + gain @ e
+        p_new = i_kh @ p_i @ i_kh.T + gain @ white @ gain.T
+        self._member_covariance[i] = 0.5 * (p_new + p_new.T)
+        return log_l
+
+    def _advance_members(self, dt: float) -> None:
+        """The soils' own bias filters over ``dt``: the bias states' dynamics (``Bias.transition``)."""
+        phi_q = [b.transition(dt) for b in self.biases[: self._n_common]]
+        phi = np.array([f for f, _ in phi_q])
+        q = np.diag([v for _, v in phi_q])
+        for i in range(len(self._members)):
+            self._member_bias[i] = phi * self._member_bias[i]
+            self._member_covariance[i] = phi[:, None] * self._member_covariance[i] * phi[None, :] + q
 
 
 def _normalised(pi: np.ndarray, log_evidence: np.ndarray) -> np.ndarray:

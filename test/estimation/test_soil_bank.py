@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from rover_slip_loc.errors import ConfigError, MeasurementError, StaleMeasurementError
-from rover_slip_loc.estimation.estimators import SlipCorrectedOdometry
+from rover_slip_loc.estimation.estimators import ModelUncertainty, SlipCorrectedOdometry
 from rover_slip_loc.estimation.soil_bank import SoilBankOdometry
 from rover_slip_loc.estimation.soil_evidence import expected_log_likelihoods, sampled_log_likelihoods
 from rover_slip_loc.physics.config import load_rover, load_soil
@@ -122,18 +122,30 @@ def test_confident_map_on_the_true_soil_beats_one_on_a_wrong_soil(uphill_mixed):
     assert mean["mixed"] < 0.5 * min(mean["drift"], mean["cloddy"]), mean
 
 
-def test_gyro_identifies_the_soil_across_a_slope_and_not_on_level_ground(across_drift, level_soft):
-    """Across a 15° slope the soils yaw the rover uphill by different rates: with a uniform map
-    the gyro's residuals pick the true soil within the hour (the evidence table: >30 nats/h).
-    On level ground straight the models agree on r = 0 and the weights must stay near the map's."""
+def test_gyro_identifies_the_soil_across_a_slope_and_not_on_level_ground(across_drift):
+    """Across a 15° slope the soils yaw the rover uphill by different rates. With each class's
+    parameters known (no soil tolerance) the gyro's residuals pick the true soil within the
+    hour from a uniform map; on level ground straight the models agree on r = 0 and the weights
+    stay near the map's. With the estimator's 10 % tolerance on each class and the soils 10 %
+    mismodelled (METHOD §7), a class plus a soil error can mimic its neighbour: the weights must
+    then stay undecided, never confidently wrong (each soil learns its own soil error once
+    instead of counting it against itself every period)."""
+    exact = ModelUncertainty(soil_error_tolerance=1e-6)
     tr = across_drift
-    bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), torque_evidence=False, evidence_length=math.inf)
+    bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), uncertainty=exact, torque_evidence=False,
+                            evidence_length=math.inf)
     _run(bank, _noisy(tr, 2))
     assert bank.weights["drift"] > 0.99, bank.weights
-    tr = segment_truth(ROVER, SOILS["drift"], LEVEL, 1.0)
-    bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), torque_evidence=False, evidence_length=math.inf)
-    _run(bank, _noisy(tr, 2))
+    level = segment_truth(ROVER, SOILS["drift"], LEVEL, 1.0)
+    bank = SoilBankOdometry(ROVER, SOILS, _pose(level), uniform(NAMES), uncertainty=exact, torque_evidence=False,
+                            evidence_length=math.inf)
+    _run(bank, _noisy(level, 2))
     assert all(abs(w - 1.0 / 3.0) < 0.05 for w in bank.weights.values()), bank.weights
+    mismodelled = {name: soil.scaled(0.1, name=name) for name, soil in SOILS.items()}
+    for seed in (1, 2, 3):
+        bank = SoilBankOdometry(ROVER, mismodelled, _pose(tr), uniform(NAMES), evidence_length=math.inf)
+        _run(bank, _noisy(tr, seed))
+        assert bank.weights["drift"] > 0.2, (seed, bank.weights)
 
 
 def test_torques_identify_a_soil_of_other_bearing_only_when_on(level_soft):
