@@ -9,8 +9,11 @@ and in the traverse's 1° turn, and on planes of 10° and 15° driven straight u
 and across the slope (left side up), the heading held by Eq. 14. The measurements are the paper
 sensor set's (``rover_sim.sensors``, default ``paper_torque``: the paper's sensors plus each
 drive wheel's torque, 0.3 N m white and a 3 % per-wheel scale error). The bank's residual likelihoods (``rover_slip_loc.estimation.soil_evidence``)
-give the expected log-likelihood ratio true-vs-alternative analytically and, with ``--seeds``
-N > 0, by Monte Carlo over the noise seeds 0..N-1 (both printed).
+give the expected log-likelihood ratio true-vs-alternative per hour with each class's
+parameters known, analytically and, with ``--seeds`` N > 0, by Monte Carlo over the noise
+seeds 0..N-1; and, with seeds, what ``SoilBankOdometry`` itself (each class with its 10 % soil
+tolerance, so that a class plus a soil error may mimic another) has accumulated at the
+segment's end.
 """
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rover_slip_loc.estimation.estimators import Measurement, _tilt_axes
+from rover_slip_loc.estimation.estimators import Measurement, ModelUncertainty, _tilt_axes
 from rover_slip_loc.estimation.soil_bank import SoilBankOdometry
 from rover_slip_loc.estimation.soil_evidence import CHANNELS, expected_log_likelihoods, sampled_log_likelihoods
 from rover_slip_loc.errors import RoverSlipLocError
@@ -104,57 +107,87 @@ def fall_line_tilt(trajectory: Trajectory, sensors: SensorNoise, gravity: float)
     return covariance
 
 
+EXACT_CLASSES = ModelUncertainty(soil_error_tolerance=1e-6)  # each class's parameters known
+BANK_CHANNELS = {"bank: gyro": {"torque_evidence": False}, "bank: gyro + torques": {}}
+
+
+def _mean_sem(values: np.ndarray) -> tuple[float, float]:
+    sem = float(np.std(values, ddof=1) / math.sqrt(len(values))) if len(values) > 1 else math.nan
+    return float(np.mean(values)), sem
+
+
 def evidence_table(rover: Rover, soils: Sequence[str], hours: float, seeds: int, sensors: SensorNoise,
                    segments: Sequence[Segment] = SEGMENTS) -> list[dict]:
-    """Rows ``{segment, true, alternative, channel, analytic, monte_carlo, mc_sem}`` [nats/h]
-    for the sensor set ``sensors`` (it must measure the torques)."""
+    """Rows ``{segment, true, alternative, channel, analytic?, monte_carlo?, mc_sem?, unit}`` for
+    the sensor set ``sensors`` (it must measure the torques):
+
+    * channels ``gyro``, ``torque``, ``both`` [nats/h]: the expected log-likelihood ratio per
+      hour with each class's parameters known (no soil tolerance), analytic and Monte Carlo;
+    * ``bank: gyro``, ``bank: gyro + torques`` [nats]: what ``SoilBankOdometry`` (10 % soil
+      tolerance on each class, uniform map, no forgetting) accumulates over the segment,
+      ``lambda_true - lambda_alternative`` at its end, Monte Carlo only (seeds > 0)."""
     if not sensors.has_wheel_torques:
         raise RoverSlipLocError(f"sensor set {sensors.name!r} has no torque sensor (wheel_torque_sigma_nm); try paper_torque")
     noise = sensors.filter_noise()
     candidates = {name: load_soil(name) for name in soils}
+    uniform = {name: 1.0 / len(soils) for name in soils}
     rows = []
     for segment in segments:
         for true in soils:
             tr = segment_truth(rover, candidates[true], segment, hours)
             duration_h = (tr.t[-1] - tr.t[0]) / 3600.0
-            bank = SoilBankOdometry(rover, candidates, (0.0, 0.0, tr.psi[0]), noise=noise)
+            pose = (0.0, 0.0, tr.psi[0])
+            exact = SoilBankOdometry(rover, candidates, pose, noise=noise, uncertainty=EXACT_CLASSES)
             perfect = sample_measurements(tr, perfect_with_torques(), 0, rover.wheel_radius, rover.gravity)
-            analytic = expected_log_likelihoods(bank, perfect, CHANNELS, fall_line_tilt(tr, sensors, rover.gravity))
-            sampled = {c: [] for c in CHANNELS}
+            analytic = expected_log_likelihoods(exact, perfect, CHANNELS, fall_line_tilt(tr, sensors, rover.gravity))
+            sampled = {c: [] for c in (*CHANNELS, *BANK_CHANNELS)}
             for seed in range(seeds):
                 ms = sample_measurements(tr, sensors, seed, rover.wheel_radius, rover.gravity)
-                for c, values in sampled_log_likelihoods(bank, ms, CHANNELS).items():
+                for c, values in sampled_log_likelihoods(exact, ms, CHANNELS).items():
                     sampled[c].append(values)
+                for c, options in BANK_CHANNELS.items():
+                    bank = SoilBankOdometry(rover, candidates, pose, lambda x, y: uniform, noise=noise,
+                                            evidence_length=math.inf, **options)
+                    for m in ms:
+                        bank.step(m)
+                    sampled[c].append(bank.log_evidence.copy())
             t = soils.index(true)
             for j, alternative in enumerate(soils):
                 if j == t:
                     continue
                 for c in CHANNELS:
-                    row = {"segment": segment.name, "true": true, "alternative": alternative, "channel": c,
+                    row = {"segment": segment.name, "true": true, "alternative": alternative, "channel": c, "unit": "nats/h",
                            "analytic": float(analytic[c][t] - analytic[c][j]) / duration_h}
                     if seeds:
                         llr = np.array(sampled[c])[:, t] - np.array(sampled[c])[:, j]
-                        row["monte_carlo"] = float(np.mean(llr)) / duration_h
-                        row["mc_sem"] = float(np.std(llr, ddof=1) / math.sqrt(seeds)) / duration_h if seeds > 1 else math.nan
+                        mean, sem = _mean_sem(llr / duration_h)
+                        row.update(monte_carlo=mean, mc_sem=sem)
                     rows.append(row)
+                if seeds:
+                    for c in BANK_CHANNELS:
+                        llr = np.array(sampled[c])[:, t] - np.array(sampled[c])[:, j]
+                        mean, sem = _mean_sem(llr)
+                        rows.append({"segment": segment.name, "true": true, "alternative": alternative, "channel": c,
+                                     "unit": f"nats after {hours:g} h", "monte_carlo": mean, "mc_sem": sem})
     return rows
 
 
 def format_table(rows: list[dict], soils: Sequence[str]) -> str:
     """Markdown, one table per channel: a row per segment, a column per (true, alternative)
-    pair; analytic, with the Monte-Carlo mean ± its standard error where computed [nats/h]."""
+    pair; analytic, with the Monte-Carlo mean ± its standard error where computed."""
     pairs = [(t, a) for t in soils for a in soils if a != t]
     index = {(r["segment"], r["channel"], r["true"], r["alternative"]): r for r in rows}
     out = []
     for c in dict.fromkeys(r["channel"] for r in rows):
-        out += [f"\n{c}:\n", "| segment | " + " | ".join(f"{t} vs {a}" for t, a in pairs) + " |",
+        unit = next(r.get("unit", "nats/h") for r in rows if r["channel"] == c)
+        out += [f"\n{c} [{unit}]:\n", "| segment | " + " | ".join(f"{t} vs {a}" for t, a in pairs) + " |",
                 "|---|" + "---:|" * len(pairs)]
         for segment in dict.fromkeys(r["segment"] for r in rows):
             cells = []
             for t, a in pairs:
                 r = index[(segment, c, t, a)]
-                cells.append(f"{r['analytic']:.2f} ({r['monte_carlo']:.2f} ± {r['mc_sem']:.2f})" if "monte_carlo" in r
-                             else f"{r['analytic']:.2f}")
+                mc = f"{r['monte_carlo']:.2f} ± {r['mc_sem']:.2f}" if "monte_carlo" in r else ""
+                cells.append(f"{r['analytic']:.2f} ({mc})" if "analytic" in r and mc else f"{r['analytic']:.2f}" if "analytic" in r else mc)
             out.append(f"| {segment} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
@@ -181,8 +214,11 @@ def main(argv: list[str] | None = None) -> int:
     except RoverSlipLocError as exc:
         print(f"soil_evidence: {exc}", file=sys.stderr)
         return 2
-    print(f"Expected log-likelihood ratio, true soil vs alternative [nats/h], sensor set {args.sensors} (torque "
-          f"{sensors.wheel_torque_sigma_nm} N m, scale {sensors.wheel_torque_scale_error:.0%}), {args.hours} h segments" + (f"; analytic (Monte Carlo mean ± s.e., {args.seeds} seeds)" if args.seeds else ""))
+    print(f"Log-likelihood ratio, true soil vs alternative; sensor set {args.sensors} (torque "
+          f"{sensors.wheel_torque_sigma_nm} N m, scale {sensors.wheel_torque_scale_error:.0%}); {args.hours:g} h segments. "
+          f"gyro/torque/both: per hour with each class's parameters known, analytic"
+          + (f" (Monte Carlo mean ± s.e., seeds 0-{args.seeds - 1}); bank: SoilBankOdometry's evidence at the end "
+             f"(10 % soil tolerance on each class)" if args.seeds else ""))
     print(format_table(rows, args.soils))
     if args.json:
         with open(args.json, "w") as f:
