@@ -1,0 +1,491 @@
+"""A bank of soil models for the slip-corrected EKF, mixed by a soil map and by the residuals
+of the gyro and the wheel torques (issue 13 item 4; METHOD §7).
+
+:class:`SoilBankOdometry` is :class:`~rover_slip_loc.estimation.estimators.SlipCorrectedOdometry`
+with a set of candidate soils instead of one assumed soil. Per sample period ``(t_{k-1}, t_k]``:
+
+1. **Prior weights.** The map gives the class probabilities ``pi_i`` at the estimated position
+   (the pose at ``t_{k-1}``); the bank keeps a log-evidence ``lambda_i`` per soil from the
+   residuals of the past periods. The weights of the period are
+   ``w_i ∝ pi_i exp(lambda_i)``: Bayes' rule with the map as the prior of the class *at this
+   place* and the residuals as its likelihood. Where the map is confident (``pi_i`` ≈ 1) the
+   weights follow it unless the evidence against it is overwhelming; where it is uncertain or
+   unknown (uniform ``pi``) they follow the evidence. The soil under the wheels changes along
+   the way, so old evidence speaks less and less for the soil here: ``lambda`` decays with
+   the distance driven, ``lambda <- exp(-d / L) lambda``, ``L = evidence_length`` (default
+   20 m, shorter than the tens-of-metres patches of issue 13). We chose this over an
+   interacting-multiple-model bank with one filter per soil because the soils share every
+   state (pose, soil-error, tilt and gyro biases): one EKF with a mixed velocity prior keeps
+   one covariance and one cost per soil of a quasi-static solve, and with one soil it *is*
+   the slip-corrected filter, bit for bit. (The weights mixing a period are its prior
+   weights; the period's residuals then update the evidence for the next, so no measurement
+   is used twice within a period.)
+2. **Models.** Each soil with ``w_i >= prune_below`` runs its quasi-static balance (Eqs. 10–11
+   with ``du/dt = dv/dt = dr/dt = 0``) through ``SlipCorrectedOdometry.velocity_prior`` on the
+   shared bias estimate: mean ``mu_i``, white covariance ``Q_i``, bias Jacobian ``B_i``
+   (implicit-function sensitivities ``dw/dp = -A^-1 dF/dp``). Each soil has its own solver,
+   so each warm-starts from its own previous balance. Soils below the threshold (default
+   ``1e-3``) are skipped for the period: each holds less than ``prune_below`` of the mass, so
+   the mixed mean moves by at most ``prune_below`` times the models' spread and the covariance
+   by as much of the spread squared; the step then costs one balance instead of three (a
+   confident map, benchmarks/bench_soil_bank.py). Their weights are renormalised away for the
+   period and their evidence gets no news (below); they come back as soon as the map or the
+   decaying evidence lifts them over the threshold.
+3. **Mixture (moment matching).** ``mu = sum w_i mu_i``, ``B = sum w_i B_i``,
+   ``Q = sum w_i [Q_i + (B_i - B) P_b (B_i - B)^T]`` (``P_b``: the bias states' covariance),
+   and the spread of the means ``sum w_i (mu_i - mu)(mu_i - mu)^T`` through one *class
+   indicator* state ``c_i`` per soil (the one-hot indicator of the soil under the wheels minus
+   its probability): ``w = mu + B (b - b_hat) + D c + n``, ``D = [mu_i - mu]``,
+   ``Cov(c) = diag(w) - w w^T``, so that the first period's ``Cov(w)`` is the exact mixture
+   covariance ``sum w_i (B_i P_b B_i^T + Q_i + (mu_i - mu)(mu_i - mu)^T)``. The spread is
+   not white: the soil under the wheels stays for tens of metres, and a wrong mix biases the
+   speed and the yaw rate coherently, so ``c`` is Gauss–Markov in the distance driven
+   (``phi = exp(-d / L)``, stationary covariance that of the period's weights) and the pose
+   error it causes stays correlated with it (the final position then follows the law of total
+   variance over the soils, ``test_the_models_spread_enters_the_covariance``). The
+   indicators are *consider* states (Schmidt–Kalman): the gyro update leaves their estimate
+   at 0, the weights (step 4) are what learns the class. Only a bank of two soils or more has
+   them. The Jacobians' spread ``(B_i - B)`` is second order (bias times class) and stays white.
+   The filter then runs as before (gyro update, Eq. 11 propagation).
+4. **Evidence.** Each evaluated soil predicts what the sensors read: the gyro
+   ``z_g = r_i + b_g + e_g`` and, where the measurement carries ``wheel_torques`` and
+   ``torque_evidence`` is on, the six drive torques ``tau_i`` of its contact solutions at its
+   balance. Its residual ``e_i = z - h_i`` has the covariance
+   ``S_i = H_i P_b H_i^T + G_i N G_i^T + R`` (:meth:`SoilBankOdometry.predict`): ``H_i`` the
+   prediction's Jacobian in the bias states (torques: ``dtau/dp = dtau/dp|_w + dtau/dw dw/dp``,
+   the second through the balance's implicit-function sensitivities), ``G_i`` its sensitivity
+   to the white inputs (the wheel-rate scale: ``dw/ds = w`` and ``dtau/ds = 0`` since the
+   contact forces depend on speed ratios only; the tilt's white noise), ``R`` the gyro's and
+   the torque sensor's variances (white, and the per-wheel scale error as ``(s tau_i)^2``).
+   Each soil keeps its own estimate ``(b_i, P_i)`` of the bias states given its class (a
+   small Kalman filter on its residuals, same dynamics as the shared biases): its innovation
+   ``e_i = z - h_i - H_i (b_i - b)`` has ``S_i = H_i P_i H_i^T + G_i N G_i^T + R``, and
+   ``lambda_i += log N(e_i; 0, S_i)`` before ``(b_i, P_i)`` is updated. The log-likelihoods
+   then add up to each class's marginal likelihood: a constant soil error within the tolerance
+   is learned once per class, not counted against it every period (which made a bank on
+   mismodelled soils confidently wrong). A pruned soil gets the log-likelihood of the mixture,
+   i.e. no evidence for or against it.
+   How much evidence each sensor carries where: :mod:`rover_slip_loc.estimation.soil_evidence`
+   and the table in docs/localization.md.
+
+With one soil (the default map) every weight is 1 and the filter equals
+``SlipCorrectedOdometry`` on that soil. Units SI; torques [N m], positive driving forward.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from rover_slip_loc.errors import ConfigError, RoverSlipLocError
+from rover_slip_loc.estimation.estimators import (
+    FD_GRAVITY,
+    FD_REL,
+    FD_VELOCITY,
+    SOIL_PARAMETERS,
+    VELOCITY_FLOOR,
+    Bias,
+    FilterNoise,
+    Measurement,
+    ModelUncertainty,
+    PlanarKalmanFilter,
+    SlipCorrectedOdometry,
+    VelocityPrior,
+    _mean_rate_variance,
+    _tilt_axes,
+)
+from rover_slip_loc.physics.config import Rover, Soil
+from rover_slip_loc.physics.rover_model import RoverModel
+from rover_slip_loc.physics.terramechanics import ContactOptions
+
+SoilPrior = Callable[[float, float], Mapping[str, float]]
+"""The map's class probabilities at a position ``(x, y)`` [m]: soil name -> probability, sum 1
+(``SoilMap.soil_probabilities`` of issue 13 item 3, or any callable of that signature)."""
+
+PRUNE_BELOW = 1e-3  # default: a soil whose period weight is below this is not evaluated
+EVIDENCE_LENGTH = 20.0  # [m] default: the residual evidence decays as exp(-distance / this)
+# Drive-torque noise [N m] per wheel and sample when FilterNoise states none: the paper_torque
+# sensor set's (config/sensor_sets.yaml: 1.1 % of a +-25 N m full scale).
+DEFAULT_TORQUE_SIGMA = 0.3
+CHANNELS = ("gyro", "torque", "both")  # which residuals weigh the soils
+CLASS_FLOOR = 1e-6  # sigma floor of the class indicators, keeps their covariance positive definite
+
+
+def single_soil_prior(name: str) -> SoilPrior:
+    """The map of a uniform world: ``name`` everywhere with probability 1."""
+    return lambda x, y: {name: 1.0}
+
+
+@dataclass(frozen=True)
+class SoilPrediction:
+    """One soil's model of one period: its velocity prior and what it predicts the sensors read.
+
+    measured, predicted (k,): the gyro's yaw rate [rad/s] and, where used, the six drive torques
+    [N m]. jacobian (k, m): d predicted / d bias states. input_jacobian (k, 3): d predicted / d
+    the white inputs (relative wheel-rate scale, tilt roll and pitch [rad]), whose variances
+    are input_variance (3,). sensor_variance (k,): the gyro's and the torque sensor's noise
+    (the gyro's with the velocity floor)."""
+
+    prior: VelocityPrior
+    measured: np.ndarray
+    predicted: np.ndarray
+    jacobian: np.ndarray
+    input_jacobian: np.ndarray
+    input_variance: np.ndarray
+    sensor_variance: np.ndarray
+
+    @property
+    def white(self) -> np.ndarray:
+        """The residual's white covariance (k, k): ``G N G^T + R``."""
+        g = self.input_jacobian
+        return (g * self.input_variance) @ g.T + np.diag(self.sensor_variance)
+
+    def channel(self, name: str) -> SoilPrediction:
+        """The rows that channel ``name`` uses: ``gyro`` (row 0), ``torque`` (rows 1-6) or
+        ``both``; a torque channel needs a prediction made with torques."""
+        if name not in CHANNELS:
+            raise ConfigError(f"channel = {name!r}: allowed values are {', '.join(CHANNELS)}")
+        if name != "gyro" and len(self.measured) < 7:
+            raise ConfigError(f"channel {name!r} needs measurements with wheel_torques")
+        rows = {"gyro": slice(0, 1), "torque": slice(1, None), "both": slice(0, None)}[name]
+        return replace(self, measured=self.measured[rows], predicted=self.predicted[rows], jacobian=self.jacobian[rows],
+                       input_jacobian=self.input_jacobian[rows], sensor_variance=self.sensor_variance[rows])
+
+    def residual_covariance(self, bias_covariance: np.ndarray) -> np.ndarray:
+        """``S = H P_b H^T + G N G^T + R`` (k, k) for the bias states' covariance ``P_b`` (m, m)."""
+        return self.jacobian @ bias_covariance @ self.jacobian.T + self.white
+
+    def log_likelihood(self, bias_covariance: np.ndarray) -> float:
+        """``log N(measured - predicted; 0, S)`` [nats]."""
+        return gaussian_log_density(self.measured - self.predicted, self.residual_covariance(bias_covariance))
+
+
+def gaussian_log_density(e: np.ndarray, s: np.ndarray) -> float:
+    """``log N(e; 0, S)`` for a residual ``e`` (k,) of covariance ``S`` (k, k) (Cholesky)."""
+    chol = np.linalg.cholesky(s)
+    z = np.linalg.solve(chol, e)
+    return float(-0.5 * z @ z - np.sum(np.log(np.diag(chol))) - 0.5 * len(e) * math.log(2.0 * math.pi))
+
+
+class _Member:
+    """One candidate soil: a slip-corrected filter used only for its velocity prior (its own
+    solver: its own warm start) and the models for its torque sensitivities."""
+
+    def __init__(self, rover: Rover, soil: Soil, initial_pose, contact_options, noise, uncertainty) -> None:
+        self.soil = soil
+        self.odometry = SlipCorrectedOdometry(rover, soil, initial_pose, contact_options=contact_options,
+                                              noise=noise, uncertainty=uncertainty)
+        self.model = self.odometry.model
+        self.nudged = [RoverModel(rover, replace(soil, **{k: getattr(soil, k) * (1.0 + FD_REL)}), contact_options)
+                       for k in SOIL_PARAMETERS]
+
+
+class SoilBankOdometry(PlanarKalmanFilter):
+    """Slip-corrected odometry over a bank of candidate soils (module doc, steps 1–4).
+
+    rover: the rover (Table 1). soils: candidate name -> :class:`Soil` (the classes a map may
+    name). initial_pose: (X, Y, psi) [m, m, rad]. soil_probabilities: the map prior
+    ``(x, y) -> {name: probability}`` (names among ``soils``; missing names count 0); default:
+    the first soil everywhere. contact_options, noise, uncertainty, fuse_gyro: as
+    :class:`SlipCorrectedOdometry` (the soil-error tolerance applies to every candidate).
+    prune_below: period weight under which a soil is not evaluated, in [0, 1).
+    evidence_length: decay length of the residual evidence [m], > 0 (``inf``: never forgets).
+    gyro_evidence, torque_evidence: whether the gyro's / the torques' residuals weigh the soils.
+    torque_sigma: the torque sensor's white noise [N m] per wheel and sample; default
+    ``noise.wheel_torque_sigma``, else :data:`DEFAULT_TORQUE_SIGMA`. torque_scale_sigma: its
+    per-wheel scale-factor error (relative, 1-sigma); default ``noise.wheel_torque_scale_sigma``.
+    A constant per wheel, it enters each period's residual as the variance
+    ``(torque_scale_sigma tau)^2`` (conservative: it is common to all soils' residuals).
+    """
+
+    def __init__(
+        self,
+        rover: Rover,
+        soils: Mapping[str, Soil],
+        initial_pose: tuple[float, float, float],
+        soil_probabilities: SoilPrior | None = None,
+        *,
+        contact_options: ContactOptions | None = None,
+        noise: FilterNoise | None = None,
+        uncertainty: ModelUncertainty | None = None,
+        fuse_gyro: bool = True,
+        prune_below: float = PRUNE_BELOW,
+        evidence_length: float = EVIDENCE_LENGTH,
+        gyro_evidence: bool = True,
+        torque_evidence: bool = True,
+        torque_sigma: float | None = None,
+        torque_scale_sigma: float | None = None,
+    ) -> None:
+        if not soils:
+            raise ConfigError("soils: the bank needs at least one candidate soil")
+        if not 0.0 <= prune_below < 1.0:
+            raise ConfigError(f"prune_below = {prune_below!r}: allowed range is [0, 1)")
+        if not evidence_length > 0.0:
+            raise ConfigError(f"evidence_length = {evidence_length!r}: must be > 0 [m]")
+        noise = noise or FilterNoise()
+        self.names = tuple(soils)
+        self._members = [_Member(rover, soils[k], initial_pose, contact_options, noise, uncertainty) for k in self.names]
+        self.soil_probabilities = soil_probabilities or single_soil_prior(self.names[0])
+        self.fuses_gyro = bool(fuse_gyro)
+        self.prune_below = float(prune_below)
+        self.evidence_length = float(evidence_length)
+        self.gyro_evidence = bool(gyro_evidence)
+        self.torque_evidence = bool(torque_evidence)
+        sigma = torque_sigma if torque_sigma is not None else noise.wheel_torque_sigma
+        self.torque_sigma = float(sigma) if sigma is not None else DEFAULT_TORQUE_SIGMA
+        if not self.torque_sigma > 0.0:
+            raise ConfigError(f"torque_sigma = {self.torque_sigma!r}: must be > 0 [N m]")
+        scale = noise.wheel_torque_scale_sigma if torque_scale_sigma is None else torque_scale_sigma
+        self.torque_scale_sigma = float(scale)
+        if not 0.0 <= self.torque_scale_sigma < 1.0:
+            raise ConfigError(f"torque_scale_sigma = {self.torque_scale_sigma!r}: allowed range is [0, 1)")
+        super().__init__(rover, initial_pose, noise=noise, uncertainty=uncertainty)
+
+    def _biases(self):
+        common = list(self._members[0].odometry.biases)  # every member has the same bias states
+        self._n_common = len(common)
+        if len(self.names) == 1:
+            return common
+        # The class indicators (module step 3), consider states of the updates.
+        return [*common, *(Bias(f"class_{name}", CLASS_FLOOR) for name in self.names)]
+
+    @property
+    def consider_states(self) -> tuple[int, ...]:
+        start = 3 + self._n_common
+        return tuple(range(start, 3 + len(self.biases)))
+
+    @property
+    def bias_covariance(self) -> np.ndarray:
+        """The covariance of the soil-model bias states (soil error, tilt, gyro bias), (m, m)."""
+        return self.covariance[3:3 + self._n_common, 3:3 + self._n_common]
+
+    def reset(self) -> None:
+        self.map_fallbacks = 0  # look-ups where the map gave nothing usable (uniform instead)
+        super().reset()
+        for member in self._members:
+            member.odometry.reset()
+        self.log_evidence = np.zeros(len(self._members))  # lambda_i, relative (max 0)
+        # Each soil's own estimate of the bias states given its class (step 4).
+        self._member_bias = [np.zeros(self._n_common) for _ in self._members]
+        self._member_covariance = [self.bias_covariance.copy() for _ in self._members]
+        self.weights = self._weights(*self.initial_pose[:2])
+        self.evaluated: tuple[str, ...] = ()
+        if self.consider_states:
+            c = list(self.consider_states)
+            self.covariance[np.ix_(c, c)] = _indicator_covariance(np.array(list(self.weights.values())))
+
+    # -- weights -------------------------------------------------------------------------------
+
+    def map_prior(self, x: float, y: float) -> np.ndarray:
+        """The map's probabilities ``pi_i`` (n,) at (x, y) in the order of :attr:`names`,
+        normalised. A map that fails there (raises a ValueError, KeyError, IndexError,
+        TypeError, AttributeError or one of ours) or gives no usable value (non-finite, negative, no candidate
+        named) counts as uniform over the candidates and is counted in :attr:`map_fallbacks`."""
+        try:
+            given = self.soil_probabilities(float(x), float(y))
+            pi = np.array([float(given.get(k, 0.0)) for k in self.names])
+        except (RoverSlipLocError, ValueError, KeyError, IndexError, TypeError, AttributeError):
+            pi = np.full(len(self.names), math.nan)
+        total = float(np.sum(pi))
+        if not (np.all(np.isfinite(pi)) and np.all(pi >= 0.0) and total > 0.0):
+            self.map_fallbacks += 1
+            return np.full(len(self.names), 1.0 / len(self.names))
+        return pi / total
+
+    def _weights(self, x: float, y: float) -> dict[str, float]:
+        """Posterior class probabilities at (x, y): ``pi_i exp(lambda_i)``, normalised."""
+        return dict(zip(self.names, _normalised(self.map_prior(x, y), self.log_evidence).tolist()))
+
+    # -- the period ----------------------------------------------------------------------------
+
+    def predict(self, index: int, m: Measurement, previous: Measurement, bias: np.ndarray, *,
+                torques: bool | None = None) -> SoilPrediction:
+        """Soil ``index``'s model of the period: its velocity prior and its prediction of the
+        gyro (and, with ``torques`` — default: ``torque_evidence`` and a measurement that
+        carries them — of the six drive torques), with the Jacobians of module step 4."""
+        member = self._members[index]
+        odo = member.odometry
+        bias = bias[: self._n_common]
+        prior = odo.velocity_prior(m, previous, bias)
+        index_of = odo._bias_index
+        i_soil = [index_of[f"soil_{k}"] - 3 for k in SOIL_PARAMETERS]
+        i_tilt = [index_of["tilt_roll"] - 3, index_of["tilt_pitch"] - 3]
+        # The white inputs, as the prior takes them: the relative wheel-rate scale and the tilt
+        # noise (the mean of the period's two samples, each axis).
+        input_variance = np.array([_mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius),
+                                   0.5 * self.noise.tilt_sigma**2, 0.5 * self.noise.tilt_sigma**2])
+        w0 = prior.mean - prior.bias_jacobian[:, i_soil] @ bias[i_soil]  # the balance itself
+        # Gyro row: z_g = r + b_g; dr/d(rate scale) = r0 (the balance is homogeneous in the rates).
+        h_gyro = prior.bias_jacobian[2].copy()
+        predicted_gyro = prior.mean[2]
+        if "gyro_bias" in index_of:
+            h_gyro[index_of["gyro_bias"] - 3] += 1.0
+            predicted_gyro += bias[index_of["gyro_bias"] - 3]
+        g_gyro = np.array([w0[2], *prior.bias_jacobian[2, i_tilt]])
+        gyro_variance = self.noise.gyro_sigma**2 + VELOCITY_FLOOR[2] ** 2
+        use = (self.torque_evidence and m.wheel_torques is not None) if torques is None else torques
+        if use and m.wheel_torques is None:
+            raise ConfigError("torques were asked for, but the measurement carries no wheel_torques")
+        if not use:
+            return SoilPrediction(prior, np.array([m.yaw_rate]), np.array([predicted_gyro]), h_gyro[None, :],
+                                  g_gyro[None, :], input_variance, np.array([gyro_variance]))
+        # The drive torques of the soil's contact solutions at its balance w0, and their
+        # sensitivities: to w (3 evaluations), to the soil parameters at fixed w (the nudged
+        # models) and to the loads (the tilt moves g_z); in the bias states through the
+        # balance's own sensitivities dw/dp = B: dtau/dp = dtau/dp|_w + dtau/dw B.
+        rates = odo.model_wheel_rates(m)
+        steer = np.asarray(m.steer, dtype=float)
+        measured = -0.5 * (np.asarray(previous.specific_force, dtype=float) + np.asarray(m.specific_force, dtype=float))
+        tilt_axes = _tilt_axes(measured)
+        gravity = measured - tilt_axes @ bias[i_tilt]
+        model = member.model
+        loads = model.wheel_loads(gravity)
+        tau0 = model.wheel_state(*w0, rates, steer, loads).contact.torque
+        dtau_dw = np.empty((6, 3))
+        for k in range(3):
+            dw = np.zeros(3)
+            dw[k] = FD_VELOCITY
+            dtau_dw[:, k] = (model.wheel_state(*(w0 + dw), rates, steer, loads).contact.torque - tau0) / FD_VELOCITY
+        loads_z = model.wheel_loads(gravity + np.array([0.0, 0.0, FD_GRAVITY]))  # W = -m g_z / 6
+        dtau_dgz = (model.wheel_state(*w0, rates, steer, loads_z).contact.torque - tau0) / FD_GRAVITY
+        h_tau = dtau_dw @ prior.bias_jacobian  # (6, m)
+        for k, nudged in zip(i_soil, member.nudged):
+            h_tau[:, k] += (nudged.wheel_state(*w0, rates, steer, loads).contact.torque - tau0) / FD_REL
+        for j, k in enumerate(i_tilt):
+            h_tau[:, k] -= dtau_dgz * tilt_axes[2, j]
+        predicted_tau = tau0 + h_tau[:, i_soil] @ bias[i_soil]  # first order in the soil error, as the mean
+        # The torques depend on slip and sideslip only: d tau / d(rate scale) = 0.
+        g_tau = np.column_stack([np.zeros(6), h_tau[:, i_tilt]])
+        return SoilPrediction(
+            prior,
+            np.concatenate([[m.yaw_rate], np.asarray(m.wheel_torques, dtype=float)]),
+            np.concatenate([[predicted_gyro], predicted_tau]),
+            np.vstack([h_gyro[None, :], h_tau]),
+            np.vstack([g_gyro[None, :], g_tau]),
+            input_variance,
+            np.concatenate([[gyro_variance], self.torque_sigma**2 + (self.torque_scale_sigma * predicted_tau) ** 2]),
+        )
+
+    def velocity_prior(self, m, previous, bias):
+        x, y = self.state[0], self.state[1]
+        weights = _normalised(self.map_prior(x, y), self.log_evidence)
+        active = [i for i in range(len(weights)) if weights[i] >= self.prune_below]
+        if not active:  # every weight below a large threshold: keep the most likely
+            active = [int(np.argmax(weights))]
+        w = weights[active] / np.sum(weights[active])
+        self.evaluated = tuple(self.names[i] for i in active)
+        common = bias[: self._n_common]
+        wants_evidence = len(active) > 1 and (self.gyro_evidence or self.torque_evidence)
+        if not wants_evidence:
+            predictions = [self._members[i].odometry.velocity_prior(m, previous, common) for i in active]
+            priors = predictions
+        else:
+            predictions = [self.predict(i, m, previous, common) for i in active]
+            priors = [p.prior for p in predictions]
+        mixed = priors[0] if len(active) == 1 else _mix(priors, w, self.bias_covariance)
+        distance = math.hypot(mixed.mean[0], mixed.mean[1]) * (m.stamp - previous.stamp)
+        if self.consider_states:
+            # The class indicators over the period: Gauss–Markov in the distance driven, towards
+            # the covariance of the period's weights; their Jacobian is each model's offset.
+            period_weights = np.zeros(len(self.names))
+            period_weights[active] = w
+            self._advance_indicators(period_weights, distance)
+            offsets = np.zeros((3, len(self.names)))
+            for i, p in zip(active, priors):
+                offsets[:, i] = p.mean - mixed.mean
+            mixed = replace(mixed, bias_jacobian=np.hstack([mixed.bias_jacobian, offsets]))
+        if len(self.names) > 1:
+            self._advance_members(m.stamp - previous.stamp)
+        if wants_evidence:
+            self._update_evidence(active, w, predictions, distance, common)
+        self.weights = dict(zip(self.names, _normalised(self.map_prior(x, y), self.log_evidence).tolist()))
+        return mixed
+
+    def _advance_indicators(self, weights: np.ndarray, distance: float) -> None:
+        """``c+ = phi c + n``, ``phi = exp(-distance / L)``, stationary covariance that of the
+        one-hot indicator under ``weights`` (plus a floor): applied to the filter's covariance."""
+        phi = math.exp(-distance / self.evidence_length)
+        c = list(self.consider_states)
+        p = self.covariance
+        p[c, :] *= phi
+        p[:, c] *= phi
+        p[np.ix_(c, c)] += (1.0 - phi * phi) * _indicator_covariance(weights)
+
+    def _update_evidence(self, active, w, predictions, distance: float, bias: np.ndarray) -> None:
+        """Step 4: decay with the distance of the period, add each soil's log-likelihood (the
+        innovation likelihood of its own bias filter, which it then updates)."""
+        decay = math.exp(-abs(distance) / self.evidence_length)
+        torques = len(predictions[0].measured) > 1
+        channel = ("both" if self.gyro_evidence else "torque") if torques else "gyro"
+        if channel == "gyro" and not self.gyro_evidence:
+            return
+        log_l = np.empty(len(active))
+        for j, (i, prediction) in enumerate(zip(active, predictions)):
+            log_l[j] = self._member_update(i, prediction.channel(channel), bias)
+        # Pruned soils: the mixture's predictive log-likelihood, so the data moves them not at all.
+        peak = float(np.max(log_l))
+        mixture = peak + math.log(float(np.sum(w * np.exp(log_l - peak))))
+        increment = np.full(len(self._members), mixture)
+        increment[active] = log_l
+        evidence = decay * self.log_evidence + increment
+        if np.all(np.isfinite(evidence)):
+            self.log_evidence = evidence - np.max(evidence)
+
+    def _member_update(self, i: int, prediction: SoilPrediction, bias: np.ndarray) -> float:
+        """Soil ``i``'s own estimate of the bias states (soil error, tilt, gyro bias) given its
+        class: the innovation ``e = z - h_i - H_i (b_i - b)`` (first order from the shared
+        estimate ``b`` the prediction was made at), its log-likelihood ``log N(e; 0, S)``,
+        ``S = H P_i H^T + W``, and the Kalman update of ``(b_i, P_i)`` (Joseph form). So a
+        constant soil error is learned once per class instead of counted against it every
+        period: the log-likelihoods add up to the class's marginal likelihood."""
+        h = prediction.jacobian
+        p_i = self._member_covariance[i]
+        e = prediction.measured - prediction.predicted - h @ (self._member_bias[i] - bias)
+        white = prediction.white
+        s = h @ p_i @ h.T + white
+        log_l = gaussian_log_density(e, s)
+        gain = np.linalg.solve(s, h @ p_i).T  # P H^T S^-1 (S symmetric)
+        i_kh = np.eye(len(p_i)) - gain @ h
+        self._member_bias[i] = self._member_bias[i] + gain @ e
+        p_new = i_kh @ p_i @ i_kh.T + gain @ white @ gain.T
+        self._member_covariance[i] = 0.5 * (p_new + p_new.T)
+        return log_l
+
+    def _advance_members(self, dt: float) -> None:
+        """The soils' own bias filters over ``dt``: the bias states' dynamics (``Bias.transition``)."""
+        phi_q = [b.transition(dt) for b in self.biases[: self._n_common]]
+        phi = np.array([f for f, _ in phi_q])
+        q = np.diag([v for _, v in phi_q])
+        for i in range(len(self._members)):
+            self._member_bias[i] = phi * self._member_bias[i]
+            self._member_covariance[i] = phi[:, None] * self._member_covariance[i] * phi[None, :] + q
+
+
+def _normalised(pi: np.ndarray, log_evidence: np.ndarray) -> np.ndarray:
+    """``pi_i exp(lambda_i)`` normalised (n,); zero where the map says zero."""
+    with np.errstate(divide="ignore"):
+        logw = np.log(pi) + log_evidence
+    logw -= np.max(logw)
+    w = np.exp(logw)
+    return w / np.sum(w)
+
+
+def _indicator_covariance(weights: np.ndarray) -> np.ndarray:
+    """Covariance of a one-hot class indicator with probabilities ``weights`` (n,),
+    ``diag(w) - w w^T`` (singular: the indicators sum to one), plus the floor ``CLASS_FLOOR^2``."""
+    return np.diag(weights) - np.outer(weights, weights) + CLASS_FLOOR**2 * np.eye(len(weights))
+
+
+def _mix(priors: list[VelocityPrior], w: np.ndarray, bias_covariance: np.ndarray) -> VelocityPrior:
+    """Moment-matched mixture of velocity priors with weights ``w`` (module step 3), without
+    the spread of the means, which the class indicators carry."""
+    mean = sum(wi * p.mean for wi, p in zip(w, priors))
+    jac = sum(wi * p.bias_jacobian for wi, p in zip(w, priors))
+    noise = np.zeros((3, 3))
+    for wi, p in zip(w, priors):
+        dj = p.bias_jacobian - jac
+        noise += wi * (p.noise + dj @ bias_covariance @ dj.T)
+    slip = sum(wi * p.slip for wi, p in zip(w, priors))
+    return VelocityPrior(mean, 0.5 * (noise + noise.T), jac, slip)
