@@ -34,8 +34,11 @@ from scipy.stats import chi2
 
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, SlipCorrectedOdometry, SteeringOdometry
+from rover_slip_loc.estimation.soil_bank import SoilBankOdometry
+from rover_slip_loc.maps.soil_map import SoilMap
 from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.physics.rover_model import PAPER, VEHICLE_MODELS, wrap_angle
+from rover_sim.orbital_map import OrbitalErrors, derive_orbital_map, truth_soil_map
 from rover_sim.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.traverse import TraverseRun, run_traverse
 from rover_sim.world_traverse import WorldRun, run_world, segment_shares
@@ -63,8 +66,9 @@ class Mismodel:
             return PAPER_SIGNS
         return tuple(float(s) for s in np.random.default_rng([seed, 7]).choice([-1.0, 1.0], size=3))
 
-    def soil(self, seed: int = 0) -> Soil:
-        base = load_soil(self.assumed_soil)
+    def soil(self, seed: int = 0, name: str | None = None) -> Soil:
+        """The soil ``name`` (default the assumed one) with this seed's error."""
+        base = load_soil(name or self.assumed_soil)
         sc, sp, sr = self.signs(seed)
         e = self.soil_error
         return replace(base, name=f"{base.name}({sc * e:+.0%} c, {sp * e:+.0%} phi, {sr * e:+.0%} rho)",
@@ -83,6 +87,7 @@ class SeedRun:
     gyro: np.ndarray
     wheel_speed: np.ndarray
     soil_signs: tuple[float, float, float]
+    soil_map: dict | None = None  # the map the soil bank read (MapSetup.soil_map's record), if any
 
 
 def make_estimators(rover: Rover, pose, noise: SensorNoise, assumed_soil: Soil) -> dict:
@@ -95,23 +100,68 @@ def make_estimators(rover: Rover, pose, noise: SensorNoise, assumed_soil: Soil) 
     }
 
 
+MAP_KINDS = ("none", "truth", "orbital")
+MAP_STREAM = 17  # an orbital map of seed s is drawn from default_rng([s, MAP_STREAM]) (recorded)
+
+
+@dataclass(frozen=True)
+class MapSetup:
+    """The soil map the ``soil_map`` estimator (:class:`SoilBankOdometry`) reads on a world.
+
+    ``kind``: ``truth`` (the world's classes at confidence 1), ``orbital`` (derived from the
+    truth per seed: ``map_error`` of the area misclassified in blobs, boundaries shifted by
+    ``shift_m``, pixels of ``pixel_m``; each class's confidence 1 - the realised fraction) or
+    ``none`` (no map: every soil of the world equally likely everywhere). Every soil of the bank
+    carries the seed's soil error (:class:`Mismodel`), as the single-soil estimator does.
+    ``torques``: whether the torque residuals weigh the soils (when the sensors measure them)."""
+
+    world: World
+    kind: str = "truth"
+    map_error: float = 0.3
+    shift_m: float = 0.0
+    pixel_m: float | None = None
+    torques: bool = True
+
+    def soil_map(self, seed: int) -> tuple[SoilMap | None, dict]:
+        """The map of ``seed`` and what to record of it."""
+        w = self.world
+        if self.kind == "none":
+            return None, {"kind": "none"}
+        truth = truth_soil_map(w.soil_grid, w.class_names, w.resolution, w.origin, source=f"{w.name} truth")
+        if self.kind == "truth":
+            return truth, {"kind": "truth", "misclassified_fraction": 0.0}
+        map_seed = int(np.random.default_rng([seed, MAP_STREAM]).integers(2**31))
+        orbital = derive_orbital_map(truth, OrbitalErrors(self.map_error, self.shift_m, self.pixel_m, seed=map_seed))
+        return orbital.soil_map, {"kind": "orbital", "misclassified_fraction": orbital.realised_fraction, **orbital.record()}
+
+    def estimator(self, rover: Rover, pose, noise: SensorNoise, mismodel: Mismodel, seed: int) -> tuple[SoilBankOdometry, dict]:
+        soil_map, record = self.soil_map(seed)
+        names = sorted(set(self.world.class_names))
+        soils = {name: mismodel.soil(seed, name) for name in names}
+        prior = soil_map.soil_probabilities if soil_map is not None else (lambda x, y: {name: 1.0 / len(names) for name in names})
+        return SoilBankOdometry(rover, soils, pose, prior, noise=noise.filter_noise(), torque_evidence=self.torques), record
+
+
 def run_seed(truth: TraverseRun | WorldRun, rover: Rover, seed: int, noise: SensorNoise, mismodel: Mismodel,
-             estimators=make_estimators) -> SeedRun:
-    """Sample the sensors with ``seed`` and run every estimator one measurement at a time.
-    ``estimators(rover, pose, noise, assumed_soil) -> {name: estimator}`` (a module-level
-    function, for the process pool) makes them: the hook for estimators with a soil map."""
+             soil_map: MapSetup | None = None) -> SeedRun:
+    """Sample the sensors with ``seed`` and run every estimator one measurement at a time (with
+    ``soil_map``, also the soil bank reading it, as ``soil_map``)."""
     trajectory = truth.trajectory
     measurements = sample_measurements(trajectory, noise, seed, rover.wheel_radius, rover.gravity)
     pose = (float(trajectory.x[0]), float(trajectory.y[0]), float(trajectory.psi[0]))
     tracks, yaw_rates, covariances = {}, {}, {}
-    for name, estimator in estimators(rover, pose, noise, mismodel.soil(seed)).items():
+    estimators = make_estimators(rover, pose, noise, mismodel.soil(seed))
+    map_record = None
+    if soil_map is not None:
+        estimators["soil_map"], map_record = soil_map.estimator(rover, pose, noise, mismodel, seed)
+    for name, estimator in estimators.items():
         rows: list[Estimate] = [estimator.step(m) for m in measurements]
         tracks[name] = np.array([(e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v)) for e in rows])
         yaw_rates[name] = np.array([e.yaw_rate for e in rows])
         covariances[name] = np.array([e.covariance for e in rows])
     gyro = np.array([m.yaw_rate for m in measurements])
     wheel_speed = np.array([rover.wheel_radius * float(np.mean(m.wheel_rates)) for m in measurements])
-    return SeedRun(seed, tracks, yaw_rates, covariances, gyro, wheel_speed, mismodel.signs(seed))
+    return SeedRun(seed, tracks, yaw_rates, covariances, gyro, wheel_speed, mismodel.signs(seed), map_record)
 
 
 def errors(truth: TraverseRun, track: np.ndarray) -> dict[str, float]:
@@ -150,8 +200,9 @@ def nees_band(seeds: int, dof: int, confidence: float = 0.95) -> tuple[float, fl
     return float(chi2.ppf(tail, n) / seeds), float(chi2.ppf(1.0 - tail, n) / seeds)
 
 
-def world_section(truth: WorldRun) -> dict:
-    """What results.json says of a world: its seed, classes, slopes and the truth's segment mix."""
+def world_section(truth: WorldRun, runs: list[SeedRun]) -> dict:
+    """What results.json says of a world: its seed, classes, slopes, the truth's segment mix and
+    the soil map the ``soil_map`` estimator read (kind, realised misclassified fraction per seed)."""
     world, tr = truth.world, truth.trajectory
     dt = np.diff(tr.t)
     g = tr.gravity_body
@@ -160,7 +211,7 @@ def world_section(truth: WorldRun) -> dict:
         "name": world.name,
         "seed": world.seed,
         "assumed_soil": world.assumed_soil,
-        "soil_map": "none",  # the single-soil baseline: the estimator reads no map
+        "soil_map": _map_summary(runs),
         "class_shares_of_grid": world.class_shares,
         "class_shares_of_time": {c: float(dt[tr.soil[:-1] == c].sum() / dt.sum()) for c in world.class_names},
         "segment_shares_of_time": segment_shares(tr, world),
@@ -169,6 +220,16 @@ def world_section(truth: WorldRun) -> dict:
         "hazard_count": int(len(world.hazards.radii)),
         "hazard_clearance_m": float(truth.hazard_clearance) if len(world.hazards.radii) else None,  # None: no hazards
     }
+
+
+def _map_summary(runs: list[SeedRun]) -> dict | None:
+    """The soil bank's map over the seeds (None: no ``soil_map`` estimator ran)."""
+    records = [r.soil_map for r in runs if r.soil_map is not None]
+    if not records:
+        return None
+    fractions = [rec["misclassified_fraction"] for rec in records if "misclassified_fraction" in rec]
+    return {"kind": records[0]["kind"], "seeds": {str(r.seed): r.soil_map for r in runs},
+            **({"misclassified_fraction_mean": float(np.mean(fractions))} if fractions else {})}
 
 
 def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set: str = DEFAULT_SENSOR_SET, truth_model: str = PAPER,
@@ -196,6 +257,10 @@ def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set:
             "nees_position_in_band": bool(np.all((mean_pos >= pos_band[0]) & (mean_pos <= pos_band[1]))),
             "nees_heading_in_band": bool(np.all((mean_head >= head_band[0]) & (mean_head <= head_band[1]))),
         }
+        if on_world:
+            # Issue 13: the final heading error within 2 sigma of the estimator's own variance.
+            within = [abs(wrap_angle(r.tracks[method][-1, 3] - truth.trajectory.psi[-1])) <= 2.0 * math.sqrt(r.covariances[method][-1, 2, 2]) for r in runs]
+            summary[method]["final_heading_within_2sigma_share"] = float(np.mean(within))
     corrected = max(summary["slip_corrected"]["final_error_m"]["median"], 1e-12)
     summary["improvement_ratio_median"] = float(summary["dead_reckoning"]["final_error_m"]["median"] / corrected)
     summary["improvement_ratio_vs_steering_median"] = float(summary["steering_odometry"]["final_error_m"]["median"] / corrected)
@@ -203,7 +268,7 @@ def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set:
     tr = truth.trajectory
     mismodel = mismodel or Mismodel()
     return {
-        **({"world": world_section(truth)} if on_world else {}),
+        **({"world": world_section(truth, runs)} if on_world else {}),
         "sensor_set": sensor_set,
         "truth_model": truth_model,
         "mismodel": {"assumed_soil": mismodel.assumed_soil, "soil_error": mismodel.soil_error, "soil_error_draw": mismodel.draw},
@@ -219,16 +284,16 @@ def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set:
 
 
 def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, executor: Executor | None = None, rover: Rover | None = None,
-              truth_model: str = PAPER, world: World | None = None, estimators=make_estimators) -> tuple[TraverseRun | WorldRun, list[SeedRun]]:
+              truth_model: str = PAPER, world: World | None = None, soil_map: MapSetup | None = None) -> tuple[TraverseRun | WorldRun, list[SeedRun]]:
     """The truth once (the reference traverse, or ``world``'s; simulated with the vehicle model
     ``truth_model``; the slip-corrected estimator keeps the ``paper`` model), then every seed (in
-    ``executor``, default a process pool of the CPUs) with ``estimators`` (see :func:`run_seed`)."""
+    ``executor``, default a process pool of the CPUs), with the soil bank on ``soil_map`` if given."""
     rover = rover or load_rover()
     truth = run_traverse(rover, vehicle_model=truth_model) if world is None else run_world(world, rover, vehicle_model=truth_model)
     own = executor is None
     executor = executor or ProcessPoolExecutor()
     try:
-        futures = [executor.submit(run_seed, truth, rover, seed, noise, mismodel, estimators) for seed in seeds]
+        futures = [executor.submit(run_seed, truth, rover, seed, noise, mismodel, soil_map) for seed in seeds]
         runs = [f.result() for f in futures]
     finally:
         if own:
@@ -250,6 +315,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     "(or a terrain world), over many noise seeds.",
     )
     parser.add_argument("--world", default=None, help=f"a terrain world of config/worlds ({', '.join(list_worlds())}); default: the reference traverse")
+    parser.add_argument("--soil-map", default=None, choices=MAP_KINDS,
+                        help="with --world: also run the soil bank (estimator soil_map) on the world's true map, an orbital map derived from it, "
+                             "or none (every soil equally likely); default: the single-soil estimators only")
+    parser.add_argument("--map-error", type=float, default=0.3, help="--soil-map orbital: fraction of the area misclassified in blobs, [0, 0.9] (default 0.3)")
+    parser.add_argument("--map-shift-m", type=float, default=0.0, help="--soil-map orbital: boundary shift [m] (default 0; counts in --map-error)")
+    parser.add_argument("--map-pixel-m", type=float, default=None, help="--soil-map orbital: the orbiter's pixel [m], a multiple of the world's cell (default: the cell; counts in --map-error)")
+    parser.add_argument("--no-torque-evidence", action="store_true", help="the soil bank ignores the torques even where the sensors measure them")
     parser.add_argument("--seeds", type=int, default=20, help="number of noise seeds (default 20)")
     parser.add_argument("--first-seed", type=int, default=1000, help="seeds are first-seed .. first-seed+N-1 (default 1000; seeds < 1000 are kept for tuning)")
     parser.add_argument("--out", type=Path, default=Path("out/localization"), help="output directory (default out/localization)")
@@ -278,6 +350,17 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             args.world_config = load_world(args.world)
         except ConfigError as exc:
             parser.error(f"--world: {exc}")
+    if args.soil_map is not None and args.world_config is None:
+        parser.error("--soil-map needs --world NAME (the reference traverse has one soil)")
+    if not 0.0 <= args.map_error <= 0.9:
+        parser.error(f"--map-error {args.map_error}: allowed range is [0, 0.9]")
+    args.map_setup = None
+    if args.soil_map is not None:
+        try:
+            args.map_setup = MapSetup(args.world_config, args.soil_map, args.map_error, args.map_shift_m, args.map_pixel_m, not args.no_torque_evidence)
+            args.map_setup.soil_map(args.first_seed)  # a bad --map-* value: one line now, not in a worker
+        except ConfigError as exc:
+            parser.error(f"--soil-map {args.soil_map}: {exc}")
     if args.assumed_soil is None:
         args.assumed_soil = "drift" if args.world_config is None else args.world_config.assumed_soil
     try:
@@ -304,13 +387,15 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model, world=args.world_config)
+        truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model, world=args.world_config, soil_map=args.map_setup)
     truth_model = args.truth_model
     results = summarise(truth, runs, sensor_set=noise.name, truth_model=truth_model, mismodel=mismodel)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     (args.out / "study_config.json").write_text(json.dumps({
         **({"world": args.world} if args.world else {}),
+        **({"soil_map": args.soil_map, "map_error": args.map_error, "map_shift_m": args.map_shift_m, "map_pixel_m": args.map_pixel_m,
+            "map_stream": MAP_STREAM, "torque_evidence": not args.no_torque_evidence} if args.soil_map else {}),
         "seeds": seeds, "hazard_seed": truth.hazards.seed, "sensor_set": noise.name, "sensor_noise": asdict(noise),
         "truth_model": truth_model, "assumed_soil": args.assumed_soil, "soil_error": args.soil_error,
         "soil_error_draw": args.soil_error_draw, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
@@ -326,7 +411,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"world {w['name']} (seed {w['seed']}): slopes up to {w['max_slope_on_path_deg']:.1f} deg on the path; time on "
               + ", ".join(f"{k} {100 * v:.0f} %" for k, v in w["segment_shares_of_time"].items()) + "; "
               + ", ".join(f"{k} {100 * v:.0f} %" for k, v in w["class_shares_of_time"].items())
-              + f"; the slip-corrected estimator assumes {args.assumed_soil} everywhere (no map)")
+              + f"; slip_corrected assumes {args.assumed_soil} everywhere (no map)"
+              + ("" if w["soil_map"] is None else f"; soil_map: the soil bank on the {w['soil_map']['kind']} map"
+                 + (f" ({100 * w['soil_map']['misclassified_fraction_mean']:.1f} % misclassified, mean over the seeds)" if "misclassified_fraction_mean" in w["soil_map"] else "")))
     print(f"traverse: {distance:.1f} m in {results['traverse']['duration_h']:.2f} h, target reached: {results['traverse']['target_reached']}; "
           f"sensors {noise.name}, truth model {truth_model}, soil error {'drawn' if args.soil_error_draw else 'fixed'} {args.soil_error:g}")
     lo, hi = s["nees_band_95"]["position_2dof"]

@@ -52,7 +52,8 @@ from rover_slip_loc.estimation.inputs import (
 )
 from rover_slip_loc.estimation.limits import InputLimits
 from rover_slip_loc.estimation.parameters import DEFAULTS, soil_from_parameters
-from rover_slip_loc.physics.config import Rover, Soil, load_rover
+from rover_slip_loc.estimation.soil_bank import SoilBankOdometry, SoilPrior
+from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soils
 
 JOINT_TOPIC = "joint_states"
 IMU_TOPIC = "imu/data"
@@ -124,9 +125,14 @@ class MeasurementStream:
         max_pending: int = DEFAULTS["max_pending"],
         on_event: Callable[[Event], None] | None = None,
         filter_parameters: Mapping[str, Any] | None = None,
+        soil_prior: SoilPrior | None = None,
     ) -> None:
         """``filter_parameters``: values of :data:`~rover_slip_loc.estimation.estimators.FILTER_PARAMETERS`
-        (the filters' assumed noise, which IMU fields fuse, the gyro-bias state); missing: defaults."""
+        (the filters' assumed noise, which IMU fields fuse, the gyro-bias state); missing: defaults.
+        ``soil_prior``: a soil map's class probabilities ``(x, y) -> {soil name: p}`` (the node's
+        map, or ``{soil.name: 1}`` where it has none): the slip correction is then the bank of
+        :class:`~rover_slip_loc.estimation.soil_bank.SoilBankOdometry` over ``soil`` and every
+        other soil of config/soils.yaml, which with ``{soil.name: 1}`` equals the single-soil filter."""
         self.soil = soil
         self.initial_pose = tuple(float(p) for p in initial_pose)
         self.limits = limits if limits is not None else InputLimits.load()
@@ -136,7 +142,11 @@ class MeasurementStream:
         self.on_event = on_event
         options = filter_options(filter_parameters or {})
         fuse_gyro = options.pop("fuse_gyro")  # the slip correction's choice; dead reckoning's yaw rate is the gyro
-        self.slip_corrected = SlipCorrectedOdometry(rover, soil, self.initial_pose, fuse_gyro=fuse_gyro, **options)
+        if soil_prior is None:
+            self.slip_corrected = SlipCorrectedOdometry(rover, soil, self.initial_pose, fuse_gyro=fuse_gyro, **options)
+        else:
+            candidates = {soil.name: soil, **{k: v for k, v in load_soils().items() if k != soil.name}}
+            self.slip_corrected = SoilBankOdometry(rover, candidates, self.initial_pose, soil_prior, fuse_gyro=fuse_gyro, **options)
         self.dead_reckoning = DeadReckoning(rover, self.initial_pose, **options)
         self.counts = {"joint_states_received": 0, "imu_received": 0, "measurements_used": 0, "resets": 0,
                        "lost_epochs": 0, "gaps_held": 0}
@@ -151,7 +161,8 @@ class MeasurementStream:
 
     @classmethod
     def from_parameters(
-        cls, params: Mapping[str, Any], rover: Rover | None = None, *, on_event: Callable[[Event], None] | None = None
+        cls, params: Mapping[str, Any], rover: Rover | None = None, *, on_event: Callable[[Event], None] | None = None,
+        soil_prior: SoilPrior | None = None,
     ) -> MeasurementStream:
         """The stream the node builds from its (validated, complete) parameters
         (:func:`~rover_slip_loc.estimation.parameters.validate`)."""
@@ -164,6 +175,7 @@ class MeasurementStream:
             max_pending=params["max_pending"],
             on_event=on_event,
             filter_parameters={name: params[name] for name, *_ in FILTER_PARAMETERS if name in params},
+            soil_prior=soil_prior,
         )
 
     @property

@@ -110,6 +110,8 @@ EVIDENCE_LENGTH = 20.0  # [m] default: the residual evidence decays as exp(-dist
 # sensor set's (config/sensor_sets.yaml: 1.1 % of a +-25 N m full scale).
 DEFAULT_TORQUE_SIGMA = 0.3
 CHANNELS = ("gyro", "torque", "both")  # which residuals weigh the soils
+# The 3-point Gauss–Hermite rule of a standard normal: (node, weight).
+GAUSS_HERMITE_3 = ((-math.sqrt(3.0), 1.0 / 6.0), (0.0, 2.0 / 3.0), (math.sqrt(3.0), 1.0 / 6.0))
 CLASS_FLOOR = 1e-6  # sigma floor of the class indicators, keeps their covariance positive definite
 
 
@@ -198,6 +200,8 @@ class SoilBankOdometry(PlanarKalmanFilter):
     per-wheel scale-factor error (relative, 1-sigma); default ``noise.wheel_torque_scale_sigma``.
     A constant per wheel, it enters each period's residual as the variance
     ``(torque_scale_sigma tau)^2`` (conservative: it is common to all soils' residuals).
+    map_position_uncertainty: look the map up over the position's uncertainty, not at its mean
+    alone (:meth:`map_prior`).
     """
 
     def __init__(
@@ -217,6 +221,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
         torque_evidence: bool = True,
         torque_sigma: float | None = None,
         torque_scale_sigma: float | None = None,
+        map_position_uncertainty: bool = True,
     ) -> None:
         if not soils:
             raise ConfigError("soils: the bank needs at least one candidate soil")
@@ -228,6 +233,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
         self.names = tuple(soils)
         self._members = [_Member(rover, soils[k], initial_pose, contact_options, noise, uncertainty) for k in self.names]
         self.soil_probabilities = soil_probabilities or single_soil_prior(self.names[0])
+        self.map_position_uncertainty = bool(map_position_uncertainty)
         self.fuses_gyro = bool(fuse_gyro)
         self.prune_below = float(prune_below)
         self.evidence_length = float(evidence_length)
@@ -278,21 +284,49 @@ class SoilBankOdometry(PlanarKalmanFilter):
 
     # -- weights -------------------------------------------------------------------------------
 
-    def map_prior(self, x: float, y: float) -> np.ndarray:
+    def map_prior(self, x: float, y: float, position_covariance: np.ndarray | None = None) -> np.ndarray:
         """The map's probabilities ``pi_i`` (n,) at (x, y) in the order of :attr:`names`,
-        normalised. A map that fails there (raises a ValueError, KeyError, IndexError,
-        TypeError, AttributeError or one of ours) or gives no usable value (non-finite, negative, no candidate
-        named) counts as uniform over the candidates and is counted in :attr:`map_fallbacks`."""
-        try:
-            given = self.soil_probabilities(float(x), float(y))
-            pi = np.array([float(given.get(k, 0.0)) for k in self.names])
-        except (RoverSlipLocError, ValueError, KeyError, IndexError, TypeError, AttributeError):
-            pi = np.full(len(self.names), math.nan)
-        total = float(np.sum(pi))
-        if not (np.all(np.isfinite(pi)) and np.all(pi >= 0.0) and total > 0.0):
-            self.map_fallbacks += 1
-            return np.full(len(self.names), 1.0 / len(self.names))
-        return pi / total
+        normalised; with ``position_covariance`` (2, 2) [m^2], their expectation over a Gaussian
+        position of that covariance, ``E[pi(p)]``, by the 3 x 3 Gauss–Hermite product rule along
+        its principal axes (nodes 0 and ±sqrt(3) sigma, weights 2/3 and 1/6 each). The filter's
+        position is uncertain by metres while the patches' boundaries are sharp: a lookup at the
+        mean alone would trust the wrong side of a boundary fully, and on a side slope a wrong
+        class turns the model's yaw rate by tens of degrees per hour. A map that fails at a
+        point (raises a ValueError, KeyError, IndexError, TypeError, AttributeError or one of
+        ours) or gives no usable value there (non-finite, negative, no candidate named) counts as
+        uniform over the candidates at that point, and the lookup is counted once in
+        :attr:`map_fallbacks`."""
+        if position_covariance is None:
+            points, weights = [(x, y)], [1.0]
+        else:
+            eigenvalues, axes = np.linalg.eigh(0.5 * (position_covariance + position_covariance.T))
+            sigma = axes * np.sqrt(np.clip(eigenvalues, 0.0, None))  # columns: 1-sigma along each axis
+            points, weights = [], []
+            for a, wa in GAUSS_HERMITE_3:
+                for b, wb in GAUSS_HERMITE_3:
+                    dx, dy = sigma @ np.array([a, b])
+                    points.append((x + dx, y + dy))
+                    weights.append(wa * wb)
+        uniform = np.full(len(self.names), 1.0 / len(self.names))
+        pi, failed = np.zeros(len(self.names)), False
+        for (px, py), weight in zip(points, weights):
+            try:
+                given = self.soil_probabilities(float(px), float(py))
+                at = np.array([float(given.get(k, 0.0)) for k in self.names])
+            except (RoverSlipLocError, ValueError, KeyError, IndexError, TypeError, AttributeError):
+                at = np.full(len(self.names), math.nan)
+            total = float(np.sum(at))
+            if not (np.all(np.isfinite(at)) and np.all(at >= 0.0) and total > 0.0):
+                failed, at, total = True, uniform, 1.0
+            pi += weight * at / total
+        self.map_fallbacks += int(failed)
+        return pi / np.sum(pi)
+
+    def _estimate_prior(self) -> np.ndarray:
+        """:meth:`map_prior` at the estimated position, over its uncertainty when
+        ``map_position_uncertainty`` is on."""
+        cov = self.covariance[:2, :2] if self.map_position_uncertainty else None
+        return self.map_prior(self.state[0], self.state[1], cov)
 
     def _weights(self, x: float, y: float) -> dict[str, float]:
         """Posterior class probabilities at (x, y): ``pi_i exp(lambda_i)``, normalised."""
@@ -369,8 +403,8 @@ class SoilBankOdometry(PlanarKalmanFilter):
         )
 
     def velocity_prior(self, m, previous, bias):
-        x, y = self.state[0], self.state[1]
-        weights = _normalised(self.map_prior(x, y), self.log_evidence)
+        prior = self._estimate_prior()
+        weights = _normalised(prior, self.log_evidence)
         active = [i for i in range(len(weights)) if weights[i] >= self.prune_below]
         if not active:  # every weight below a large threshold: keep the most likely
             active = [int(np.argmax(weights))]
@@ -400,7 +434,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
             self._advance_members(m.stamp - previous.stamp)
         if wants_evidence:
             self._update_evidence(active, w, predictions, distance, common)
-        self.weights = dict(zip(self.names, _normalised(self.map_prior(x, y), self.log_evidence).tolist()))
+        self.weights = dict(zip(self.names, _normalised(prior, self.log_evidence).tolist()))
         return mixed
 
     def _advance_indicators(self, weights: np.ndarray, distance: float) -> None:

@@ -62,7 +62,7 @@ from rover_slip_loc.estimation.measurement_stream import (
     Event,
     MeasurementStream,
 )
-from rover_slip_loc.estimation.parameters import NODE_NAME, SCHEMA, ParameterSpec, validate
+from rover_slip_loc.estimation.parameters import NODE_NAME, SCHEMA, ParameterSpec, soil_from_parameters, validate
 from rover_slip_loc.maps.soil_map import ClassTable, SoilMap, load_class_table, load_soil_map, soil_prior
 from rover_slip_loc.ros.conversions import (
     odometry_from_estimate,
@@ -130,7 +130,11 @@ class SlipEstimatorNode(Node):
         p = self.params
         self.odom_frame, self.base_frame = p["odom_frame"], p["base_frame"]
         self.warn_throttle_s = p["warn_throttle_s"]
-        self.stream = MeasurementStream.from_parameters(p, on_event=self._on_event)
+        # The slip correction is the soil bank on the node's map (none yet: the assumed soil alone,
+        # which equals the single-soil filter); a map loaded or received later takes effect at once.
+        self.soil_map: SoilMap | None = None
+        self.soil = soil_from_parameters(p)
+        self.stream = MeasurementStream.from_parameters(p, on_event=self._on_event, soil_prior=self.soil_probabilities)
         self.soil = self.stream.soil
         self.initial_pose = self.stream.initial_pose
 

@@ -266,3 +266,23 @@ def test_evidence_analytic_agrees_with_monte_carlo(case, across_drift, level_sof
     assert analytic_llr > 5.0  # there is evidence to measure
     assert abs(mean - analytic_llr) < 3.0 * sem + 0.05 * analytic_llr, (analytic_llr, mean, sem)
     assert sem < 0.2 * analytic_llr
+
+
+def test_the_map_is_looked_up_over_the_position_uncertainty():
+    """A boundary at x = 0 between drift (west) and cloddy (east): at a certain position the
+    prior is the cell's; with the position uncertain by sigma along x it is the Gauss–Hermite
+    expectation of the step, and it tends to the normal CDF's split as sigma grows relative to
+    the distance to the boundary (here at 1 sigma: P(cloddy) = 1/6 + 2/3 = 5/6 by the 3-point
+    rule, against Phi(1) = 0.841 exactly)."""
+    boundary = lambda x, y: {"cloddy": 1.0} if x >= 0.0 else {"drift": 1.0}  # noqa: E731
+    bank = SoilBankOdometry(ROVER, {"drift": SOILS["drift"], "cloddy": SOILS["cloddy"]}, (1.0, 0.0, 0.0), boundary)
+    certain = dict(zip(bank.names, bank.map_prior(1.0, 0.0)))
+    assert certain == {"drift": 0.0, "cloddy": 1.0}
+    # sigma_x = 1 m at 1 m from the boundary: only the western node (-sqrt(3) sigma) crosses it.
+    spread = dict(zip(bank.names, bank.map_prior(1.0, 0.0, np.diag([1.0, 4.0]))))
+    assert spread["cloddy"] == pytest.approx(5.0 / 6.0, abs=1e-12) and spread["drift"] == pytest.approx(1.0 / 6.0, abs=1e-12)
+    # Far from the boundary the uncertainty changes nothing; the lookup is symmetric in the axes' order.
+    assert dict(zip(bank.names, bank.map_prior(50.0, 0.0, np.diag([1.0, 4.0])))) == {"drift": 0.0, "cloddy": 1.0}
+    # Uncertain along y only (parallel to the boundary): the prior stays the cell's.
+    along = dict(zip(bank.names, bank.map_prior(1.0, 0.0, np.diag([1e-6, 100.0]))))
+    assert along["cloddy"] == pytest.approx(1.0, abs=1e-12)

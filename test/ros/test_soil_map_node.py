@@ -103,6 +103,28 @@ def test_node_loads_a_map_file(ros_context, spin_until, tmp_path):
     assert values["soil_map"] == f"file {path}" and values["soil_map_cells"] == "20x20@1m"
     assert values["soil_maps_rejected"] == "0" and values["soil_map_error"] == "none"
     assert h.got["diag"][-1].status[0].level == DiagnosticStatus.OK
+    # The slip correction reads the map: its bank's prior at the start is the map's there, not
+    # the assumed soil's 1.
+    bank = h.node.stream.slip_corrected
+    expected = m.soil_probabilities(*INITIAL[:2])
+    prior = dict(zip(bank.names, bank.map_prior(*INITIAL[:2])))
+    assert prior == pytest.approx({k: expected.get(k, 0.0) for k in bank.names}, abs=1e-12)
+    assert prior["drift"] < 1.0
+    h.close()
+
+
+def test_without_a_map_the_bank_is_the_single_soil_filter(ros_context, spin_until):
+    """No map: the node's soil bank gives the assumed soil weight 1, and its estimates equal the
+    single-soil filter's on the same measurements."""
+    from rover_slip_loc.estimation.estimators import SlipCorrectedOdometry
+
+    h = Harness(ros_context, spin_until, [])
+    bank = h.node.stream.slip_corrected
+    single = SlipCorrectedOdometry(bank.rover, h.node.soil, bank.initial_pose, noise=bank.noise, uncertainty=bank.uncertainty)
+    for m in measurements(5):
+        e_bank, e_single = bank.step(m), single.step(m)
+        assert bank.weights[h.node.soil.name] == 1.0
+        np.testing.assert_allclose([e_bank.x, e_bank.y, e_bank.psi], [e_single.x, e_single.y, e_single.psi], rtol=0, atol=1e-12)
     h.close()
 
 
