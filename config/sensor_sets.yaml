@@ -12,6 +12,9 @@
 #   heading_period_s          one heading fix every this many seconds, (0, 1e6] (default 600)
 #   gyro_bias_degph           constant gyro bias [deg/h], [-1000, 1000] (default 0: none)
 #   gyro_bias_walk_degph_rth  random walk of the gyro bias [deg/h per sqrt(h)], [0, 1000] (default 0)
+#   commanded_rate_sigma_rel  the measurements carry the mean wheel rate the rover commanded over the
+#                             period; the true rate follows it with this relative sigma [-], [0, 1];
+#                             null or absent = no command (the paper's estimator does not have it)
 
 # The paper's sensors (§4.2), the default everywhere: wheel rates, steering, gyro, accelerometer.
 paper:
@@ -42,6 +45,18 @@ paper_gyro_bias:
   heading_sigma_deg: null
   gyro_bias_degph: 5.0
   gyro_bias_walk_degph_rth: 1.0
+
+# paper + the commanded wheel rate as an input (the rover's own locomotion software knows it): the
+# period's mean wheel rate follows the command to 1 % (our choice of motor tracking error). Not the
+# paper's sensor set: the paper's acceptance numbers are for `paper`.
+paper_commanded_rate:
+  wheel_rim_sigma_mps: 0.0025
+  yaw_rate_sigma_degps: 0.013
+  tilt_noise_deg: 0.1
+  tilt_drift_deg: 0.1
+  tilt_drift_period_h: 6.0
+  heading_sigma_deg: null
+  commanded_rate_sigma_rel: 0.01
 
 # What main's study used before issue 10: a 0.1 deg heading at every 60 s sample (not the paper's).
 reference_heading_every_sample:

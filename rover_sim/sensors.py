@@ -4,14 +4,16 @@ A :class:`SensorNoise` is one *sensor set* (``config/sensor_sets.yaml``, :func:`
 The default everywhere is ``paper``: wheel rates, steering angles, the gyro's yaw rate
 (0.013°/s) and the accelerometer, and **no heading measurement** — the heading is known at the
 start and afterwards only as the integral of yaw rates. Options, off in ``paper``: an absolute
-heading (sun sensor / star tracker class: a sigma and one fix every ``heading_period_s``) and a
-gyro bias (a constant plus a random walk).
+heading (sun sensor / star tracker class: a sigma and one fix every ``heading_period_s``), a
+gyro bias (a constant plus a random walk), and the wheel rate the rover commanded its motors
+(an input its own locomotion software knows; the paper's estimator does not use it).
 
 Every random draw comes from one ``numpy.random.Generator`` seeded by the caller; the seed is
 recorded with the results. Sample k (at ``t_k``) closes the period ``(t_{k-1}, t_k]``: the
 wheel rates and steering held over it, the yaw rate averaged over it (the heading change over
 the period divided by its length, plus the gyro's noise and bias), the specific force at
-``t_k`` and, only at a heading fix, the heading at ``t_k`` (else ``None``).
+``t_k``, only at a heading fix, the heading at ``t_k`` (else ``None``) and, only where the set
+has one, the commanded mean wheel rate of the period (else ``None``).
 """
 from __future__ import annotations
 
@@ -46,6 +48,9 @@ class SensorNoise:
     heading_period_s: one heading fix every this many seconds (stamps that are multiples of it).
     gyro_bias_degph: constant gyro bias [deg/h]; 0 = none.
     gyro_bias_walk_degph_rth: random walk of the gyro bias [deg/h per sqrt(h)]; 0 = none.
+    commanded_rate_sigma_rel: the commanded mean wheel rate is given, and the period's true mean
+        rate differs from it by this relative sigma (the motor loop's tracking error); ``None`` =
+        no command in the measurements (``paper``).
     name: the set's name in ``config/sensor_sets.yaml``.
     """
 
@@ -58,6 +63,7 @@ class SensorNoise:
     heading_period_s: float = 600.0
     gyro_bias_degph: float = 0.0
     gyro_bias_walk_degph_rth: float = 0.0
+    commanded_rate_sigma_rel: float | None = None
     name: str = DEFAULT_SENSOR_SET
 
     @classmethod
@@ -85,6 +91,7 @@ class SensorNoise:
             heading_sigma=None if self.heading_sigma_deg is None else max(self.heading_sigma_deg * deg, 1e-9),
             gyro_bias_sigma=max(abs(self.gyro_bias_degph), 1e-3) * degph if self.has_gyro_bias else None,
             gyro_bias_walk=self.gyro_bias_walk_degph_rth * degph / math.sqrt(3600.0),
+            commanded_rate_sigma=None if self.commanded_rate_sigma_rel is None else max(self.commanded_rate_sigma_rel, 1e-9),
         )
 
 
@@ -104,6 +111,7 @@ def load_sensor_set(name: str = DEFAULT_SENSOR_SET, path=None) -> SensorNoise:
         raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(known))}")
     pos = {"low": 0.0}
     heading = d.get("heading_sigma_deg")
+    command = d.get("commanded_rate_sigma_rel")
     return SensorNoise(
         wheel_rim_sigma_mps=number(d, "wheel_rim_sigma_mps", where, **pos, high=1.0),
         yaw_rate_sigma_degps=number(d, "yaw_rate_sigma_degps", where, **pos, high=10.0),
@@ -114,6 +122,7 @@ def load_sensor_set(name: str = DEFAULT_SENSOR_SET, path=None) -> SensorNoise:
         heading_period_s=number(d, "heading_period_s", where, low=0.0, low_open=True, high=1e6) if "heading_period_s" in d else 600.0,
         gyro_bias_degph=number(d, "gyro_bias_degph", where, low=-1e3, high=1e3) if "gyro_bias_degph" in d else 0.0,
         gyro_bias_walk_degph_rth=number(d, "gyro_bias_walk_degph_rth", where, **pos, high=1e3) if "gyro_bias_walk_degph_rth" in d else 0.0,
+        commanded_rate_sigma_rel=None if command is None else number(d, "commanded_rate_sigma_rel", where, **pos, high=1.0),
         name=name,
     )
 
@@ -144,14 +153,17 @@ def is_heading_fix(t: float, noise: SensorNoise) -> bool:
 def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_radius: float, gravity: float) -> list[Measurement]:
     """Noisy measurements at every control instant of ``trajectory`` (the 60 s cadence).
 
-    The draws come in a fixed order (wheel rates, yaw rate, tilt, heading, gyro bias), so adding
-    a heading or a gyro bias leaves the other sensors' noise of a seed unchanged."""
+    The draws come in a fixed order (wheel rates, yaw rate, tilt, heading, gyro bias, commanded
+    rate), so adding a heading, a gyro bias or a command leaves the other sensors' noise of a
+    seed unchanged. The simulated motors follow their command exactly (the truth's rates are
+    the commanded ones), so the command's tracking error is drawn onto the command."""
     rng = np.random.default_rng(seed)
     t = trajectory.t
     n = len(t)
     # Rates and steering held over (t_{k-1}, t_k] are the inputs of row k-1; sample 0 gets row 0's.
     held = np.concatenate([[0], np.arange(n - 1)])
     rates = trajectory.wheel_rates[held]
+    commanded = np.mean(rates, axis=1)
     # The wheel-rate noise law of METHOD §7 (sigma proportional to the rate), as the filters assume it.
     rate_sigma = FilterNoise(wheel_rim_sigma=noise.wheel_rim_sigma_mps).wheel_rate_sigma(rates, wheel_radius)
     rates = rates + rate_sigma * rng.standard_normal(rates.shape)
@@ -162,6 +174,8 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
     heading_noise = math.radians(noise.heading_sigma_deg or 0.0) * rng.standard_normal(n)
     if noise.has_gyro_bias:
         yaw_rate = yaw_rate + gyro_bias(t, noise, rng)
+    if noise.commanded_rate_sigma_rel is not None:
+        commanded = commanded * (1.0 + noise.commanded_rate_sigma_rel * rng.standard_normal(n))
     return [
         Measurement(
             stamp=float(t[k]),
@@ -170,6 +184,7 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
             yaw_rate=float(yaw_rate[k]),
             heading=float(trajectory.psi[k] + heading_noise[k]) if is_heading_fix(float(t[k]), noise) else None,
             specific_force=-gravity_in_body(float(tilt[k]), float(trajectory.psi[k]), gravity),
+            commanded_wheel_rate=None if noise.commanded_rate_sigma_rel is None else float(commanded[k]),
         )
         for k in range(n)
     ]

@@ -4,8 +4,9 @@ Every estimator has one interface, ``step(measurement) -> Estimate``, takes one 
 a time and never looks ahead, so a ROS node can drive it. A :class:`Measurement` stamped
 ``t_k`` describes the sample period ``(t_{k-1}, t_k]`` that it closes: the wheel rates and
 steering angles held over it, the yaw rate averaged over it, the specific force at ``t_k`` and,
-only where an absolute heading sensor exists, the heading at ``t_k``. The first measurement
-only initialises (there is no period before it).
+only where an absolute heading sensor exists, the heading at ``t_k``; optionally (not in the
+paper's sensor set) the wheel rate the rover commanded its motors over the period. The first
+measurement only initialises (there is no period before it).
 
 All three are the same extended Kalman filter (:class:`PlanarKalmanFilter`) with a different
 model of the period's body velocity ``w = (u, v, r)`` (docs/localization.md has the equations):
@@ -51,6 +52,10 @@ class Measurement:
     yaw_rate: float  # [rad/s] gyro, mean over the period
     heading: float | None  # [rad] absolute heading at t_k from +X (east), CCW; None: no heading sensor
     specific_force: np.ndarray  # (3,) [m/s^2] accelerometer at t_k, body frame (at rest: -gravity)
+    # [rad/s] mean of the six wheel rates the rover commanded over the period (Eq. 13's Omega in the
+    # paper model); None: not provided (the paper's sensor set). An input the rover's own locomotion
+    # software knows, fused only where FilterNoise.commanded_rate_sigma is configured.
+    commanded_wheel_rate: float | None = None
 
     def validate(self) -> None:
         """Raise MeasurementError naming the first unusable field."""
@@ -69,6 +74,10 @@ class Measurement:
                 raise MeasurementError(f"{name} = {getattr(self, name)!r} is not finite")
         if self.heading is not None and not math.isfinite(self.heading):
             raise MeasurementError(f"heading = {self.heading!r} is not finite (use None when there is no heading)")
+        if self.commanded_wheel_rate is not None and not math.isfinite(self.commanded_wheel_rate):
+            raise MeasurementError(
+                f"commanded_wheel_rate = {self.commanded_wheel_rate!r} is not finite (use None when the command is not known)"
+            )
         if not np.asarray(self.specific_force)[2] > 0.0:
             raise MeasurementError(
                 f"specific_force z = {np.asarray(self.specific_force)[2]!r}: must be > 0 (the rover stands on the ground)"
@@ -105,6 +114,9 @@ class FilterNoise:
         measurements carry (the paper's rover has no heading sensor).
     gyro_bias_sigma: prior sigma of a constant gyro bias [rad/s]; ``None`` = no bias state.
     gyro_bias_walk: its random-walk density [rad/s/sqrt(s)].
+    commanded_rate_sigma: relative sigma [-] with which the period's mean wheel rate follows the
+        commanded one (``Measurement.commanded_wheel_rate``, the motor loop's tracking error);
+        ``None`` = no command is fused, whatever the measurements carry (the paper's set).
     """
 
     wheel_rim_sigma: float = 0.0025
@@ -116,6 +128,7 @@ class FilterNoise:
     heading_sigma: float | None = None
     gyro_bias_sigma: float | None = None
     gyro_bias_walk: float = 0.0
+    commanded_rate_sigma: float | None = None
 
     def wheel_rate_sigma(self, rates: np.ndarray, wheel_radius: float) -> np.ndarray:
         """Sigma [rad/s] of each wheel-rate sample (6,), proportional to the rate."""
@@ -210,6 +223,25 @@ class PlanarKalmanFilter:
     def velocity_prior(self, m: Measurement, previous: Measurement, bias: np.ndarray) -> VelocityPrior:
         """The period's (u, v, r) model at the current bias estimate ``bias`` (m,)."""
         raise NotImplementedError
+
+    def period_wheel_rates(self, m: Measurement) -> tuple[np.ndarray, float]:
+        """The period's wheel rates (6,) [rad/s] the velocity models use, and the relative
+        variance [-] of their common scale (the only part of their noise the models propagate).
+
+        The encoders' rates, whose mean has the relative variance of :func:`_mean_rate_variance`;
+        where a commanded rate is configured (``noise.commanded_rate_sigma``) and measured, the
+        rates are rescaled to the inverse-variance weighted mean of the encoders' mean and the
+        command (both measure the period's mean rate), with the fused variance."""
+        rates = np.asarray(m.wheel_rates, dtype=float)
+        encoder_var = _mean_rate_variance(self.noise, rates, self.rover.wheel_radius)
+        sigma = self.noise.commanded_rate_sigma
+        mean = float(np.mean(rates))
+        if sigma is None or m.commanded_wheel_rate is None or mean == 0.0 or encoder_var == 0.0:
+            return rates, encoder_var
+        command_var = max(sigma, 1e-12) ** 2  # relative, like encoder_var
+        ratio = float(m.commanded_wheel_rate) / mean
+        fused = (1.0 / encoder_var + ratio / command_var) / (1.0 / encoder_var + 1.0 / command_var)  # in units of mean
+        return rates * fused, 1.0 / (1.0 / encoder_var + 1.0 / command_var)
 
     # -- state --------------------------------------------------------------------------------
 
@@ -352,9 +384,9 @@ class DeadReckoning(PlanarKalmanFilter):
         return [Bias("speed_scale", self.uncertainty.unmodelled_slip), *super()._biases()]
 
     def velocity_prior(self, m, previous, bias):
-        kin = kinematic_velocity(self.rover, m.wheel_rates, m.steer)
+        rates, rel_var = self.period_wheel_rates(m)
+        kin = kinematic_velocity(self.rover, rates, m.steer)
         scale = 1.0 + bias[0]
-        rel_var = _mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius)
         mean = np.array([kin[0] * scale, kin[1] * scale, m.yaw_rate])
         jac = np.zeros((3, len(bias)))
         jac[:2, 0] = kin[:2]
@@ -378,14 +410,14 @@ class SteeringOdometry(PlanarKalmanFilter):
         return [Bias("speed_scale", u.unmodelled_slip), Bias("yaw_scale", u.steering_yaw_scale)]
 
     def velocity_prior(self, m, previous, bias):
-        kin = kinematic_velocity(self.rover, m.wheel_rates, m.steer)
+        rates, rel_var = self.period_wheel_rates(m)
+        kin = kinematic_velocity(self.rover, rates, m.steer)
         scale, yaw_scale = 1.0 + bias[0], 1.0 + bias[1]
         mean = kin * scale
         mean[2] *= yaw_scale
         jac = np.zeros((3, 2))
         jac[:, 0] = kin * np.array([1.0, 1.0, yaw_scale])
         jac[2, 1] = kin[2] * scale
-        rel_var = _mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius)
         noise = rel_var * np.outer(mean, mean)
         noise[1, 1] += (self.uncertainty.unmodelled_slip * kin[0]) ** 2  # the sideslip it does not model
         return VelocityPrior(mean, noise, jac, np.zeros(6))
@@ -444,8 +476,9 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
     def model_wheel_rates(self, m: Measurement) -> np.ndarray:
         """The wheel rates the model is driven with (6,): the noisy encoder rates projected onto
         what the vehicle model drives (``paper``: one rate, their mean, Eq. 13), so that the noise
-        does not make the model's wheels fight (which would bias the predicted speed low)."""
-        return rigid_wheel_rates(self.rover, m.wheel_rates, m.steer, self.model.vehicle_model)
+        does not make the model's wheels fight (which would bias the predicted speed low); scaled
+        to the commanded rate where one is fused (:meth:`period_wheel_rates`)."""
+        return rigid_wheel_rates(self.rover, self.period_wheel_rates(m)[0], m.steer, self.model.vehicle_model)
 
     def velocity_prior(self, m, previous, bias):
         rates = self.model_wheel_rates(m)
@@ -485,7 +518,7 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         jac[:, i_soil] = sens[:, 2:]
         jac[:, i_tilt] = sens[:, :2]
         mean = w0 + sens[:, 2:] @ bias[i_soil]  # first order in the soil-error estimate
-        rate_var = _mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius)
+        rate_var = self.period_wheel_rates(m)[1]
         tilt_white = 0.5 * self.noise.tilt_sigma**2  # the mean of two independent samples
         noise = rate_var * np.outer(rate_sens, rate_sens) + tilt_white * sens[:, :2] @ sens[:, :2].T
         return VelocityPrior(mean, noise, jac, state.wheels.slip)

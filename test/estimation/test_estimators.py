@@ -204,7 +204,46 @@ def test_no_heading_sensor_means_no_heading_can_influence(drift_truth, cls):
         assert same is expect_equal
 
 
-@pytest.mark.parametrize("sensor_set", ["paper", "paper_heading", "paper_gyro_bias"])
+@pytest.mark.parametrize("cls", METHODS)
+def test_no_commanded_rate_configured_means_no_command_can_influence(drift_truth, cls):
+    """Like the heading: without ``commanded_rate_sigma`` the commands the measurements carry
+    change nothing (bit for bit); with it, they do."""
+    ms = sample_measurements(drift_truth.trajectory, SensorNoise(), 4, ROVER.wheel_radius, ROVER.gravity)[:60]
+    rng = np.random.default_rng(1)
+    junk = [dataclasses.replace(m, commanded_wheel_rate=float(rng.uniform(0.0, 0.2))) for m in ms]
+    for fused, expect_equal in ((FilterNoise(), True), (FilterNoise(commanded_rate_sigma=0.01), False)):
+        runs = []
+        for series in (ms, junk):
+            estimator = _make(cls, _pose(drift_truth), fused)
+            runs.append([estimator.step(m) for m in series])
+        same = all(a.x == b.x and a.y == b.y and a.psi == b.psi and np.array_equal(a.covariance, b.covariance) for a, b in zip(*runs))
+        assert same is expect_equal
+
+
+def test_commanded_rate_fuses_with_the_encoders_by_their_variances():
+    """The period's rate is the inverse-variance weighted mean of the encoders' mean and the
+    command; its relative variance is the parallel sum (closed form)."""
+    noise = FilterNoise(commanded_rate_sigma=0.02)
+    estimator = DeadReckoning(ROVER, (0.0, 0.0, 0.0), noise=noise)
+    encoders = np.array([0.070, 0.080, 0.075, 0.085, 0.078, 0.072])
+    m = Measurement(60.0, encoders, np.zeros(6), 0.0, None, np.array([0.0, 0.0, ROVER.gravity]), commanded_wheel_rate=0.081)
+    rates, rel_var = estimator.period_wheel_rates(m)
+    sigma = noise.wheel_rate_sigma(encoders, ROVER.wheel_radius)
+    mean = encoders.mean()
+    v_enc = np.sum(sigma**2) / np.sum(encoders) ** 2
+    v_cmd = 0.02**2
+    expected = (mean / v_enc + 0.081 / v_cmd) / (1.0 / v_enc + 1.0 / v_cmd)
+    assert rates.mean() == pytest.approx(expected, rel=1e-12)
+    assert np.allclose(rates / rates.mean(), encoders / mean)  # the wheels keep their ratios
+    assert rel_var == pytest.approx(1.0 / (1.0 / v_enc + 1.0 / v_cmd), rel=1e-12)
+    # Without the command in the measurement: the encoders as measured.
+    rates, rel_var = estimator.period_wheel_rates(dataclasses.replace(m, commanded_wheel_rate=None))
+    assert np.array_equal(rates, encoders) and rel_var == pytest.approx(v_enc)
+    with pytest.raises(MeasurementError, match="commanded_wheel_rate"):
+        dataclasses.replace(m, commanded_wheel_rate=math.nan).validate()
+
+
+@pytest.mark.parametrize("sensor_set", ["paper", "paper_heading", "paper_gyro_bias", "paper_commanded_rate"])
 @pytest.mark.parametrize("cls", METHODS)
 def test_covariance_stays_symmetric_positive_definite(drift_truth, cls, sensor_set):
     noise = load_sensor_set(sensor_set)

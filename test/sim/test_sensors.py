@@ -102,3 +102,15 @@ def test_seed_reproducible_and_distinct():
     assert all(np.array_equal(x.wheel_rates, y.wheel_rates) for x, y in zip(a, b))
     assert not all(np.array_equal(x.wheel_rates, y.wheel_rates) for x, y in zip(a, c))
     assert np.allclose(np.array([m.specific_force for m in _sample(SensorNoise.perfect())[:3]])[:, 2], ROVER.gravity)
+
+
+def test_commanded_rate_option_adds_a_command_and_leaves_the_other_draws():
+    paper, commanded = load_sensor_set("paper"), load_sensor_set("paper_commanded_rate")
+    a, b = _sample(paper)[:2000], _sample(commanded)[:2000]
+    assert all(m.commanded_wheel_rate is None for m in a)
+    assert paper.filter_noise().commanded_rate_sigma is None
+    assert all(np.array_equal(x.wheel_rates, y.wheel_rates) and x.yaw_rate == y.yaw_rate for x, y in zip(a, b))
+    relative = np.array([m.commanded_wheel_rate for m in b]) / NOMINAL_WHEEL_RATE - 1.0
+    assert np.std(relative) == pytest.approx(commanded.commanded_rate_sigma_rel, rel=0.05)
+    assert abs(np.mean(relative)) < 0.1 * commanded.commanded_rate_sigma_rel
+    assert commanded.filter_noise().commanded_rate_sigma == pytest.approx(commanded.commanded_rate_sigma_rel)
