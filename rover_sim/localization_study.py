@@ -26,7 +26,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from rover_slip_loc.errors import ConfigError
-from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, SlipCorrectedOdometry, SteeringOdometry
+from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, ModelUncertainty, SlipCorrectedOdometry, SteeringOdometry
 from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.physics.rover_model import PAPER, VEHICLE_MODELS, wrap_angle
 from rover_sim.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set, sample_measurements
@@ -76,23 +76,25 @@ class SeedRun:
     soil_signs: tuple[float, float, float]
 
 
-def make_estimators(rover: Rover, pose, noise: SensorNoise, assumed_soil: Soil) -> dict:
-    """The three estimators, each assuming the sensor set's specification."""
+def make_estimators(rover: Rover, pose, noise: SensorNoise, assumed_soil: Soil, uncertainty: ModelUncertainty | None = None) -> dict:
+    """The three estimators, each assuming the sensor set's specification (and ``uncertainty``,
+    default :class:`ModelUncertainty`'s)."""
     fn = noise.filter_noise()
     return {
-        "dead_reckoning": DeadReckoning(rover, pose, noise=fn),
-        "steering_odometry": SteeringOdometry(rover, pose, noise=fn),
-        "slip_corrected": SlipCorrectedOdometry(rover, assumed_soil, pose, noise=fn),
+        "dead_reckoning": DeadReckoning(rover, pose, noise=fn, uncertainty=uncertainty),
+        "steering_odometry": SteeringOdometry(rover, pose, noise=fn, uncertainty=uncertainty),
+        "slip_corrected": SlipCorrectedOdometry(rover, assumed_soil, pose, noise=fn, uncertainty=uncertainty),
     }
 
 
-def run_seed(truth: TraverseRun, rover: Rover, seed: int, noise: SensorNoise, mismodel: Mismodel) -> SeedRun:
+def run_seed(truth: TraverseRun, rover: Rover, seed: int, noise: SensorNoise, mismodel: Mismodel,
+             uncertainty: ModelUncertainty | None = None) -> SeedRun:
     """Sample the sensors with ``seed`` and run every estimator one measurement at a time."""
     trajectory = truth.trajectory
     measurements = sample_measurements(trajectory, noise, seed, rover.wheel_radius, rover.gravity)
     pose = (float(trajectory.x[0]), float(trajectory.y[0]), float(trajectory.psi[0]))
     tracks, yaw_rates, covariances = {}, {}, {}
-    for name, estimator in make_estimators(rover, pose, noise, mismodel.soil(seed)).items():
+    for name, estimator in make_estimators(rover, pose, noise, mismodel.soil(seed), uncertainty).items():
         rows: list[Estimate] = [estimator.step(m) for m in measurements]
         tracks[name] = np.array([(e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v)) for e in rows])
         yaw_rates[name] = np.array([e.yaw_rate for e in rows])
@@ -180,16 +182,16 @@ def summarise(truth: TraverseRun, runs: list[SeedRun], *, sensor_set: str = DEFA
 
 
 def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, executor: Executor | None = None, rover: Rover | None = None,
-              truth_model: str = PAPER) -> tuple[TraverseRun, list[SeedRun]]:
+              truth_model: str = PAPER, uncertainty: ModelUncertainty | None = None) -> tuple[TraverseRun, list[SeedRun]]:
     """The truth once (simulated with the vehicle model ``truth_model``; the slip-corrected
     estimator keeps the ``paper`` model), then every seed (in ``executor``, default a process
-    pool of the CPUs)."""
+    pool of the CPUs), every estimator with ``uncertainty`` (default :class:`ModelUncertainty`'s)."""
     rover = rover or load_rover()
     truth = run_traverse(rover, vehicle_model=truth_model)
     own = executor is None
     executor = executor or ProcessPoolExecutor()
     try:
-        futures = [executor.submit(run_seed, truth, rover, seed, noise, mismodel) for seed in seeds]
+        futures = [executor.submit(run_seed, truth, rover, seed, noise, mismodel, uncertainty) for seed in seeds]
         runs = [f.result() for f in futures]
     finally:
         if own:
@@ -220,6 +222,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--soil-error-draw", action="store_true", help="draw each seed's soil error signs (c, phi, rho) at random, same magnitude")
     parser.add_argument("--slope-noise-deg", type=float, default=None, help="white noise of the slope the accelerometer sees [deg] (default: the sensor set's)")
     parser.add_argument("--slope-drift-deg", type=float, default=None, help="amplitude of its slow drift [deg] (default: the sensor set's)")
+    parser.add_argument("--set-point-change-probability", type=float, default=None, metavar="P",
+                        help="every estimator carries the commanded rim speed as a state (two-mode IMM: held / changing set point) "
+                             "with this prior probability per period of a set-point change; default: no such state")
     parser.add_argument("--workers", type=int, default=None, help="processes in the pool (default: the CPU count)")
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     args = parser.parse_args(argv)
@@ -239,6 +244,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         args.sensor_set = load_sensor_set(args.sensors)
     except ConfigError as exc:
         parser.error(f"--sensors: {exc}")
+    p = args.set_point_change_probability
+    if p is not None and not 0.0 < p < 1.0:
+        parser.error(f"--set-point-change-probability {p}: allowed range is (0, 1)")
     if args.workers is not None and args.workers < 1:
         parser.error(f"--workers {args.workers}: must be at least 1")
     return args
@@ -255,7 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model)
+        uncertainty = ModelUncertainty(set_point_change_probability=args.set_point_change_probability)
+        truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model, uncertainty=uncertainty)
     truth_model = args.truth_model
     results = summarise(truth, runs, sensor_set=noise.name, truth_model=truth_model, mismodel=mismodel)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -263,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "study_config.json").write_text(json.dumps({
         "seeds": seeds, "hazard_seed": truth.hazards.seed, "sensor_set": noise.name, "sensor_noise": asdict(noise),
         "truth_model": truth_model, "assumed_soil": args.assumed_soil, "soil_error": args.soil_error,
-        "soil_error_draw": args.soil_error_draw, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
+        "soil_error_draw": args.soil_error_draw, "set_point_change_probability": args.set_point_change_probability, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
     }, indent=2) + "\n")
     if not args.no_figures:
         from rover_sim.localization_figures import write_figures

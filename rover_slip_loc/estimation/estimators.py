@@ -145,11 +145,25 @@ class ModelUncertainty:
         the white sigma of their lateral speed as a fraction of the forward speed (sideslip).
     steering_yaw_scale: steering odometry's yaw-rate scale error in turns (the slipping,
         over-constrained rover turns less than its steering geometry says).
+    set_point_change_probability: with a value, the commanded rim speed ``Vbar = Omega R`` (one
+        rate for all six wheels, Eq. 13) becomes a state, estimated by an interacting multiple
+        model of two modes: *held* — the speed loop (Eq. 12) holds the rover's speed at the
+        guidance's set point, so ``Vbar`` is constant (no process noise) — and *changing* — the
+        guidance moves the set point and ``Vbar`` walks by ``set_point_rate * dt`` per period.
+        This is the prior probability per period of going from held to changing. ``None``
+        (default): no such state, each period's encoder rates are used as measured.
+    set_point_settle_probability: the prior probability per period of going from changing to held.
+    set_point_rate: the guidance's largest rate of change of the set point [m/s^2]; default the
+        reference traverse's proportional approach, ``Vd^2 / approach_radius`` =
+        (40 m/h)^2 / 20 m = 6.17e-6 m/s^2 (every other phase holds its set point).
     """
 
     soil_error_tolerance: float = 0.1
     unmodelled_slip: float = 0.05
     steering_yaw_scale: float = 0.1
+    set_point_change_probability: float | None = None
+    set_point_settle_probability: float = 0.1
+    set_point_rate: float = 6.17e-6
 
 
 # Initial pose: known (METHOD §7), a tiny variance keeps the covariance positive definite.
@@ -214,8 +228,15 @@ class PlanarKalmanFilter:
 
     # -- what subclasses define ---------------------------------------------------------------
 
+    def _rate_biases(self) -> list[Bias]:
+        """The rim-speed state, where configured: constant between set-point changes (those are
+        handled in :meth:`_update_rim_speed`)."""
+        if self.uncertainty.set_point_change_probability is None:
+            return []
+        return [Bias("rim_speed", self.rover.v_max)]
+
     def _biases(self) -> list[Bias]:
-        biases = []
+        biases = self._rate_biases()
         if self.noise.gyro_bias_sigma is not None:
             biases.append(Bias("gyro_bias", self.noise.gyro_bias_sigma, walk=self.noise.gyro_bias_walk))
         return biases
@@ -228,11 +249,17 @@ class PlanarKalmanFilter:
         """The period's wheel rates (6,) [rad/s] the velocity models use, and the relative
         variance [-] of their common scale (the only part of their noise the models propagate).
 
-        The encoders' rates, whose mean has the relative variance of :func:`_mean_rate_variance`;
-        where a commanded rate is configured (``noise.commanded_rate_sigma``) and measured, the
+        With a rim-speed state (``uncertainty.set_point_change_probability``): the measured rates
+        rescaled so that their mean is the state's rate, and 0 (the rate's error is the state's,
+        coupled in by :meth:`rim_speed_column`). Otherwise the encoders' rates, whose mean has
+        the relative variance of :func:`_mean_rate_variance`; where a commanded rate is configured (``noise.commanded_rate_sigma``) and measured, the
         rates are rescaled to the inverse-variance weighted mean of the encoders' mean and the
         command (both measure the period's mean rate), with the fused variance."""
         rates = np.asarray(m.wheel_rates, dtype=float)
+        if "rim_speed" in self._bias_index:  # the state's rate; its error is a state, not white
+            mean = float(np.mean(rates))
+            rim = self.state[self._bias_index["rim_speed"]] / self.rover.wheel_radius
+            return (rates * (rim / mean) if mean != 0.0 else np.full(6, rim)), 0.0
         encoder_var = _mean_rate_variance(self.noise, rates, self.rover.wheel_radius)
         sigma = self.noise.commanded_rate_sigma
         mean = float(np.mean(rates))
@@ -243,6 +270,85 @@ class PlanarKalmanFilter:
         fused = (1.0 / encoder_var + ratio / command_var) / (1.0 / encoder_var + 1.0 / command_var)  # in units of mean
         return rates * fused, 1.0 / (1.0 / encoder_var + 1.0 / command_var)
 
+    def rim_speed_column(self, jac: np.ndarray, mean: np.ndarray, rows: tuple[int, ...]) -> None:
+        """With a rim-speed state, write ``dw/dVbar`` into ``jac`` (3, m): the rows ``rows`` of
+        ``mean`` are proportional to the wheel rate (the models are homogeneous of degree one in
+        it), so their derivative is ``mean / Vbar``."""
+        i = self._bias_index.get("rim_speed")
+        if i is None or self.state[i] == 0.0:
+            return
+        for k in rows:
+            jac[k, i - 3] = mean[k] / self.state[i]
+
+    def _rim_speed_variance(self, rim: float) -> float:
+        """Variance [m^2/s^2] of the six encoders' mean as rim speed at the rim speed ``rim``
+        (each wheel's sigma proportional to its rate, METHOD §7), never below a floor."""
+        k = self.noise.wheel_rim_sigma / (self.rover.wheel_radius * self.noise.nominal_wheel_rate)
+        return max((k * rim) ** 2 / 6.0, VELOCITY_FLOOR[0] ** 2)
+
+    def _rim_speed_update(self, m: Measurement) -> float:
+        """Fold the period's encoders' mean rim speed (Eq. 13's one rate, whatever the vehicle
+        model) and, where fused, the command into the rim-speed state; return the log-likelihood
+        of the encoders' innovation (the IMM's mode likelihood)."""
+        i = self._bias_index["rim_speed"]
+        h = np.zeros(len(self.state))
+        h[i] = 1.0
+        innovation = self.rover.wheel_radius * float(np.mean(m.wheel_rates)) - self.state[i]
+        var = self._rim_speed_variance(self.state[i])
+        s = self.covariance[i, i] + var
+        self.state, self.covariance = _scalar_update(self.state, self.covariance, h, innovation, var)
+        if self.noise.commanded_rate_sigma is not None and m.commanded_wheel_rate is not None:
+            command = self.rover.wheel_radius * float(m.commanded_wheel_rate)
+            var = max((self.noise.commanded_rate_sigma * self.state[i]) ** 2, VELOCITY_FLOOR[0] ** 2)
+            self.state, self.covariance = _scalar_update(self.state, self.covariance, h, command - self.state[i], var)
+        return -0.5 * (math.log(2.0 * math.pi * s) + innovation**2 / s)
+
+    def _step_modes(self, m: Measurement, previous: Measurement, dt: float) -> Estimate:
+        """One period of the interacting multiple-model filter (IMM, Bar-Shalom et al. 2001,
+        §11.6.6) over the rim speed's two modes: *held* (the set point holds, Eq. 12 keeps the
+        speed there: ``Vbar`` constant) and *changing* (the guidance moves the set point:
+        ``Vbar`` walks by ``set_point_rate * dt`` per period). Mixing by the mode transition
+        matrix, each mode's full filter step (the encoders, the velocity prior, the gyro, the
+        propagation), the modes weighed by their encoder likelihoods, the output their moment
+        match."""
+        u = self.uncertainty
+        i = self._bias_index["rim_speed"]
+        p, q = u.set_point_change_probability, u.set_point_settle_probability
+        trans = np.array([[1.0 - p, p], [q, 1.0 - q]])  # trans[a, b] = P(mode b now | mode a before)
+        prob = np.asarray(self._mode_prob)
+        c = trans.T @ prob
+        results = []
+        for j, walk_var in enumerate((0.0, (u.set_point_rate * dt) ** 2)):
+            w = trans[:, j] * prob / c[j]
+            x0 = sum(wk * xk for wk, (xk, _) in zip(w, self._modes))
+            p0 = sum(wk * (pk + np.outer(xk - x0, xk - x0)) for wk, (xk, pk) in zip(w, self._modes))
+            p0[i, i] += walk_var
+            self.state, self.covariance = x0, p0
+            loglik = self._rim_speed_update(m)
+            estimate = self._advance(m, dt, self.velocity_prior(m, previous, self.state[3:]), self.fuses_gyro)
+            results.append((math.log(max(c[j], 1e-300)) + loglik, self.state, self.covariance, estimate))
+        logs = np.array([r[0] for r in results])
+        prob = np.exp(logs - logs.max())
+        self._mode_prob = prob / prob.sum()
+        self._modes = [(r[1], r[2]) for r in results]
+        return self._merge_modes([r[3] for r in results])
+
+    def _merge_modes(self, estimates: list[Estimate]) -> Estimate:
+        """Moment match of the modes into ``state``/``covariance`` and the published estimate."""
+        prob = self._mode_prob
+        x = sum(pj * xj for pj, (xj, _) in zip(prob, self._modes))
+        cov = sum(pj * (pj_cov + np.outer(xj - x, xj - x)) for pj, (xj, pj_cov) in zip(prob, self._modes))
+        self.state, self.covariance = x, 0.5 * (cov + cov.T)
+        twists = np.array([[e.u, e.v, e.yaw_rate] for e in estimates])
+        twist = prob @ twists
+        twist_cov = sum(pj * (e.twist_covariance + np.outer(t - twist, t - twist)) for pj, e, t in zip(prob, estimates, twists))
+        best = estimates[int(np.argmax(prob))]
+        self._estimate = Estimate(
+            best.stamp, float(x[0]), float(x[1]), float(x[2]), float(twist[0]), float(twist[1]), float(twist[2]),
+            self.covariance[:3, :3].copy(), best.slip, 0.5 * (twist_cov + twist_cov.T),
+        )
+        return self._estimate
+
     # -- state --------------------------------------------------------------------------------
 
     def reset(self) -> None:
@@ -252,6 +358,8 @@ class PlanarKalmanFilter:
         self.state[:3] = self.initial_pose
         self.covariance = np.diag(np.concatenate([np.square(INITIAL_POSE_SIGMA), [b.sigma**2 for b in self.biases]]))
         self._last: Measurement | None = None
+        self._modes: list[tuple[np.ndarray, np.ndarray]] = []  # the rim-speed IMM's (state, covariance) per mode
+        self._mode_prob = np.zeros(0)
         x, y, psi = self.initial_pose
         self._estimate = Estimate(math.nan, x, y, psi, 0.0, 0.0, 0.0, self.covariance[:3, :3].copy())
 
@@ -272,6 +380,14 @@ class PlanarKalmanFilter:
         m.validate()
         if self._last is None:
             self._last = m
+            if "rim_speed" in self._bias_index:  # the first period's encoders, uncorrelated with the pose
+                i = self._bias_index["rim_speed"]
+                self.state[i] = self.rover.wheel_radius * float(np.mean(m.wheel_rates))
+                self.covariance[i, :] = self.covariance[:, i] = 0.0
+                self.covariance[i, i] = self._rim_speed_variance(self.state[i])
+                p = self.uncertainty.set_point_change_probability
+                self._modes = [(self.state.copy(), self.covariance.copy()) for _ in range(2)]
+                self._mode_prob = np.array([1.0 - p, p])
             e = self._estimate
             self._estimate = replace(e, stamp=m.stamp, yaw_rate=m.yaw_rate)
             return self._estimate
@@ -281,6 +397,8 @@ class PlanarKalmanFilter:
             return self._estimate
         if dt < 0.0:
             raise StaleMeasurementError(f"measurement stamped {m.stamp:.3f} s is older than the last one ({previous.stamp:.3f} s)")
+        if "rim_speed" in self._bias_index:
+            return self._step_modes(m, previous, dt)
         return self._advance(m, dt, self.velocity_prior(m, previous, self.state[3:]), self.fuses_gyro)
 
     def hold(self, m: Measurement) -> Estimate:
@@ -299,7 +417,16 @@ class PlanarKalmanFilter:
         v_max = self.rover.v_max
         held = VelocityPrior(np.zeros(3), np.diag([v_max**2, v_max**2, self.noise.gyro_sigma**2]),
                              np.zeros((3, len(self.biases))), np.zeros(6))
-        return self._advance(m, dt, held, False)
+        if "rim_speed" not in self._bias_index:
+            return self._advance(m, dt, held, False)
+        # After the gap the set point may be anything: both modes restart from the merged
+        # estimate with the rim speed's variance grown by v_max^2, then take this period's encoders.
+        i = self._bias_index["rim_speed"]
+        self.covariance[i, i] += self.rover.v_max**2
+        self._rim_speed_update(m)
+        estimate = self._advance(m, dt, held, False)
+        self._modes = [(self.state.copy(), self.covariance.copy()) for _ in range(2)]
+        return estimate
 
     def _advance(self, m: Measurement, dt: float, prior: VelocityPrior, fuse_gyro: bool) -> Estimate:
         """Steps 1-4 of the filter (docs/localization.md) over ``dt`` with the velocity ``prior``."""
@@ -390,6 +517,7 @@ class DeadReckoning(PlanarKalmanFilter):
         mean = np.array([kin[0] * scale, kin[1] * scale, m.yaw_rate])
         jac = np.zeros((3, len(bias)))
         jac[:2, 0] = kin[:2]
+        self.rim_speed_column(jac, mean, (0, 1))
         if "gyro_bias" in self._bias_index:
             mean[2] -= bias[self._bias_index["gyro_bias"] - 3]
             jac[2, self._bias_index["gyro_bias"] - 3] = -1.0
@@ -407,7 +535,7 @@ class SteeringOdometry(PlanarKalmanFilter):
 
     def _biases(self):
         u = self.uncertainty
-        return [Bias("speed_scale", u.unmodelled_slip), Bias("yaw_scale", u.steering_yaw_scale)]
+        return [Bias("speed_scale", u.unmodelled_slip), Bias("yaw_scale", u.steering_yaw_scale), *self._rate_biases()]
 
     def velocity_prior(self, m, previous, bias):
         rates, rel_var = self.period_wheel_rates(m)
@@ -415,9 +543,10 @@ class SteeringOdometry(PlanarKalmanFilter):
         scale, yaw_scale = 1.0 + bias[0], 1.0 + bias[1]
         mean = kin * scale
         mean[2] *= yaw_scale
-        jac = np.zeros((3, 2))
+        jac = np.zeros((3, len(bias)))
         jac[:, 0] = kin * np.array([1.0, 1.0, yaw_scale])
         jac[2, 1] = kin[2] * scale
+        self.rim_speed_column(jac, mean, (0, 1, 2))
         noise = rel_var * np.outer(mean, mean)
         noise[1, 1] += (self.uncertainty.unmodelled_slip * kin[0]) ** 2  # the sideslip it does not model
         return VelocityPrior(mean, noise, jac, np.zeros(6))
@@ -518,6 +647,7 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         jac[:, i_soil] = sens[:, 2:]
         jac[:, i_tilt] = sens[:, :2]
         mean = w0 + sens[:, 2:] @ bias[i_soil]  # first order in the soil-error estimate
+        self.rim_speed_column(jac, mean, (0, 1, 2))
         rate_var = self.period_wheel_rates(m)[1]
         tilt_white = 0.5 * self.noise.tilt_sigma**2  # the mean of two independent samples
         noise = rate_var * np.outer(rate_sens, rate_sens) + tilt_white * sens[:, :2] @ sens[:, :2].T

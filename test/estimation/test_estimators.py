@@ -243,12 +243,45 @@ def test_commanded_rate_fuses_with_the_encoders_by_their_variances():
         dataclasses.replace(m, commanded_wheel_rate=math.nan).validate()
 
 
+def _rim_measurements(rates) -> list[Measurement]:
+    force = np.array([0.0, 0.0, ROVER.gravity])
+    return [Measurement(k * DT, np.full(6, w), np.zeros(6), 0.0, None, force) for k, w in enumerate(rates)]
+
+
+def test_held_rim_speed_is_the_mean_of_every_period_and_follows_a_set_point_change():
+    """With set-point changes all but excluded, the rim-speed state is the inverse-variance
+    mean of all the periods' encoder means so far (closed form: equal variances, so their mean,
+    with the variance of one period over N). Its changing mode follows a halving of the rate
+    within 30 periods; without a set-point rate it would not."""
+    rate, n = 0.08, 40
+    wiggle = rate * (1.0 + 0.05 * np.cos(np.arange(n)))  # the encoders' means, period by period
+    held = DeadReckoning(ROVER, (0.0, 0.0, 0.0), uncertainty=ModelUncertainty(set_point_change_probability=1e-12))
+    for m in _rim_measurements(wiggle):
+        held.step(m)
+    estimate, sigma = held.bias("rim_speed")
+    assert estimate == pytest.approx(ROVER.wheel_radius * np.mean(wiggle), rel=1e-3)
+    k = FilterNoise().wheel_rim_sigma / (ROVER.wheel_radius * FilterNoise().nominal_wheel_rate)
+    assert sigma == pytest.approx(k * estimate / math.sqrt(6.0 * n), rel=2e-2)
+    # The position covariance knows the rate's error is common to every period: the along-track
+    # variance is (n dt sigma_rim)^2 (one error for all periods), not n (dt sigma_period)^2.
+    assert held.covariance[0, 0] > 0.5 * (n - 1) ** 2 * DT**2 * sigma**2
+    step = np.concatenate([np.full(30, rate), np.full(30, 0.5 * rate)])
+    for set_point_rate, follows in ((ModelUncertainty.set_point_rate, True), (1e-12, False)):
+        uncertainty = ModelUncertainty(set_point_change_probability=0.0001, set_point_rate=set_point_rate)
+        estimator = DeadReckoning(ROVER, (0.0, 0.0, 0.0), uncertainty=uncertainty)
+        for m in _rim_measurements(step):
+            estimator.step(m)
+        settled = estimator.bias("rim_speed")[0] / ROVER.wheel_radius
+        assert (abs(settled / (0.5 * rate) - 1.0) < 0.05) is follows
+
+
 @pytest.mark.parametrize("sensor_set", ["paper", "paper_heading", "paper_gyro_bias", "paper_commanded_rate"])
 @pytest.mark.parametrize("cls", METHODS)
-def test_covariance_stays_symmetric_positive_definite(drift_truth, cls, sensor_set):
+@pytest.mark.parametrize("change", [None, 0.0001])
+def test_covariance_stays_symmetric_positive_definite(drift_truth, cls, sensor_set, change):
     noise = load_sensor_set(sensor_set)
     ms = sample_measurements(drift_truth.trajectory, noise, 5, ROVER.wheel_radius, ROVER.gravity)
-    estimator = _make(cls, _pose(drift_truth), noise.filter_noise())
+    estimator = _make(cls, _pose(drift_truth), noise.filter_noise(), uncertainty=ModelUncertainty(set_point_change_probability=change))
     for m in ms:
         estimator.step(m)
         p = estimator.covariance
