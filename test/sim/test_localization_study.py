@@ -83,7 +83,8 @@ def test_sensor_set_and_truth_model_options(tmp_path):
 
 def test_bad_arguments_exit_2(capsys):
     for argv, word in ((["--seeds", "0"], "--seeds"), (["--assumed-soil", "mud"], "known soils"), (["--soil-error", "5"], "allowed range"),
-                       (["--sensors", "gps"], "allowed values are paper"), (["--truth-model", "bicycle"], "invalid choice")):
+                       (["--sensors", "gps"], "allowed values are paper"), (["--truth-model", "bicycle"], "invalid choice"),
+                       (["--set-point-change-probability", "1.5"], "allowed range is (0, 1)")):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2
