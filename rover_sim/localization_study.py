@@ -222,9 +222,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--soil-error-draw", action="store_true", help="draw each seed's soil error signs (c, phi, rho) at random, same magnitude")
     parser.add_argument("--slope-noise-deg", type=float, default=None, help="white noise of the slope the accelerometer sees [deg] (default: the sensor set's)")
     parser.add_argument("--slope-drift-deg", type=float, default=None, help="amplitude of its slow drift [deg] (default: the sensor set's)")
-    parser.add_argument("--set-point-change-probability", type=float, default=None, metavar="P",
-                        help="every estimator carries the commanded rim speed as a state (two-mode IMM: held / changing set point) "
-                             "with this prior probability per period of a set-point change; default: no such state")
+    parser.add_argument("--set-point-change-probability", type=float, default=ModelUncertainty.set_point_change_probability, metavar="P",
+                        help="prior probability per period of a set-point change in the estimators' rim-speed state (two-mode IMM: "
+                             f"held / changing set point; default {ModelUncertainty.set_point_change_probability:g})")
+    parser.add_argument("--no-rim-speed-state", action="store_true",
+                        help="no rim-speed state: every period's encoder rates are used as measured (the estimators before it)")
     parser.add_argument("--workers", type=int, default=None, help="processes in the pool (default: the CPU count)")
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     args = parser.parse_args(argv)
@@ -263,7 +265,8 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        uncertainty = ModelUncertainty(set_point_change_probability=args.set_point_change_probability)
+        change = None if args.no_rim_speed_state else args.set_point_change_probability
+        uncertainty = ModelUncertainty(set_point_change_probability=change)
         truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model, uncertainty=uncertainty)
     truth_model = args.truth_model
     results = summarise(truth, runs, sensor_set=noise.name, truth_model=truth_model, mismodel=mismodel)
@@ -272,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "study_config.json").write_text(json.dumps({
         "seeds": seeds, "hazard_seed": truth.hazards.seed, "sensor_set": noise.name, "sensor_noise": asdict(noise),
         "truth_model": truth_model, "assumed_soil": args.assumed_soil, "soil_error": args.soil_error,
-        "soil_error_draw": args.soil_error_draw, "set_point_change_probability": args.set_point_change_probability, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
+        "soil_error_draw": args.soil_error_draw, "set_point_change_probability": None if args.no_rim_speed_state else args.set_point_change_probability, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
     }, indent=2) + "\n")
     if not args.no_figures:
         from rover_sim.localization_figures import write_figures

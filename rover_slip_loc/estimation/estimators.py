@@ -110,6 +110,12 @@ class FilterNoise:
     tilt_sigma: white noise of the tilt the accelerometer sees [rad], per axis.
     tilt_drift_sigma, tilt_drift_time: the tilt's slow drift as a first-order Gauss–Markov
         process per axis: standard deviation [rad] and correlation time [s].
+    tilt_drift_model: ``"gauss_markov"`` (the above, per body axis) or ``"oscillator"``: the
+        drift as the specification gives it, a slope error oscillating with the period
+        ``2 pi tilt_drift_time`` and the amplitude ``A = sqrt(2) tilt_drift_sigma`` in an unknown,
+        world-fixed direction — per world axis (X, Y) an undamped oscillator of two states
+        (its in-phase and quadrature parts), each of prior sigma ``A / 2`` (a uniformly random
+        direction shares the variance ``A^2 / 2`` between the axes), no process noise.
     heading_sigma: absolute heading noise [rad]; ``None`` = no heading is fused, whatever the
         measurements carry (the paper's rover has no heading sensor).
     gyro_bias_sigma: prior sigma of a constant gyro bias [rad/s]; ``None`` = no bias state.
@@ -129,6 +135,7 @@ class FilterNoise:
     gyro_bias_sigma: float | None = None
     gyro_bias_walk: float = 0.0
     commanded_rate_sigma: float | None = None
+    tilt_drift_model: str = "oscillator"
 
     def wheel_rate_sigma(self, rates: np.ndarray, wheel_radius: float) -> np.ndarray:
         """Sigma [rad/s] of each wheel-rate sample (6,), proportional to the rate."""
@@ -161,7 +168,7 @@ class ModelUncertainty:
     soil_error_tolerance: float = 0.1
     unmodelled_slip: float = 0.05
     steering_yaw_scale: float = 0.1
-    set_point_change_probability: float | None = None
+    set_point_change_probability: float | None = 1e-4
     set_point_settle_probability: float = 0.1
     set_point_rate: float = 6.17e-6
 
@@ -181,6 +188,7 @@ class Bias:
     sigma: float  # prior (and stationary, for Gauss-Markov) standard deviation
     time_constant: float = math.inf  # Gauss–Markov correlation time [s]; inf: constant
     walk: float = 0.0  # random-walk density [unit/sqrt(s)]
+    frequency: float = 0.0  # > 0: this state and the next are an undamped oscillator at this [rad/s]
 
     def transition(self, dt: float) -> tuple[float, float]:
         """(phi, process variance) over ``dt`` [s]."""
@@ -469,6 +477,11 @@ class PlanarKalmanFilter:
             f[3 + i, 3 + i] = phi
             new[3 + i] *= phi
             q[3 + i] = var
+        for i, b in enumerate(self.biases):
+            if b.frequency > 0.0:  # an oscillator's two states rotate by frequency * dt
+                a, c, s = 3 + i, math.cos(b.frequency * dt), math.sin(b.frequency * dt)
+                f[a:a + 2, a:a + 2] = [[c, s], [-s, c]]
+                new[a], new[a + 1] = c * z[a] + s * z[a + 1], -s * z[a] + c * z[a + 1]
         cov = f @ p @ f.T + np.diag(q)
         # 4. An absolute heading, only where one is configured and measured.
         if self.noise.heading_sigma is not None and m.heading is not None:
@@ -595,7 +608,14 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
     def _biases(self):
         n, u = self.noise, self.uncertainty
         soil = [Bias(f"soil_{k}", u.soil_error_tolerance) for k in SOIL_PARAMETERS]
-        tilt = [Bias(f"tilt_{axis}", n.tilt_drift_sigma, n.tilt_drift_time) for axis in ("roll", "pitch")]
+        if n.tilt_drift_model == "oscillator":
+            sigma, omega = n.tilt_drift_sigma / math.sqrt(2.0), 1.0 / n.tilt_drift_time  # A / 2, 2 pi / period
+            tilt = [Bias(f"tilt_{axis}{part}", sigma, frequency=omega if part == "" else 0.0)
+                    for axis in ("x", "y") for part in ("", "_quadrature")]
+        elif n.tilt_drift_model == "gauss_markov":
+            tilt = [Bias(f"tilt_{axis}", n.tilt_drift_sigma, n.tilt_drift_time) for axis in ("roll", "pitch")]
+        else:
+            raise ValueError(f"tilt_drift_model {n.tilt_drift_model!r}: allowed values are gauss_markov, oscillator")
         return [*soil, *tilt, *super()._biases()]
 
     def reset(self) -> None:
@@ -615,8 +635,13 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         # Gravity: the mean of the period's two ends, rotated back by the tilt-bias estimate.
         measured = -0.5 * (np.asarray(previous.specific_force, dtype=float) + np.asarray(m.specific_force, dtype=float))
         tilt_axes = _tilt_axes(measured)  # (3, 2): d gravity / d (roll, pitch) error
-        i_tilt = [self._bias_index["tilt_roll"] - 3, self._bias_index["tilt_pitch"] - 3]
-        gravity = measured - tilt_axes @ bias[i_tilt]
+        if "tilt_roll" in self._bias_index:
+            i_tilt = [self._bias_index["tilt_roll"] - 3, self._bias_index["tilt_pitch"] - 3]
+            to_body = np.eye(2)  # the bias states are the body axes' errors
+        else:
+            i_tilt = [self._bias_index["tilt_x"] - 3, self._bias_index["tilt_y"] - 3]
+            to_body = _slope_error_to_body(self.state[2])  # world slope errors -> body (roll, pitch)
+        gravity = measured - tilt_axes @ (to_body @ bias[i_tilt])
         state = self.solver.solve(rates, steer, gravity)
         w0 = np.array([state.u, state.v, state.r])
         accel = self.model.accelerations
@@ -645,13 +670,22 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         jac = np.zeros((3, len(bias)))
         i_soil = [self._bias_index[f"soil_{k}"] - 3 for k in SOIL_PARAMETERS]
         jac[:, i_soil] = sens[:, 2:]
-        jac[:, i_tilt] = sens[:, :2]
+        jac[:, i_tilt] = sens[:, :2] @ to_body
         mean = w0 + sens[:, 2:] @ bias[i_soil]  # first order in the soil-error estimate
         self.rim_speed_column(jac, mean, (0, 1, 2))
         rate_var = self.period_wheel_rates(m)[1]
         tilt_white = 0.5 * self.noise.tilt_sigma**2  # the mean of two independent samples
         noise = rate_var * np.outer(rate_sens, rate_sens) + tilt_white * sens[:, :2] @ sens[:, :2].T
         return VelocityPrior(mean, noise, jac, state.wheels.slip)
+
+
+def _slope_error_to_body(psi: float) -> np.ndarray:
+    """(2, 2): body (roll, pitch) errors per radian of a slope error rising towards world +X
+    and +Y (columns) at heading ``psi``: the first-order change of :func:`gravity_in_body`
+    (a slope ``e`` rising towards +Y adds ``-g e (sin psi, cos psi)`` to the body's ``g_x, g_y``)
+    matched against :func:`_tilt_axes`' ``(-g pitch, g roll)``."""
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([[s, -c], [c, s]])
 
 
 def _tilt_axes(gravity: np.ndarray) -> np.ndarray:
