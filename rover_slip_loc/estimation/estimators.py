@@ -294,6 +294,13 @@ class PlanarKalmanFilter:
         k = self.noise.wheel_rim_sigma / (self.rover.wheel_radius * self.noise.nominal_wheel_rate)
         return max((k * rim) ** 2 / 6.0, VELOCITY_FLOOR[0] ** 2)
 
+    def _start_rim_speed(self, m: Measurement) -> None:
+        """The rim-speed state from ``m``'s encoders alone, uncorrelated with the rest."""
+        i = self._bias_index["rim_speed"]
+        self.state[i] = self.rover.wheel_radius * float(np.mean(m.wheel_rates))
+        self.covariance[i, :] = self.covariance[:, i] = 0.0
+        self.covariance[i, i] = self._rim_speed_variance(self.state[i])
+
     def _rim_speed_update(self, m: Measurement) -> float:
         """Fold the period's encoders' mean rim speed (Eq. 13's one rate, whatever the vehicle
         model) and, where fused, the command into the rim-speed state; return the log-likelihood
@@ -388,11 +395,8 @@ class PlanarKalmanFilter:
         m.validate()
         if self._last is None:
             self._last = m
-            if "rim_speed" in self._bias_index:  # the first period's encoders, uncorrelated with the pose
-                i = self._bias_index["rim_speed"]
-                self.state[i] = self.rover.wheel_radius * float(np.mean(m.wheel_rates))
-                self.covariance[i, :] = self.covariance[:, i] = 0.0
-                self.covariance[i, i] = self._rim_speed_variance(self.state[i])
+            if "rim_speed" in self._bias_index:
+                self._start_rim_speed(m)
                 p = self.uncertainty.set_point_change_probability
                 self._modes = [(self.state.copy(), self.covariance.copy()) for _ in range(2)]
                 self._mode_prob = np.array([1.0 - p, p])
@@ -427,12 +431,10 @@ class PlanarKalmanFilter:
                              np.zeros((3, len(self.biases))), np.zeros(6))
         if "rim_speed" not in self._bias_index:
             return self._advance(m, dt, held, False)
-        # After the gap the set point may be anything: both modes restart from the merged
-        # estimate with the rim speed's variance grown by v_max^2, then take this period's encoders.
-        i = self._bias_index["rim_speed"]
-        self.covariance[i, i] += self.rover.v_max**2
-        self._rim_speed_update(m)
+        # After the gap the set point may be anything: the rim speed starts afresh from this
+        # period's encoders (as at the first measurement) and both modes from the merged estimate.
         estimate = self._advance(m, dt, held, False)
+        self._start_rim_speed(m)
         self._modes = [(self.state.copy(), self.covariance.copy()) for _ in range(2)]
         return estimate
 

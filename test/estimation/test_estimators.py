@@ -127,6 +127,8 @@ def test_reset_returns_to_initial_pose(drift_truth):
 # -- the filter's arithmetic ---------------------------------------------------------------------
 
 DT = 60.0
+# The filters' closed forms take each period's rates as measured (white): no rim-speed state.
+PER_PERIOD = ModelUncertainty(set_point_change_probability=None)
 
 
 def _straight_measurements(n: int, rate: float, yaw_rate: float = 0.0, heading=None) -> list[Measurement]:
@@ -144,7 +146,7 @@ def test_straight_line_covariance_equals_the_hand_derived_one():
     pose's tiny variances ride along (position: added; heading: times the lever n dt u), and
     the unmodelled sideslip (white, sigma_b u) adds n dt^2 (sigma_b u)^2 across track."""
     n, rate, psi0 = 40, 0.08, 0.5
-    noise, unc = FilterNoise(), ModelUncertainty()
+    noise, unc = FilterNoise(), PER_PERIOD
     estimator = DeadReckoning(ROVER, (3.0, -2.0, psi0), noise=noise, uncertainty=unc)
     for m in _straight_measurements(n, rate):
         e = estimator.step(m)
@@ -172,7 +174,7 @@ def test_gyro_and_model_yaw_rates_fuse_by_their_variances(drift_truth):
     tr = drift_truth.trajectory
     k = int(np.argmax(np.abs(tr.r))) + 5  # in the turn (sample k holds the inputs of row k - 1)
     ms = sample_measurements(tr, SensorNoise.perfect(), 0, ROVER.wheel_radius, ROVER.gravity)
-    estimator = SlipCorrectedOdometry(ROVER, load_soil("drift"), _pose(drift_truth))
+    estimator = SlipCorrectedOdometry(ROVER, load_soil("drift"), _pose(drift_truth), uncertainty=PER_PERIOD)
     for m in ms[:k]:
         estimator.step(m)
     prior = estimator.velocity_prior(ms[k], ms[k - 1], estimator.state[3:])
@@ -224,7 +226,7 @@ def test_commanded_rate_fuses_with_the_encoders_by_their_variances():
     """The period's rate is the inverse-variance weighted mean of the encoders' mean and the
     command; its relative variance is the parallel sum (closed form)."""
     noise = FilterNoise(commanded_rate_sigma=0.02)
-    estimator = DeadReckoning(ROVER, (0.0, 0.0, 0.0), noise=noise)
+    estimator = DeadReckoning(ROVER, (0.0, 0.0, 0.0), noise=noise, uncertainty=PER_PERIOD)
     encoders = np.array([0.070, 0.080, 0.075, 0.085, 0.078, 0.072])
     m = Measurement(60.0, encoders, np.zeros(6), 0.0, None, np.array([0.0, 0.0, ROVER.gravity]), commanded_wheel_rate=0.081)
     rates, rel_var = estimator.period_wheel_rates(m)

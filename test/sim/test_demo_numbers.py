@@ -20,8 +20,8 @@ from rover_sim.traverse import run_traverse
 
 DEMO_SEED, DEMO_SOIL_ERROR = 1, 0.1  # `demo`'s defaults (rover_sim/demo.py)
 README = {  # method -> (final error [m], RMSE [m], % of distance), README.md "Quick start"
-    "dead reckoning": (40.16, 24.00, 10.11),
-    "slip corrected": (6.15, 3.67, 1.55),
+    "dead reckoning": (39.61, 23.63, 9.97),
+    "slip corrected": (3.31, 2.29, 0.83),
 }
 
 

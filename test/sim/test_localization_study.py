@@ -16,15 +16,15 @@ FIGURES = ["fig10_traverse.png", "fig11_speed.png", "fig12_steering_1R.png", "fi
 # with half a unit of the last printed digit as tolerance: every noise draw comes from a fixed
 # seed, so the study is deterministic up to floating-point differences between machines.
 PUBLISHED = {  # method -> (median final error [m], p95 [m], median % of distance, median final heading error [deg])
-    "dead_reckoning": (48.28, 138.42, 12.15, 12.21),
-    "steering_odometry": (21.04, 29.33, 5.30, 2.70),
-    "slip_corrected": (4.54, 8.85, 1.14, 1.04),
+    "dead_reckoning": (48.41, 138.25, 12.19, 12.21),
+    "steering_odometry": (22.06, 24.05, 5.55, 2.92),
+    "slip_corrected": (3.14, 7.13, 0.79, 0.48),
 }
 PUBLISHED_NEES = {  # slip_corrected: mean NEES at 25/50/75/100 % of the traverse
-    "position": (1.94, 2.15, 1.81, 1.57),
-    "heading": (0.83, 0.65, 0.57, 0.89),
+    "position": (2.34, 2.21, 1.96, 1.59),
+    "heading": (0.97, 1.09, 1.05, 0.58),
 }
-PUBLISHED_RATIOS = (10.64, 4.64)  # over dead reckoning, over steering odometry
+PUBLISHED_RATIOS = (15.40, 7.02)  # over dead reckoning, over steering odometry
 PUBLISHED_TRAVERSE = {"length_m": (397.2, 0.05), "duration_h": (11.00, 0.005), "final_distance_to_target_m": (0.45, 0.005)}
 
 
