@@ -7,7 +7,7 @@ cross-track (relative to the truth's final heading). The sensor draws come in a 
 (rover_sim.sensors.sample_measurements), so switching one source off leaves the other sources'
 noise of a seed bit-identical. Usage (development seeds by default):
 
-    .venv/bin/python tools/localization_error_budget.py --first-seed 0 --seeds 20
+    .venv/bin/python tools/localization_error_budget.py --first-seed 0 --seeds 20 [--per-period]
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from rover_slip_loc.estimation.estimators import SlipCorrectedOdometry
+from rover_slip_loc.estimation.estimators import ModelUncertainty, SlipCorrectedOdometry
 from rover_slip_loc.physics.config import load_rover
 from rover_sim.localization_study import Mismodel
 from rover_sim.sensors import load_sensor_set, sample_measurements
@@ -41,7 +41,7 @@ def sample_phases(truth, rover) -> np.ndarray:
     return np.array([phases[0], *phases[:-1]])
 
 
-def run_one(truth, rover, seed: int, on: dict[str, np.ndarray], soil_on: bool, sensors: str):
+def run_one(truth, rover, seed: int, on: dict[str, np.ndarray], soil_on: bool, sensors: str, per_period: bool = False):
     """Final error (along, cross) [m] with each sensor source on in the samples ``on[source]``."""
     noise = load_sensor_set(sensors)
     noisy = sample_measurements(truth.trajectory, noise, seed, rover.wheel_radius, rover.gravity)
@@ -57,7 +57,10 @@ def run_one(truth, rover, seed: int, on: dict[str, np.ndarray], soil_on: bool, s
         measurements.append(m)
     tr = truth.trajectory
     soil = Mismodel(soil_error=0.1 if soil_on else 0.0).soil(seed)
-    est = SlipCorrectedOdometry(rover, soil, (tr.x[0], tr.y[0], tr.psi[0]), noise=noise.filter_noise())
+    fn, unc = noise.filter_noise(), ModelUncertainty()
+    if per_period:  # the filter before the rim-speed state and the oscillator tilt drift
+        fn, unc = replace(fn, tilt_drift_model="gauss_markov"), ModelUncertainty(set_point_change_probability=None)
+    est = SlipCorrectedOdometry(rover, soil, (tr.x[0], tr.y[0], tr.psi[0]), noise=fn, uncertainty=unc)
     for m in measurements:
         e = est.step(m)
     ex, ey = e.x - tr.x[-1], e.y - tr.y[-1]
@@ -71,6 +74,8 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=20)
     p.add_argument("--sensors", default="paper")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--per-period", action="store_true",
+                   help="the filter before the rim-speed state: each period's rates white, Gauss-Markov tilt drift")
     args = p.parse_args()
     if args.first_seed + args.seeds > 1000:
         p.error("the budget is a development tool: use seeds < 1000")
@@ -92,7 +97,7 @@ def main() -> None:
     print(f"{'case':<24} {'median |e| %':>12} {'along mean':>10} {'along sd':>9} {'cross mean':>10} {'cross sd':>9} {'psi mean':>8} {'psi sd':>7}  (% of distance; heading deg)")
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         for name, on, soil_on in cases:
-            res = np.array(list(pool.map(run_one, *zip(*[(truth, rover, s, on, soil_on, args.sensors) for s in seeds]))))
+            res = np.array(list(pool.map(run_one, *zip(*[(truth, rover, s, on, soil_on, args.sensors, args.per_period) for s in seeds]))))
             a, c, h = res[:, 0] / distance * 100, res[:, 1] / distance * 100, res[:, 2]
             print(f"{name:<24} {np.median(np.hypot(a, c)):>12.3f} {a.mean():>10.3f} {a.std(ddof=1):>9.3f} {c.mean():>10.3f} {c.std(ddof=1):>9.3f} {h.mean():>8.3f} {h.std(ddof=1):>7.3f}", flush=True)
 
