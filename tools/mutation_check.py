@@ -195,6 +195,18 @@ MUTATIONS: list[Mutation] = [
         "jac[:, i_soil] = 0.0 * sens[:, 2:]",
         (f"{T_EST}::test_soil_error_bias_covers_a_mismodelled_soil",),
     ),
+    Mutation(
+        "rim-speed-held-walks", "the rim-speed IMM's held mode walks like the changing one (the rate forgotten)", ESTIMATORS,
+        "for j, walk_var in enumerate((0.0, (u.set_point_rate * dt) ** 2)):",
+        "for j, walk_var in enumerate(((u.set_point_rate * dt) ** 2, (u.set_point_rate * dt) ** 2)):",
+        (f"{T_EST}::test_held_rim_speed_is_the_mean_of_every_period_and_follows_a_set_point_change",),
+    ),
+    Mutation(
+        "tilt-oscillator-frozen", "the tilt drift's oscillator states not rotated (a random constant instead)", ESTIMATORS,
+        "                f[a:a + 2, a:a + 2] = [[c, s], [-s, c]]\n                new[a], new[a + 1] = c * z[a] + s * z[a + 1], -s * z[a] + c * z[a + 1]\n",
+        "                pass\n",
+        (f"{T_EST}::test_tilt_drift_oscillator_rotates_with_the_drift_period",),
+    ),
 ]
 
 

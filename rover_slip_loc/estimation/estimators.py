@@ -24,7 +24,8 @@ model of the period's body velocity ``w = (u, v, r)`` (docs/localization.md has 
 The state is ``[X, Y, psi, b_1 .. b_m]``: the pose at ``t_k`` and biases that stay (nearly)
 fixed over a traverse — the soil error, the accelerometer's tilt drift, the gyro bias, the
 baselines' unmodelled slip — so that the published covariance grows the way such errors do
-(linearly in time, not as a random walk).
+(linearly in time, not as a random walk); and the commanded rim speed, constant while the
+guidance holds its set point (a two-mode IMM, :meth:`PlanarKalmanFilter._step_modes`).
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from rover_slip_loc.errors import MeasurementError, StaleMeasurementError
+from rover_slip_loc.errors import ConfigError, MeasurementError, StaleMeasurementError
 from rover_slip_loc.physics.config import Rover, Soil
 from rover_slip_loc.physics.quasi_static import QuasiStaticSolver, kinematic_velocity, rigid_wheel_rates
 from rover_slip_loc.physics.rover_model import RoverModel, wrap_angle
@@ -157,8 +158,9 @@ class ModelUncertainty:
         model of two modes: *held* — the speed loop (Eq. 12) holds the rover's speed at the
         guidance's set point, so ``Vbar`` is constant (no process noise) — and *changing* — the
         guidance moves the set point and ``Vbar`` walks by ``set_point_rate * dt`` per period.
-        This is the prior probability per period of going from held to changing. ``None``
-        (default): no such state, each period's encoder rates are used as measured.
+        This is the prior probability per period of going from held to changing (default 1e-4,
+        chosen on development seeds). ``None``: no such state, each period's encoder rates are
+        used as measured.
     set_point_settle_probability: the prior probability per period of going from changing to held.
     set_point_rate: the guidance's largest rate of change of the set point [m/s^2]; default the
         reference traverse's proportional approach, ``Vd^2 / approach_radius`` =
@@ -238,7 +240,7 @@ class PlanarKalmanFilter:
 
     def _rate_biases(self) -> list[Bias]:
         """The rim-speed state, where configured: constant between set-point changes (those are
-        handled in :meth:`_update_rim_speed`)."""
+        handled in :meth:`_step_modes`)."""
         if self.uncertainty.set_point_change_probability is None:
             return []
         return [Bias("rim_speed", self.rover.v_max)]
@@ -260,8 +262,8 @@ class PlanarKalmanFilter:
         With a rim-speed state (``uncertainty.set_point_change_probability``): the measured rates
         rescaled so that their mean is the state's rate, and 0 (the rate's error is the state's,
         coupled in by :meth:`rim_speed_column`). Otherwise the encoders' rates, whose mean has
-        the relative variance of :func:`_mean_rate_variance`; where a commanded rate is configured (``noise.commanded_rate_sigma``) and measured, the
-        rates are rescaled to the inverse-variance weighted mean of the encoders' mean and the
+        the relative variance of :func:`_mean_rate_variance`; where a commanded rate is configured
+        (``noise.commanded_rate_sigma``) and measured, the rates are rescaled to the inverse-variance weighted mean of the encoders' mean and the
         command (both measure the period's mean rate), with the fused variance."""
         rates = np.asarray(m.wheel_rates, dtype=float)
         if "rim_speed" in self._bias_index:  # the state's rate; its error is a state, not white
@@ -617,7 +619,7 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         elif n.tilt_drift_model == "gauss_markov":
             tilt = [Bias(f"tilt_{axis}", n.tilt_drift_sigma, n.tilt_drift_time) for axis in ("roll", "pitch")]
         else:
-            raise ValueError(f"tilt_drift_model {n.tilt_drift_model!r}: allowed values are gauss_markov, oscillator")
+            raise ConfigError(f"tilt_drift_model {n.tilt_drift_model!r}: allowed values are gauss_markov, oscillator")
         return [*soil, *tilt, *super()._biases()]
 
     def reset(self) -> None:

@@ -440,3 +440,37 @@ def test_hold_bridges_a_long_gap_without_integrating_stale_rates(drift_truth, cl
     assert np.linalg.eigvalsh(estimator.covariance).min() > 0.0
     after = estimator.step(dataclasses.replace(ms[21], stamp=late.stamp + 60.0))
     assert math.hypot(after.x - held.x, after.y - held.y) < 1.0  # one period's drive
+
+
+def test_tilt_drift_oscillator_rotates_with_the_drift_period():
+    """No information over a quarter of the drift's period (``hold``: the biases only evolve):
+    the in-phase state hands its value to the quadrature one, negated, exactly (undamped, no
+    process noise), and its variance stays the prior's A^2/4."""
+    noise = FilterNoise()
+    estimator = SlipCorrectedOdometry(ROVER, load_soil("drift"), (0.0, 0.0, 0.0), noise=noise)
+    ms = _straight_measurements(1, 0.08)
+    estimator.step(ms[0])
+    i, q = estimator._bias_index["tilt_x"], estimator._bias_index["tilt_x_quadrature"]
+    estimator.state[i], estimator.state[q] = 1e-3, 0.0
+    quarter = 0.5 * math.pi * noise.tilt_drift_time  # the period is 2 pi tilt_drift_time
+    estimator.hold(dataclasses.replace(ms[1], stamp=ms[0].stamp + quarter))
+    assert estimator.state[i] == pytest.approx(0.0, abs=1e-15)
+    assert estimator.state[q] == pytest.approx(-1e-3, rel=1e-12)
+    amplitude = math.sqrt(2.0) * noise.tilt_drift_sigma
+    assert math.sqrt(estimator.covariance[i, i]) == pytest.approx(amplitude / 2.0, rel=1e-9)
+
+
+@pytest.mark.parametrize("psi", [0.3, 1.4, -2.0])
+@pytest.mark.parametrize("direction", [0.0, 0.5 * math.pi, 1.0])
+def test_slope_error_maps_to_the_body_as_gravity_in_body_says(psi, direction):
+    """A small slope error rising towards ``direction`` changes the body's gravity as the tilt
+    biases' mapping predicts (first order, against rover_model.gravity_in_body)."""
+    from rover_slip_loc.estimation.estimators import _slope_error_to_body, _tilt_axes
+    from rover_slip_loc.physics.rover_model import gravity_in_body
+
+    g, e = ROVER.gravity, 1e-6
+    # A slope rising towards `direction` at heading psi is one rising towards +Y at psi - direction + pi/2.
+    exact = (gravity_in_body(e, psi - direction + 0.5 * math.pi, g) - gravity_in_body(0.0, psi, g))[:2] / e
+    world = np.array([math.cos(direction), math.sin(direction)])
+    mapped = (_tilt_axes(np.array([0.0, 0.0, -g])) @ (_slope_error_to_body(psi) @ world))[:2]
+    np.testing.assert_allclose(mapped, exact, rtol=1e-5, atol=1e-5)
