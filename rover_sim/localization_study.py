@@ -33,7 +33,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from rover_slip_loc.errors import ConfigError
-from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, SlipCorrectedOdometry, SteeringOdometry
+from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, ModelUncertainty, SlipCorrectedOdometry, SteeringOdometry
 from rover_slip_loc.estimation.soil_bank import SoilBankOdometry
 from rover_slip_loc.maps.soil_map import SoilMap
 from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
@@ -90,13 +90,14 @@ class SeedRun:
     soil_map: dict | None = None  # the map the soil bank read (MapSetup.soil_map's record), if any
 
 
-def make_estimators(rover: Rover, pose, noise: SensorNoise, assumed_soil: Soil) -> dict:
-    """The three estimators, each assuming the sensor set's specification."""
+def make_estimators(rover: Rover, pose, noise: SensorNoise, assumed_soil: Soil, uncertainty: ModelUncertainty | None = None) -> dict:
+    """The three estimators, each assuming the sensor set's specification (and ``uncertainty``,
+    default :class:`ModelUncertainty`'s)."""
     fn = noise.filter_noise()
     return {
-        "dead_reckoning": DeadReckoning(rover, pose, noise=fn),
-        "steering_odometry": SteeringOdometry(rover, pose, noise=fn),
-        "slip_corrected": SlipCorrectedOdometry(rover, assumed_soil, pose, noise=fn),
+        "dead_reckoning": DeadReckoning(rover, pose, noise=fn, uncertainty=uncertainty),
+        "steering_odometry": SteeringOdometry(rover, pose, noise=fn, uncertainty=uncertainty),
+        "slip_corrected": SlipCorrectedOdometry(rover, assumed_soil, pose, noise=fn, uncertainty=uncertainty),
     }
 
 
@@ -134,26 +135,29 @@ class MapSetup:
         orbital = derive_orbital_map(truth, OrbitalErrors(self.map_error, self.shift_m, self.pixel_m, seed=map_seed))
         return orbital.soil_map, {"kind": "orbital", "misclassified_fraction": orbital.realised_fraction, **orbital.record()}
 
-    def estimator(self, rover: Rover, pose, noise: SensorNoise, mismodel: Mismodel, seed: int) -> tuple[SoilBankOdometry, dict]:
+    def estimator(self, rover: Rover, pose, noise: SensorNoise, mismodel: Mismodel, seed: int,
+                  uncertainty: ModelUncertainty | None = None) -> tuple[SoilBankOdometry, dict]:
         soil_map, record = self.soil_map(seed)
         names = sorted(set(self.world.class_names))
         soils = {name: mismodel.soil(seed, name) for name in names}
         prior = soil_map.soil_probabilities if soil_map is not None else (lambda x, y: {name: 1.0 / len(names) for name in names})
-        return SoilBankOdometry(rover, soils, pose, prior, noise=noise.filter_noise(), torque_evidence=self.torques), record
+        return SoilBankOdometry(rover, soils, pose, prior, noise=noise.filter_noise(), uncertainty=uncertainty,
+                                torque_evidence=self.torques), record
 
 
 def run_seed(truth: TraverseRun | WorldRun, rover: Rover, seed: int, noise: SensorNoise, mismodel: Mismodel,
-             soil_map: MapSetup | None = None) -> SeedRun:
+             soil_map: MapSetup | None = None, uncertainty: ModelUncertainty | None = None) -> SeedRun:
     """Sample the sensors with ``seed`` and run every estimator one measurement at a time (with
-    ``soil_map``, also the soil bank reading it, as ``soil_map``)."""
+    ``soil_map``, also the soil bank reading it, as ``soil_map``), every estimator with
+    ``uncertainty`` (default :class:`ModelUncertainty`'s)."""
     trajectory = truth.trajectory
     measurements = sample_measurements(trajectory, noise, seed, rover.wheel_radius, rover.gravity)
     pose = (float(trajectory.x[0]), float(trajectory.y[0]), float(trajectory.psi[0]))
     tracks, yaw_rates, covariances = {}, {}, {}
-    estimators = make_estimators(rover, pose, noise, mismodel.soil(seed))
+    estimators = make_estimators(rover, pose, noise, mismodel.soil(seed), uncertainty)
     map_record = None
     if soil_map is not None:
-        estimators["soil_map"], map_record = soil_map.estimator(rover, pose, noise, mismodel, seed)
+        estimators["soil_map"], map_record = soil_map.estimator(rover, pose, noise, mismodel, seed, uncertainty)
     for name, estimator in estimators.items():
         rows: list[Estimate] = [estimator.step(m) for m in measurements]
         tracks[name] = np.array([(e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v)) for e in rows])
@@ -284,16 +288,18 @@ def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set:
 
 
 def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, executor: Executor | None = None, rover: Rover | None = None,
-              truth_model: str = PAPER, world: World | None = None, soil_map: MapSetup | None = None) -> tuple[TraverseRun | WorldRun, list[SeedRun]]:
+              truth_model: str = PAPER, world: World | None = None, soil_map: MapSetup | None = None,
+              uncertainty: ModelUncertainty | None = None) -> tuple[TraverseRun | WorldRun, list[SeedRun]]:
     """The truth once (the reference traverse, or ``world``'s; simulated with the vehicle model
     ``truth_model``; the slip-corrected estimator keeps the ``paper`` model), then every seed (in
-    ``executor``, default a process pool of the CPUs), with the soil bank on ``soil_map`` if given."""
+    ``executor``, default a process pool of the CPUs), with the soil bank on ``soil_map`` if given,
+    every estimator with ``uncertainty`` (default :class:`ModelUncertainty`'s)."""
     rover = rover or load_rover()
     truth = run_traverse(rover, vehicle_model=truth_model) if world is None else run_world(world, rover, vehicle_model=truth_model)
     own = executor is None
     executor = executor or ProcessPoolExecutor()
     try:
-        futures = [executor.submit(run_seed, truth, rover, seed, noise, mismodel, soil_map) for seed in seeds]
+        futures = [executor.submit(run_seed, truth, rover, seed, noise, mismodel, soil_map, uncertainty) for seed in seeds]
         runs = [f.result() for f in futures]
     finally:
         if own:
@@ -333,6 +339,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--soil-error-draw", action="store_true", help="draw each seed's soil error signs (c, phi, rho) at random, same magnitude")
     parser.add_argument("--slope-noise-deg", type=float, default=None, help="white noise of the slope the accelerometer sees [deg] (default: the sensor set's)")
     parser.add_argument("--slope-drift-deg", type=float, default=None, help="amplitude of its slow drift [deg] (default: the sensor set's)")
+    parser.add_argument("--set-point-change-probability", type=float, default=ModelUncertainty.set_point_change_probability, metavar="P",
+                        help="prior probability per period of a set-point change in the estimators' rim-speed state (two-mode IMM: "
+                             f"held / changing set point; default {ModelUncertainty.set_point_change_probability:g})")
+    parser.add_argument("--no-rim-speed-state", action="store_true",
+                        help="no rim-speed state: every period's encoder rates are used as measured (the estimators before it)")
     parser.add_argument("--workers", type=int, default=None, help="processes in the pool (default: the CPU count)")
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     args = parser.parse_args(argv)
@@ -371,6 +382,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         args.sensor_set = load_sensor_set(args.sensors)
     except ConfigError as exc:
         parser.error(f"--sensors: {exc}")
+    p = args.set_point_change_probability
+    if p is not None and not 0.0 < p < 1.0:
+        parser.error(f"--set-point-change-probability {p}: allowed range is (0, 1)")
     if args.workers is not None and args.workers < 1:
         parser.error(f"--workers {args.workers}: must be at least 1")
     return args
@@ -387,7 +401,10 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model, world=args.world_config, soil_map=args.map_setup)
+        change = None if args.no_rim_speed_state else args.set_point_change_probability
+        uncertainty = ModelUncertainty(set_point_change_probability=change)
+        truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model, world=args.world_config,
+                                soil_map=args.map_setup, uncertainty=uncertainty)
     truth_model = args.truth_model
     results = summarise(truth, runs, sensor_set=noise.name, truth_model=truth_model, mismodel=mismodel)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -398,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
             "map_stream": MAP_STREAM, "torque_evidence": not args.no_torque_evidence} if args.soil_map else {}),
         "seeds": seeds, "hazard_seed": truth.hazards.seed, "sensor_set": noise.name, "sensor_noise": asdict(noise),
         "truth_model": truth_model, "assumed_soil": args.assumed_soil, "soil_error": args.soil_error,
-        "soil_error_draw": args.soil_error_draw, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
+        "soil_error_draw": args.soil_error_draw, "set_point_change_probability": None if args.no_rim_speed_state else args.set_point_change_probability, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
     }, indent=2) + "\n")
     if not args.no_figures:
         from rover_sim.localization_figures import write_figures

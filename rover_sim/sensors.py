@@ -5,14 +5,17 @@ The default everywhere is ``paper``: wheel rates, steering angles, the gyro's ya
 (0.013°/s) and the accelerometer, and **no heading measurement** — the heading is known at the
 start and afterwards only as the integral of yaw rates. Options, off in ``paper``: an absolute
 heading (sun sensor / star tracker class: a sigma and one fix every ``heading_period_s``), a
-gyro bias (a constant plus a random walk) and each drive wheel's torque (motor-current class:
-white noise and a per-wheel scale-factor error; on in ``paper_torque``).
+gyro bias (a constant plus a random walk), each drive wheel's torque (motor-current class:
+white noise and a per-wheel scale-factor error; on in ``paper_torque``) and the wheel rate the
+rover commanded its motors (an input its own locomotion software knows; the paper's estimator
+does not use it).
 
 Every random draw comes from one ``numpy.random.Generator`` seeded by the caller; the seed is
 recorded with the results. Sample k (at ``t_k``) closes the period ``(t_{k-1}, t_k]``: the
 wheel rates and steering held over it, the yaw rate averaged over it (the heading change over
 the period divided by its length, plus the gyro's noise and bias), the specific force at
-``t_k``, only at a heading fix, the heading at ``t_k`` (else ``None``), and, with a torque
+``t_k``, only at a heading fix, the heading at ``t_k`` (else ``None``), only where the set
+has one, the commanded mean wheel rate of the period (else ``None``), and, with a torque
 sensor, the wheels' drive torques of the balanced state at the period's start under the inputs
 held over it (the trajectory row the rates come from; constant over the period on level
 uniform ground), times each wheel's scale factor, plus white noise.
@@ -62,6 +65,9 @@ class SensorNoise:
         torque sensor (``paper``). Justified in ``config/sensor_sets.yaml`` and docs/localization.md.
     wheel_torque_scale_error: 1-sigma relative scale-factor error of each wheel's torque, one
         constant per wheel drawn per seed (motor torque constant, gear efficiency); 0 = none.
+    commanded_rate_sigma_rel: the commanded mean wheel rate is given, and the period's true mean
+        rate differs from it by this relative sigma (the motor loop's tracking error); ``None`` =
+        no command in the measurements (``paper``).
     name: the set's name in ``config/sensor_sets.yaml``.
     """
 
@@ -76,6 +82,7 @@ class SensorNoise:
     gyro_bias_walk_degph_rth: float = 0.0
     wheel_torque_sigma_nm: float | None = None
     wheel_torque_scale_error: float = 0.0
+    commanded_rate_sigma_rel: float | None = None
     name: str = DEFAULT_SENSOR_SET
 
     @classmethod
@@ -109,6 +116,7 @@ class SensorNoise:
             gyro_bias_walk=self.gyro_bias_walk_degph_rth * degph / math.sqrt(3600.0),
             wheel_torque_sigma=None if self.wheel_torque_sigma_nm is None else max(self.wheel_torque_sigma_nm, 1e-9),
             wheel_torque_scale_sigma=self.wheel_torque_scale_error,
+            commanded_rate_sigma=None if self.commanded_rate_sigma_rel is None else max(self.commanded_rate_sigma_rel, 1e-9),
         )
 
 
@@ -129,6 +137,7 @@ def load_sensor_set(name: str = DEFAULT_SENSOR_SET, path=None) -> SensorNoise:
     pos = {"low": 0.0}
     heading = d.get("heading_sigma_deg")
     torque = d.get("wheel_torque_sigma_nm")
+    command = d.get("commanded_rate_sigma_rel")
     return SensorNoise(
         wheel_rim_sigma_mps=number(d, "wheel_rim_sigma_mps", where, **pos, high=1.0),
         yaw_rate_sigma_degps=number(d, "yaw_rate_sigma_degps", where, **pos, high=10.0),
@@ -141,6 +150,7 @@ def load_sensor_set(name: str = DEFAULT_SENSOR_SET, path=None) -> SensorNoise:
         gyro_bias_walk_degph_rth=number(d, "gyro_bias_walk_degph_rth", where, **pos, high=1e3) if "gyro_bias_walk_degph_rth" in d else 0.0,
         wheel_torque_sigma_nm=None if torque is None else number(d, "wheel_torque_sigma_nm", where, **pos, high=100.0),
         wheel_torque_scale_error=number(d, "wheel_torque_scale_error", where, **pos, high=0.5) if "wheel_torque_scale_error" in d else 0.0,
+        commanded_rate_sigma_rel=None if command is None else number(d, "commanded_rate_sigma_rel", where, **pos, high=1.0),
         name=name,
     )
 
@@ -195,16 +205,19 @@ def tilted(vector: np.ndarray, roll: float, pitch: float) -> np.ndarray:
 def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_radius: float, gravity: float) -> list[Measurement]:
     """Noisy measurements at every control instant of ``trajectory`` (the 60 s cadence).
 
-    The draws come in a fixed order (wheel rates, yaw rate, tilt, heading, gyro bias, then the
-    torque scale factors and noise), so adding a heading, a gyro bias or torques leaves the other
-    sensors' noise of a seed unchanged. On a terrain trajectory the roll error comes from its own
-    stream (see the module doc)."""
+    The draws come in a fixed order (wheel rates, yaw rate, tilt, heading, gyro bias, commanded
+    rate, then the torque scale factors and noise), so adding a heading, a gyro bias, a command or
+    torques leaves the other sensors' noise of a seed unchanged. The simulated motors follow their
+    command exactly (the truth's rates are the commanded ones), so the command's tracking error is
+    drawn onto the command. On a terrain trajectory the roll error comes from its own stream (see
+    the module doc)."""
     rng = np.random.default_rng(seed)
     t = trajectory.t
     n = len(t)
     # Rates and steering held over (t_{k-1}, t_k] are the inputs of row k-1; sample 0 gets row 0's.
     held = np.concatenate([[0], np.arange(n - 1)])
     rates = trajectory.wheel_rates[held]
+    commanded = np.mean(rates, axis=1)
     # The wheel-rate noise law of METHOD §7 (sigma proportional to the rate), as the filters assume it.
     rate_sigma = FilterNoise(wheel_rim_sigma=noise.wheel_rim_sigma_mps).wheel_rate_sigma(rates, wheel_radius)
     rates = rates + rate_sigma * rng.standard_normal(rates.shape)
@@ -216,6 +229,8 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
     heading_noise = math.radians(noise.heading_sigma_deg or 0.0) * rng.standard_normal(n)
     if noise.has_gyro_bias:
         yaw_rate = yaw_rate + gyro_bias(t, noise, rng)
+    if noise.commanded_rate_sigma_rel is not None:
+        commanded = commanded * (1.0 + noise.commanded_rate_sigma_rel * rng.standard_normal(n))
     torques = wheel_torques(trajectory, held, noise, rng) if noise.has_wheel_torques else None
     if trajectory.gravity_body is None:
         specific_force = [-gravity_in_body(float(tilt[k]), float(trajectory.psi[k]), gravity) for k in range(n)]
@@ -231,6 +246,7 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
             heading=float(trajectory.psi[k] + heading_noise[k]) if is_heading_fix(float(t[k]), noise) else None,
             specific_force=specific_force[k],
             wheel_torques=None if torques is None else torques[k],
+            commanded_wheel_rate=None if noise.commanded_rate_sigma_rel is None else float(commanded[k]),
         )
         for k in range(n)
     ]

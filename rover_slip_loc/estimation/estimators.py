@@ -4,8 +4,9 @@ Every estimator has one interface, ``step(measurement) -> Estimate``, takes one 
 a time and never looks ahead, so a ROS node can drive it. A :class:`Measurement` stamped
 ``t_k`` describes the sample period ``(t_{k-1}, t_k]`` that it closes: the wheel rates and
 steering angles held over it, the yaw rate averaged over it, the specific force at ``t_k`` and,
-only where an absolute heading sensor exists, the heading at ``t_k``. The first measurement
-only initialises (there is no period before it).
+only where an absolute heading sensor exists, the heading at ``t_k``; optionally (not in the
+paper's sensor set) the wheel rate the rover commanded its motors over the period. The first
+measurement only initialises (there is no period before it).
 
 All three are the same extended Kalman filter (:class:`PlanarKalmanFilter`) with a different
 model of the period's body velocity ``w = (u, v, r)`` (docs/localization.md has the equations):
@@ -23,7 +24,8 @@ model of the period's body velocity ``w = (u, v, r)`` (docs/localization.md has 
 The state is ``[X, Y, psi, b_1 .. b_m]``: the pose at ``t_k`` and biases that stay (nearly)
 fixed over a traverse — the soil error, the accelerometer's tilt drift, the gyro bias, the
 baselines' unmodelled slip — so that the published covariance grows the way such errors do
-(linearly in time, not as a random walk).
+(linearly in time, not as a random walk); and the commanded rim speed, constant while the
+guidance holds its set point (a two-mode IMM, :meth:`PlanarKalmanFilter._step_modes`).
 """
 from __future__ import annotations
 
@@ -34,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from rover_slip_loc.errors import MeasurementError, StaleMeasurementError
+from rover_slip_loc.errors import ConfigError, MeasurementError, StaleMeasurementError
 from rover_slip_loc.physics.config import Rover, Soil
 from rover_slip_loc.physics.quasi_static import QuasiStaticSolver, kinematic_velocity, rigid_wheel_rates
 from rover_slip_loc.physics.rover_model import RoverModel, wrap_angle
@@ -55,6 +57,10 @@ class Measurement:
     # sensor), positive driving the wheel forwards (the sign of its rate when driving forwards);
     # None: no torque sensor (the paper's rover).
     wheel_torques: np.ndarray | None = None
+    # [rad/s] mean of the six wheel rates the rover commanded over the period (Eq. 13's Omega in the
+    # paper model); None: not provided (the paper's sensor set). An input the rover's own locomotion
+    # software knows, fused only where FilterNoise.commanded_rate_sigma is configured.
+    commanded_wheel_rate: float | None = None
 
     def validate(self) -> None:
         """Raise MeasurementError naming the first unusable field."""
@@ -72,6 +78,10 @@ class Measurement:
                 raise MeasurementError(f"{name} = {getattr(self, name)!r} is not finite")
         if self.heading is not None and not math.isfinite(self.heading):
             raise MeasurementError(f"heading = {self.heading!r} is not finite (use None when there is no heading)")
+        if self.commanded_wheel_rate is not None and not math.isfinite(self.commanded_wheel_rate):
+            raise MeasurementError(
+                f"commanded_wheel_rate = {self.commanded_wheel_rate!r} is not finite (use None when the command is not known)"
+            )
         if not np.asarray(self.specific_force)[2] > 0.0:
             raise MeasurementError(
                 f"specific_force z = {np.asarray(self.specific_force)[2]!r}: must be > 0 (the rover stands on the ground)"
@@ -104,6 +114,12 @@ class FilterNoise:
     tilt_sigma: white noise of the tilt the accelerometer sees [rad], per axis.
     tilt_drift_sigma, tilt_drift_time: the tilt's slow drift as a first-order Gauss–Markov
         process per axis: standard deviation [rad] and correlation time [s].
+    tilt_drift_model: ``"gauss_markov"`` (the above, per body axis) or ``"oscillator"``: the
+        drift as the specification gives it, a slope error oscillating with the period
+        ``2 pi tilt_drift_time`` and the amplitude ``A = sqrt(2) tilt_drift_sigma`` in an unknown,
+        world-fixed direction — per world axis (X, Y) an undamped oscillator of two states
+        (its in-phase and quadrature parts), each of prior sigma ``A / 2`` (a uniformly random
+        direction shares the variance ``A^2 / 2`` between the axes), no process noise.
     heading_sigma: absolute heading noise [rad]; ``None`` = no heading is fused, whatever the
         measurements carry (the paper's rover has no heading sensor).
     gyro_bias_sigma: prior sigma of a constant gyro bias [rad/s]; ``None`` = no bias state.
@@ -112,6 +128,9 @@ class FilterNoise:
         torque is fused, whatever the measurements carry (the paper's rover has no torque sensor).
     wheel_torque_scale_sigma: 1-sigma relative scale-factor error of each wheel's torque, a
         constant per wheel (motor constant and gear efficiency) [-]; 0 = none.
+    commanded_rate_sigma: relative sigma [-] with which the period's mean wheel rate follows the
+        commanded one (``Measurement.commanded_wheel_rate``, the motor loop's tracking error);
+        ``None`` = no command is fused, whatever the measurements carry (the paper's set).
     """
 
     wheel_rim_sigma: float = 0.0025
@@ -125,6 +144,8 @@ class FilterNoise:
     gyro_bias_walk: float = 0.0
     wheel_torque_sigma: float | None = None
     wheel_torque_scale_sigma: float = 0.0
+    commanded_rate_sigma: float | None = None
+    tilt_drift_model: str = "oscillator"
 
     def wheel_rate_sigma(self, rates: np.ndarray, wheel_radius: float) -> np.ndarray:
         """Sigma [rad/s] of each wheel-rate sample (6,), proportional to the rate."""
@@ -141,11 +162,26 @@ class ModelUncertainty:
         the white sigma of their lateral speed as a fraction of the forward speed (sideslip).
     steering_yaw_scale: steering odometry's yaw-rate scale error in turns (the slipping,
         over-constrained rover turns less than its steering geometry says).
+    set_point_change_probability: with a value, the commanded rim speed ``Vbar = Omega R`` (one
+        rate for all six wheels, Eq. 13) becomes a state, estimated by an interacting multiple
+        model of two modes: *held* — the speed loop (Eq. 12) holds the rover's speed at the
+        guidance's set point, so ``Vbar`` is constant (no process noise) — and *changing* — the
+        guidance moves the set point and ``Vbar`` walks by ``set_point_rate * dt`` per period.
+        This is the prior probability per period of going from held to changing (default 1e-4,
+        chosen on development seeds). ``None``: no such state, each period's encoder rates are
+        used as measured.
+    set_point_settle_probability: the prior probability per period of going from changing to held.
+    set_point_rate: the guidance's largest rate of change of the set point [m/s^2]; default the
+        reference traverse's proportional approach, ``Vd^2 / approach_radius`` =
+        (40 m/h)^2 / 20 m = 6.17e-6 m/s^2 (every other phase holds its set point).
     """
 
     soil_error_tolerance: float = 0.1
     unmodelled_slip: float = 0.05
     steering_yaw_scale: float = 0.1
+    set_point_change_probability: float | None = 1e-4
+    set_point_settle_probability: float = 0.1
+    set_point_rate: float = 6.17e-6
 
 
 # Initial pose: known (METHOD §7), a tiny variance keeps the covariance positive definite.
@@ -163,6 +199,7 @@ class Bias:
     sigma: float  # prior (and stationary, for Gauss-Markov) standard deviation
     time_constant: float = math.inf  # Gauss–Markov correlation time [s]; inf: constant
     walk: float = 0.0  # random-walk density [unit/sqrt(s)]
+    frequency: float = 0.0  # > 0: this state and the next are an undamped oscillator at this [rad/s]
 
     def transition(self, dt: float) -> tuple[float, float]:
         """(phi, process variance) over ``dt`` [s]."""
@@ -213,8 +250,15 @@ class PlanarKalmanFilter:
 
     # -- what subclasses define ---------------------------------------------------------------
 
+    def _rate_biases(self) -> list[Bias]:
+        """The rim-speed state, where configured: constant between set-point changes (those are
+        handled in :meth:`_step_modes`)."""
+        if self.uncertainty.set_point_change_probability is None:
+            return []
+        return [Bias("rim_speed", self.rover.v_max)]
+
     def _biases(self) -> list[Bias]:
-        biases = []
+        biases = self._rate_biases()
         if self.noise.gyro_bias_sigma is not None:
             biases.append(Bias("gyro_bias", self.noise.gyro_bias_sigma, walk=self.noise.gyro_bias_walk))
         return biases
@@ -222,6 +266,117 @@ class PlanarKalmanFilter:
     def velocity_prior(self, m: Measurement, previous: Measurement, bias: np.ndarray) -> VelocityPrior:
         """The period's (u, v, r) model at the current bias estimate ``bias`` (m,)."""
         raise NotImplementedError
+
+    def period_wheel_rates(self, m: Measurement) -> tuple[np.ndarray, float]:
+        """The period's wheel rates (6,) [rad/s] the velocity models use, and the relative
+        variance [-] of their common scale (the only part of their noise the models propagate).
+
+        With a rim-speed state (``uncertainty.set_point_change_probability``): the measured rates
+        rescaled so that their mean is the state's rate, and 0 (the rate's error is the state's,
+        coupled in by :meth:`rim_speed_column`). Otherwise the encoders' rates, whose mean has
+        the relative variance of :func:`_mean_rate_variance`; where a commanded rate is configured
+        (``noise.commanded_rate_sigma``) and measured, the rates are rescaled to the inverse-variance weighted mean of the encoders' mean and the
+        command (both measure the period's mean rate), with the fused variance."""
+        rates = np.asarray(m.wheel_rates, dtype=float)
+        if "rim_speed" in self._bias_index:  # the state's rate; its error is a state, not white
+            mean = float(np.mean(rates))
+            rim = self.state[self._bias_index["rim_speed"]] / self.rover.wheel_radius
+            return (rates * (rim / mean) if mean != 0.0 else np.full(6, rim)), 0.0
+        encoder_var = _mean_rate_variance(self.noise, rates, self.rover.wheel_radius)
+        sigma = self.noise.commanded_rate_sigma
+        mean = float(np.mean(rates))
+        if sigma is None or m.commanded_wheel_rate is None or mean == 0.0 or encoder_var == 0.0:
+            return rates, encoder_var
+        command_var = max(sigma, 1e-12) ** 2  # relative, like encoder_var
+        ratio = float(m.commanded_wheel_rate) / mean
+        fused = (1.0 / encoder_var + ratio / command_var) / (1.0 / encoder_var + 1.0 / command_var)  # in units of mean
+        return rates * fused, 1.0 / (1.0 / encoder_var + 1.0 / command_var)
+
+    def rim_speed_column(self, jac: np.ndarray, mean: np.ndarray, rows: tuple[int, ...]) -> None:
+        """With a rim-speed state, write ``dw/dVbar`` into ``jac`` (3, m): the rows ``rows`` of
+        ``mean`` are proportional to the wheel rate (the models are homogeneous of degree one in
+        it), so their derivative is ``mean / Vbar``."""
+        i = self._bias_index.get("rim_speed")
+        if i is None or self.state[i] == 0.0:
+            return
+        for k in rows:
+            jac[k, i - 3] = mean[k] / self.state[i]
+
+    def _rim_speed_variance(self, rim: float) -> float:
+        """Variance [m^2/s^2] of the six encoders' mean as rim speed at the rim speed ``rim``
+        (each wheel's sigma proportional to its rate, METHOD §7), never below a floor."""
+        k = self.noise.wheel_rim_sigma / (self.rover.wheel_radius * self.noise.nominal_wheel_rate)
+        return max((k * rim) ** 2 / 6.0, VELOCITY_FLOOR[0] ** 2)
+
+    def _start_rim_speed(self, m: Measurement) -> None:
+        """The rim-speed state from ``m``'s encoders alone, uncorrelated with the rest."""
+        i = self._bias_index["rim_speed"]
+        self.state[i] = self.rover.wheel_radius * float(np.mean(m.wheel_rates))
+        self.covariance[i, :] = self.covariance[:, i] = 0.0
+        self.covariance[i, i] = self._rim_speed_variance(self.state[i])
+
+    def _rim_speed_update(self, m: Measurement) -> float:
+        """Fold the period's encoders' mean rim speed (Eq. 13's one rate, whatever the vehicle
+        model) and, where fused, the command into the rim-speed state; return the log-likelihood
+        of the encoders' innovation (the IMM's mode likelihood)."""
+        i = self._bias_index["rim_speed"]
+        h = np.zeros(len(self.state))
+        h[i] = 1.0
+        innovation = self.rover.wheel_radius * float(np.mean(m.wheel_rates)) - self.state[i]
+        var = self._rim_speed_variance(self.state[i])
+        s = self.covariance[i, i] + var
+        self.state, self.covariance = _scalar_update(self.state, self.covariance, h, innovation, var)
+        if self.noise.commanded_rate_sigma is not None and m.commanded_wheel_rate is not None:
+            command = self.rover.wheel_radius * float(m.commanded_wheel_rate)
+            var = max((self.noise.commanded_rate_sigma * self.state[i]) ** 2, VELOCITY_FLOOR[0] ** 2)
+            self.state, self.covariance = _scalar_update(self.state, self.covariance, h, command - self.state[i], var)
+        return -0.5 * (math.log(2.0 * math.pi * s) + innovation**2 / s)
+
+    def _step_modes(self, m: Measurement, previous: Measurement, dt: float) -> Estimate:
+        """One period of the interacting multiple-model filter (IMM, Bar-Shalom et al. 2001,
+        §11.6.6) over the rim speed's two modes: *held* (the set point holds, Eq. 12 keeps the
+        speed there: ``Vbar`` constant) and *changing* (the guidance moves the set point:
+        ``Vbar`` walks by ``set_point_rate * dt`` per period). Mixing by the mode transition
+        matrix, each mode's full filter step (the encoders, the velocity prior, the gyro, the
+        propagation), the modes weighed by their encoder likelihoods, the output their moment
+        match."""
+        u = self.uncertainty
+        i = self._bias_index["rim_speed"]
+        p, q = u.set_point_change_probability, u.set_point_settle_probability
+        trans = np.array([[1.0 - p, p], [q, 1.0 - q]])  # trans[a, b] = P(mode b now | mode a before)
+        prob = np.asarray(self._mode_prob)
+        c = trans.T @ prob
+        results = []
+        for j, walk_var in enumerate((0.0, (u.set_point_rate * dt) ** 2)):
+            w = trans[:, j] * prob / c[j]
+            x0 = sum(wk * xk for wk, (xk, _) in zip(w, self._modes))
+            p0 = sum(wk * (pk + np.outer(xk - x0, xk - x0)) for wk, (xk, pk) in zip(w, self._modes))
+            p0[i, i] += walk_var
+            self.state, self.covariance = x0, p0
+            loglik = self._rim_speed_update(m)
+            estimate = self._advance(m, dt, self.velocity_prior(m, previous, self.state[3:]), self.fuses_gyro)
+            results.append((math.log(max(c[j], 1e-300)) + loglik, self.state, self.covariance, estimate))
+        logs = np.array([r[0] for r in results])
+        prob = np.exp(logs - logs.max())
+        self._mode_prob = prob / prob.sum()
+        self._modes = [(r[1], r[2]) for r in results]
+        return self._merge_modes([r[3] for r in results])
+
+    def _merge_modes(self, estimates: list[Estimate]) -> Estimate:
+        """Moment match of the modes into ``state``/``covariance`` and the published estimate."""
+        prob = self._mode_prob
+        x = sum(pj * xj for pj, (xj, _) in zip(prob, self._modes))
+        cov = sum(pj * (pj_cov + np.outer(xj - x, xj - x)) for pj, (xj, pj_cov) in zip(prob, self._modes))
+        self.state, self.covariance = x, 0.5 * (cov + cov.T)
+        twists = np.array([[e.u, e.v, e.yaw_rate] for e in estimates])
+        twist = prob @ twists
+        twist_cov = sum(pj * (e.twist_covariance + np.outer(t - twist, t - twist)) for pj, e, t in zip(prob, estimates, twists))
+        best = estimates[int(np.argmax(prob))]
+        self._estimate = Estimate(
+            best.stamp, float(x[0]), float(x[1]), float(x[2]), float(twist[0]), float(twist[1]), float(twist[2]),
+            self.covariance[:3, :3].copy(), best.slip, 0.5 * (twist_cov + twist_cov.T),
+        )
+        return self._estimate
 
     # -- state --------------------------------------------------------------------------------
 
@@ -232,6 +387,8 @@ class PlanarKalmanFilter:
         self.state[:3] = self.initial_pose
         self.covariance = np.diag(np.concatenate([np.square(INITIAL_POSE_SIGMA), [b.sigma**2 for b in self.biases]]))
         self._last: Measurement | None = None
+        self._modes: list[tuple[np.ndarray, np.ndarray]] = []  # the rim-speed IMM's (state, covariance) per mode
+        self._mode_prob = np.zeros(0)
         x, y, psi = self.initial_pose
         self._estimate = Estimate(math.nan, x, y, psi, 0.0, 0.0, 0.0, self.covariance[:3, :3].copy())
 
@@ -252,6 +409,11 @@ class PlanarKalmanFilter:
         m.validate()
         if self._last is None:
             self._last = m
+            if "rim_speed" in self._bias_index:
+                self._start_rim_speed(m)
+                p = self.uncertainty.set_point_change_probability
+                self._modes = [(self.state.copy(), self.covariance.copy()) for _ in range(2)]
+                self._mode_prob = np.array([1.0 - p, p])
             e = self._estimate
             self._estimate = replace(e, stamp=m.stamp, yaw_rate=m.yaw_rate)
             return self._estimate
@@ -261,6 +423,8 @@ class PlanarKalmanFilter:
             return self._estimate
         if dt < 0.0:
             raise StaleMeasurementError(f"measurement stamped {m.stamp:.3f} s is older than the last one ({previous.stamp:.3f} s)")
+        if "rim_speed" in self._bias_index:
+            return self._step_modes(m, previous, dt)
         return self._advance(m, dt, self.velocity_prior(m, previous, self.state[3:]), self.fuses_gyro)
 
     def hold(self, m: Measurement) -> Estimate:
@@ -279,7 +443,14 @@ class PlanarKalmanFilter:
         v_max = self.rover.v_max
         held = VelocityPrior(np.zeros(3), np.diag([v_max**2, v_max**2, self.noise.gyro_sigma**2]),
                              np.zeros((3, len(self.biases))), np.zeros(6))
-        return self._advance(m, dt, held, False)
+        if "rim_speed" not in self._bias_index:
+            return self._advance(m, dt, held, False)
+        # After the gap the set point may be anything: the rim speed starts afresh from this
+        # period's encoders (as at the first measurement) and both modes from the merged estimate.
+        estimate = self._advance(m, dt, held, False)
+        self._start_rim_speed(m)
+        self._modes = [(self.state.copy(), self.covariance.copy()) for _ in range(2)]
+        return estimate
 
     def _advance(self, m: Measurement, dt: float, prior: VelocityPrior, fuse_gyro: bool) -> Estimate:
         """Steps 1-4 of the filter (docs/localization.md) over ``dt`` with the velocity ``prior``."""
@@ -322,6 +493,11 @@ class PlanarKalmanFilter:
             f[3 + i, 3 + i] = phi
             new[3 + i] *= phi
             q[3 + i] = var
+        for i, b in enumerate(self.biases):
+            if b.frequency > 0.0:  # an oscillator's two states rotate by frequency * dt
+                a, c, s = 3 + i, math.cos(b.frequency * dt), math.sin(b.frequency * dt)
+                f[a:a + 2, a:a + 2] = [[c, s], [-s, c]]
+                new[a], new[a + 1] = c * z[a] + s * z[a + 1], -s * z[a] + c * z[a + 1]
         cov = f @ p @ f.T + np.diag(q)
         # 4. An absolute heading, only where one is configured and measured.
         if self.noise.heading_sigma is not None and m.heading is not None:
@@ -368,12 +544,13 @@ class DeadReckoning(PlanarKalmanFilter):
         return [Bias("speed_scale", self.uncertainty.unmodelled_slip), *super()._biases()]
 
     def velocity_prior(self, m, previous, bias):
-        kin = kinematic_velocity(self.rover, m.wheel_rates, m.steer)
+        rates, rel_var = self.period_wheel_rates(m)
+        kin = kinematic_velocity(self.rover, rates, m.steer)
         scale = 1.0 + bias[0]
-        rel_var = _mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius)
         mean = np.array([kin[0] * scale, kin[1] * scale, m.yaw_rate])
         jac = np.zeros((3, len(bias)))
         jac[:2, 0] = kin[:2]
+        self.rim_speed_column(jac, mean, (0, 1))
         if "gyro_bias" in self._bias_index:
             mean[2] -= bias[self._bias_index["gyro_bias"] - 3]
             jac[2, self._bias_index["gyro_bias"] - 3] = -1.0
@@ -391,17 +568,18 @@ class SteeringOdometry(PlanarKalmanFilter):
 
     def _biases(self):
         u = self.uncertainty
-        return [Bias("speed_scale", u.unmodelled_slip), Bias("yaw_scale", u.steering_yaw_scale)]
+        return [Bias("speed_scale", u.unmodelled_slip), Bias("yaw_scale", u.steering_yaw_scale), *self._rate_biases()]
 
     def velocity_prior(self, m, previous, bias):
-        kin = kinematic_velocity(self.rover, m.wheel_rates, m.steer)
+        rates, rel_var = self.period_wheel_rates(m)
+        kin = kinematic_velocity(self.rover, rates, m.steer)
         scale, yaw_scale = 1.0 + bias[0], 1.0 + bias[1]
         mean = kin * scale
         mean[2] *= yaw_scale
-        jac = np.zeros((3, 2))
+        jac = np.zeros((3, len(bias)))
         jac[:, 0] = kin * np.array([1.0, 1.0, yaw_scale])
         jac[2, 1] = kin[2] * scale
-        rel_var = _mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius)
+        self.rim_speed_column(jac, mean, (0, 1, 2))
         noise = rel_var * np.outer(mean, mean)
         noise[1, 1] += (self.uncertainty.unmodelled_slip * kin[0]) ** 2  # the sideslip it does not model
         return VelocityPrior(mean, noise, jac, np.zeros(6))
@@ -450,7 +628,14 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
     def _biases(self):
         n, u = self.noise, self.uncertainty
         soil = [Bias(f"soil_{k}", u.soil_error_tolerance) for k in SOIL_PARAMETERS]
-        tilt = [Bias(f"tilt_{axis}", n.tilt_drift_sigma, n.tilt_drift_time) for axis in ("roll", "pitch")]
+        if n.tilt_drift_model == "oscillator":
+            sigma, omega = n.tilt_drift_sigma / math.sqrt(2.0), 1.0 / n.tilt_drift_time  # A / 2, 2 pi / period
+            tilt = [Bias(f"tilt_{axis}{part}", sigma, frequency=omega if part == "" else 0.0)
+                    for axis in ("x", "y") for part in ("", "_quadrature")]
+        elif n.tilt_drift_model == "gauss_markov":
+            tilt = [Bias(f"tilt_{axis}", n.tilt_drift_sigma, n.tilt_drift_time) for axis in ("roll", "pitch")]
+        else:
+            raise ConfigError(f"tilt_drift_model {n.tilt_drift_model!r}: allowed values are gauss_markov, oscillator")
         return [*soil, *tilt, *super()._biases()]
 
     def reset(self) -> None:
@@ -460,8 +645,17 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
     def model_wheel_rates(self, m: Measurement) -> np.ndarray:
         """The wheel rates the model is driven with (6,): the noisy encoder rates projected onto
         what the vehicle model drives (``paper``: one rate, their mean, Eq. 13), so that the noise
-        does not make the model's wheels fight (which would bias the predicted speed low)."""
-        return rigid_wheel_rates(self.rover, m.wheel_rates, m.steer, self.model.vehicle_model)
+        does not make the model's wheels fight (which would bias the predicted speed low); scaled
+        to the commanded rate where one is fused (:meth:`period_wheel_rates`)."""
+        return rigid_wheel_rates(self.rover, self.period_wheel_rates(m)[0], m.steer, self.model.vehicle_model)
+
+    def tilt_states(self) -> tuple[list[int], np.ndarray]:
+        """The tilt-drift states' indices in the bias vector (2,) and the (2, 2) map from them to
+        the body's (roll, pitch) errors at the current heading: the identity for the body-axis
+        Gauss–Markov model, :func:`_slope_error_to_body` for the world-fixed oscillator."""
+        if "tilt_roll" in self._bias_index:
+            return [self._bias_index["tilt_roll"] - 3, self._bias_index["tilt_pitch"] - 3], np.eye(2)
+        return [self._bias_index["tilt_x"] - 3, self._bias_index["tilt_y"] - 3], _slope_error_to_body(self.state[2])
 
     def velocity_prior(self, m, previous, bias):
         rates = self.model_wheel_rates(m)
@@ -469,8 +663,8 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         # Gravity: the mean of the period's two ends, rotated back by the tilt-bias estimate.
         measured = -0.5 * (np.asarray(previous.specific_force, dtype=float) + np.asarray(m.specific_force, dtype=float))
         tilt_axes = _tilt_axes(measured)  # (3, 2): d gravity / d (roll, pitch) error
-        i_tilt = [self._bias_index["tilt_roll"] - 3, self._bias_index["tilt_pitch"] - 3]
-        gravity = measured - tilt_axes @ bias[i_tilt]
+        i_tilt, to_body = self.tilt_states()
+        gravity = measured - tilt_axes @ (to_body @ bias[i_tilt])
         state = self.solver.solve(rates, steer, gravity)
         w0 = np.array([state.u, state.v, state.r])
         accel = self.model.accelerations
@@ -499,12 +693,22 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         jac = np.zeros((3, len(bias)))
         i_soil = [self._bias_index[f"soil_{k}"] - 3 for k in SOIL_PARAMETERS]
         jac[:, i_soil] = sens[:, 2:]
-        jac[:, i_tilt] = sens[:, :2]
+        jac[:, i_tilt] = sens[:, :2] @ to_body
         mean = w0 + sens[:, 2:] @ bias[i_soil]  # first order in the soil-error estimate
-        rate_var = _mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius)
+        self.rim_speed_column(jac, mean, (0, 1, 2))
+        rate_var = self.period_wheel_rates(m)[1]
         tilt_white = 0.5 * self.noise.tilt_sigma**2  # the mean of two independent samples
         noise = rate_var * np.outer(rate_sens, rate_sens) + tilt_white * sens[:, :2] @ sens[:, :2].T
         return VelocityPrior(mean, noise, jac, state.wheels.slip)
+
+
+def _slope_error_to_body(psi: float) -> np.ndarray:
+    """(2, 2): body (roll, pitch) errors per radian of a slope error rising towards world +X
+    and +Y (columns) at heading ``psi``: the first-order change of :func:`gravity_in_body`
+    (a slope ``e`` rising towards +Y adds ``-g e (sin psi, cos psi)`` to the body's ``g_x, g_y``)
+    matched against :func:`_tilt_axes`' ``(-g pitch, g roll)``."""
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([[s, -c], [c, s]])
 
 
 def _tilt_axes(gravity: np.ndarray) -> np.ndarray:

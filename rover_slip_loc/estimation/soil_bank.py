@@ -93,7 +93,6 @@ from rover_slip_loc.estimation.estimators import (
     PlanarKalmanFilter,
     SlipCorrectedOdometry,
     VelocityPrior,
-    _mean_rate_variance,
     _tilt_axes,
 )
 from rover_slip_loc.physics.config import Rover, Soil
@@ -342,14 +341,16 @@ class SoilBankOdometry(PlanarKalmanFilter):
         member = self._members[index]
         odo = member.odometry
         bias = bias[: self._n_common]
+        self._sync(odo)
         prior = odo.velocity_prior(m, previous, bias)
         index_of = odo._bias_index
         i_soil = [index_of[f"soil_{k}"] - 3 for k in SOIL_PARAMETERS]
-        i_tilt = [index_of["tilt_roll"] - 3, index_of["tilt_pitch"] - 3]
-        # The white inputs, as the prior takes them: the relative wheel-rate scale and the tilt
-        # noise (the mean of the period's two samples, each axis).
-        input_variance = np.array([_mean_rate_variance(self.noise, m.wheel_rates, self.rover.wheel_radius),
-                                   0.5 * self.noise.tilt_sigma**2, 0.5 * self.noise.tilt_sigma**2])
+        i_tilt, to_body = odo.tilt_states()
+        # The white inputs, as the prior takes them: the relative wheel-rate scale (0 with a
+        # rim-speed state, whose error is a state) and the tilt noise (the mean of the period's
+        # two samples, each body axis).
+        input_variance = np.array([odo.period_wheel_rates(m)[1], 0.5 * self.noise.tilt_sigma**2, 0.5 * self.noise.tilt_sigma**2])
+        tilt_body = prior.bias_jacobian[:, i_tilt] @ to_body.T  # dw / d(body roll, pitch): to_body is a rotation
         w0 = prior.mean - prior.bias_jacobian[:, i_soil] @ bias[i_soil]  # the balance itself
         # Gyro row: z_g = r + b_g; dr/d(rate scale) = r0 (the balance is homogeneous in the rates).
         h_gyro = prior.bias_jacobian[2].copy()
@@ -357,7 +358,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
         if "gyro_bias" in index_of:
             h_gyro[index_of["gyro_bias"] - 3] += 1.0
             predicted_gyro += bias[index_of["gyro_bias"] - 3]
-        g_gyro = np.array([w0[2], *prior.bias_jacobian[2, i_tilt]])
+        g_gyro = np.array([w0[2], *tilt_body[2]])
         gyro_variance = self.noise.gyro_sigma**2 + VELOCITY_FLOOR[2] ** 2
         use = (self.torque_evidence and m.wheel_torques is not None) if torques is None else torques
         if use and m.wheel_torques is None:
@@ -373,7 +374,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
         steer = np.asarray(m.steer, dtype=float)
         measured = -0.5 * (np.asarray(previous.specific_force, dtype=float) + np.asarray(m.specific_force, dtype=float))
         tilt_axes = _tilt_axes(measured)
-        gravity = measured - tilt_axes @ bias[i_tilt]
+        gravity = measured - tilt_axes @ (to_body @ bias[i_tilt])
         model = member.model
         loads = model.wheel_loads(gravity)
         tau0 = model.wheel_state(*w0, rates, steer, loads).contact.torque
@@ -387,11 +388,12 @@ class SoilBankOdometry(PlanarKalmanFilter):
         h_tau = dtau_dw @ prior.bias_jacobian  # (6, m)
         for k, nudged in zip(i_soil, member.nudged):
             h_tau[:, k] += (nudged.wheel_state(*w0, rates, steer, loads).contact.torque - tau0) / FD_REL
-        for j, k in enumerate(i_tilt):
-            h_tau[:, k] -= dtau_dgz * tilt_axes[2, j]
+        # The loads' part of the tilt: per body axis, then into the tilt states through to_body.
+        dtau_dbody = h_tau[:, i_tilt] @ to_body.T - np.outer(dtau_dgz, tilt_axes[2])
+        h_tau[:, i_tilt] = dtau_dbody @ to_body
         predicted_tau = tau0 + h_tau[:, i_soil] @ bias[i_soil]  # first order in the soil error, as the mean
         # The torques depend on slip and sideslip only: d tau / d(rate scale) = 0.
-        g_tau = np.column_stack([np.zeros(6), h_tau[:, i_tilt]])
+        g_tau = np.column_stack([np.zeros(6), dtau_dbody])
         return SoilPrediction(
             prior,
             np.concatenate([[m.yaw_rate], np.asarray(m.wheel_torques, dtype=float)]),
@@ -401,6 +403,13 @@ class SoilBankOdometry(PlanarKalmanFilter):
             input_variance,
             np.concatenate([[gyro_variance], self.torque_sigma**2 + (self.torque_scale_sigma * predicted_tau) ** 2]),
         )
+
+    def _sync(self, odometry: SlipCorrectedOdometry) -> None:
+        """Give a member's filter the bank's pose and common bias states: its velocity prior reads
+        the heading (a world-fixed tilt drift's rotation into the body) and the rim-speed state
+        from its own state vector."""
+        n = 3 + self._n_common
+        odometry.state[:n] = self.state[:n]
 
     def velocity_prior(self, m, previous, bias):
         prior = self._estimate_prior()
@@ -413,7 +422,10 @@ class SoilBankOdometry(PlanarKalmanFilter):
         common = bias[: self._n_common]
         wants_evidence = len(active) > 1 and (self.gyro_evidence or self.torque_evidence)
         if not wants_evidence:
-            predictions = [self._members[i].odometry.velocity_prior(m, previous, common) for i in active]
+            predictions = []
+            for i in active:
+                self._sync(self._members[i].odometry)
+                predictions.append(self._members[i].odometry.velocity_prior(m, previous, common))
             priors = predictions
         else:
             predictions = [self.predict(i, m, previous, common) for i in active]
@@ -488,13 +500,19 @@ class SoilBankOdometry(PlanarKalmanFilter):
         return log_l
 
     def _advance_members(self, dt: float) -> None:
-        """The soils' own bias filters over ``dt``: the bias states' dynamics (``Bias.transition``)."""
-        phi_q = [b.transition(dt) for b in self.biases[: self._n_common]]
-        phi = np.array([f for f, _ in phi_q])
+        """The soils' own bias filters over ``dt``: the bias states' dynamics (``Bias.transition``,
+        and the tilt oscillator's rotation)."""
+        common = self.biases[: self._n_common]
+        phi_q = [b.transition(dt) for b in common]
+        f = np.diag([phi for phi, _ in phi_q])
+        for a, b in enumerate(common):
+            if b.frequency > 0.0:  # an oscillator's two states rotate, as in the shared filter
+                c, s = math.cos(b.frequency * dt), math.sin(b.frequency * dt)
+                f[a:a + 2, a:a + 2] = [[c, s], [-s, c]]
         q = np.diag([v for _, v in phi_q])
         for i in range(len(self._members)):
-            self._member_bias[i] = phi * self._member_bias[i]
-            self._member_covariance[i] = phi[:, None] * self._member_covariance[i] * phi[None, :] + q
+            self._member_bias[i] = f @ self._member_bias[i]
+            self._member_covariance[i] = f @ self._member_covariance[i] @ f.T + q
 
 
 def _normalised(pi: np.ndarray, log_evidence: np.ndarray) -> np.ndarray:

@@ -59,12 +59,16 @@ def expected_log_density(prediction: SoilPrediction, bias_covariance: np.ndarray
 
 def period_predictions(bank: SoilBankOdometry, measurements: Sequence[Measurement], torques: bool) -> list[list[SoilPrediction]]:
     """Each soil's prediction of every period of ``measurements``, in order, from the bank's
-    prior (the bank is reset): bias estimate zero, bias covariance ``bank.bias_covariance``."""
+    prior (the bank is reset): bias estimate zero, bias covariance ``bank.bias_covariance``, the
+    rim speed (where the filter has that state) the period's encoders' mean with their variance."""
     bank.reset()
     bias = np.zeros(len(bank.biases))
     out = []
+    rim = bank._bias_index.get("rim_speed")
     for previous, m in zip(measurements[:-1], measurements[1:]):
         m.validate()
+        if rim is not None:  # a rim-speed state: from the period's encoders, as the filter starts it
+            bank._start_rim_speed(m)
         out.append([bank.predict(i, m, previous, bias, torques=torques) for i in range(len(bank.names))])
     return out
 

@@ -127,6 +127,8 @@ def test_reset_returns_to_initial_pose(drift_truth):
 # -- the filter's arithmetic ---------------------------------------------------------------------
 
 DT = 60.0
+# The filters' closed forms take each period's rates as measured (white): no rim-speed state.
+PER_PERIOD = ModelUncertainty(set_point_change_probability=None)
 
 
 def _straight_measurements(n: int, rate: float, yaw_rate: float = 0.0, heading=None) -> list[Measurement]:
@@ -144,7 +146,7 @@ def test_straight_line_covariance_equals_the_hand_derived_one():
     pose's tiny variances ride along (position: added; heading: times the lever n dt u), and
     the unmodelled sideslip (white, sigma_b u) adds n dt^2 (sigma_b u)^2 across track."""
     n, rate, psi0 = 40, 0.08, 0.5
-    noise, unc = FilterNoise(), ModelUncertainty()
+    noise, unc = FilterNoise(), PER_PERIOD
     estimator = DeadReckoning(ROVER, (3.0, -2.0, psi0), noise=noise, uncertainty=unc)
     for m in _straight_measurements(n, rate):
         e = estimator.step(m)
@@ -172,7 +174,7 @@ def test_gyro_and_model_yaw_rates_fuse_by_their_variances(drift_truth):
     tr = drift_truth.trajectory
     k = int(np.argmax(np.abs(tr.r))) + 5  # in the turn (sample k holds the inputs of row k - 1)
     ms = sample_measurements(tr, SensorNoise.perfect(), 0, ROVER.wheel_radius, ROVER.gravity)
-    estimator = SlipCorrectedOdometry(ROVER, load_soil("drift"), _pose(drift_truth))
+    estimator = SlipCorrectedOdometry(ROVER, load_soil("drift"), _pose(drift_truth), uncertainty=PER_PERIOD)
     for m in ms[:k]:
         estimator.step(m)
     prior = estimator.velocity_prior(ms[k], ms[k - 1], estimator.state[3:])
@@ -204,12 +206,84 @@ def test_no_heading_sensor_means_no_heading_can_influence(drift_truth, cls):
         assert same is expect_equal
 
 
-@pytest.mark.parametrize("sensor_set", ["paper", "paper_heading", "paper_gyro_bias"])
 @pytest.mark.parametrize("cls", METHODS)
-def test_covariance_stays_symmetric_positive_definite(drift_truth, cls, sensor_set):
+def test_no_commanded_rate_configured_means_no_command_can_influence(drift_truth, cls):
+    """Like the heading: without ``commanded_rate_sigma`` the commands the measurements carry
+    change nothing (bit for bit); with it, they do."""
+    ms = sample_measurements(drift_truth.trajectory, SensorNoise(), 4, ROVER.wheel_radius, ROVER.gravity)[:60]
+    rng = np.random.default_rng(1)
+    junk = [dataclasses.replace(m, commanded_wheel_rate=float(rng.uniform(0.0, 0.2))) for m in ms]
+    for fused, expect_equal in ((FilterNoise(), True), (FilterNoise(commanded_rate_sigma=0.01), False)):
+        runs = []
+        for series in (ms, junk):
+            estimator = _make(cls, _pose(drift_truth), fused)
+            runs.append([estimator.step(m) for m in series])
+        same = all(a.x == b.x and a.y == b.y and a.psi == b.psi and np.array_equal(a.covariance, b.covariance) for a, b in zip(*runs))
+        assert same is expect_equal
+
+
+def test_commanded_rate_fuses_with_the_encoders_by_their_variances():
+    """The period's rate is the inverse-variance weighted mean of the encoders' mean and the
+    command; its relative variance is the parallel sum (closed form)."""
+    noise = FilterNoise(commanded_rate_sigma=0.02)
+    estimator = DeadReckoning(ROVER, (0.0, 0.0, 0.0), noise=noise, uncertainty=PER_PERIOD)
+    encoders = np.array([0.070, 0.080, 0.075, 0.085, 0.078, 0.072])
+    m = Measurement(60.0, encoders, np.zeros(6), 0.0, None, np.array([0.0, 0.0, ROVER.gravity]), commanded_wheel_rate=0.081)
+    rates, rel_var = estimator.period_wheel_rates(m)
+    sigma = noise.wheel_rate_sigma(encoders, ROVER.wheel_radius)
+    mean = encoders.mean()
+    v_enc = np.sum(sigma**2) / np.sum(encoders) ** 2
+    v_cmd = 0.02**2
+    expected = (mean / v_enc + 0.081 / v_cmd) / (1.0 / v_enc + 1.0 / v_cmd)
+    assert rates.mean() == pytest.approx(expected, rel=1e-12)
+    assert np.allclose(rates / rates.mean(), encoders / mean)  # the wheels keep their ratios
+    assert rel_var == pytest.approx(1.0 / (1.0 / v_enc + 1.0 / v_cmd), rel=1e-12)
+    # Without the command in the measurement: the encoders as measured.
+    rates, rel_var = estimator.period_wheel_rates(dataclasses.replace(m, commanded_wheel_rate=None))
+    assert np.array_equal(rates, encoders) and rel_var == pytest.approx(v_enc)
+    with pytest.raises(MeasurementError, match="commanded_wheel_rate"):
+        dataclasses.replace(m, commanded_wheel_rate=math.nan).validate()
+
+
+def _rim_measurements(rates) -> list[Measurement]:
+    force = np.array([0.0, 0.0, ROVER.gravity])
+    return [Measurement(k * DT, np.full(6, w), np.zeros(6), 0.0, None, force) for k, w in enumerate(rates)]
+
+
+def test_held_rim_speed_is_the_mean_of_every_period_and_follows_a_set_point_change():
+    """With set-point changes all but excluded, the rim-speed state is the inverse-variance
+    mean of all the periods' encoder means so far (closed form: equal variances, so their mean,
+    with the variance of one period over N). Its changing mode follows a halving of the rate
+    within 30 periods; without a set-point rate it would not."""
+    rate, n = 0.08, 40
+    wiggle = rate * (1.0 + 0.05 * np.cos(np.arange(n)))  # the encoders' means, period by period
+    held = DeadReckoning(ROVER, (0.0, 0.0, 0.0), uncertainty=ModelUncertainty(set_point_change_probability=1e-12))
+    for m in _rim_measurements(wiggle):
+        held.step(m)
+    estimate, sigma = held.bias("rim_speed")
+    assert estimate == pytest.approx(ROVER.wheel_radius * np.mean(wiggle), rel=1e-3)
+    k = FilterNoise().wheel_rim_sigma / (ROVER.wheel_radius * FilterNoise().nominal_wheel_rate)
+    assert sigma == pytest.approx(k * estimate / math.sqrt(6.0 * n), rel=2e-2)
+    # The position covariance knows the rate's error is common to every period: the along-track
+    # variance is (n dt sigma_rim)^2 (one error for all periods), not n (dt sigma_period)^2.
+    assert held.covariance[0, 0] > 0.5 * (n - 1) ** 2 * DT**2 * sigma**2
+    step = np.concatenate([np.full(30, rate), np.full(30, 0.5 * rate)])
+    for set_point_rate, follows in ((ModelUncertainty.set_point_rate, True), (1e-12, False)):
+        uncertainty = ModelUncertainty(set_point_change_probability=0.0001, set_point_rate=set_point_rate)
+        estimator = DeadReckoning(ROVER, (0.0, 0.0, 0.0), uncertainty=uncertainty)
+        for m in _rim_measurements(step):
+            estimator.step(m)
+        settled = estimator.bias("rim_speed")[0] / ROVER.wheel_radius
+        assert (abs(settled / (0.5 * rate) - 1.0) < 0.05) is follows
+
+
+@pytest.mark.parametrize("sensor_set", ["paper", "paper_heading", "paper_gyro_bias", "paper_commanded_rate"])
+@pytest.mark.parametrize("cls", METHODS)
+@pytest.mark.parametrize("change", [None, 0.0001])
+def test_covariance_stays_symmetric_positive_definite(drift_truth, cls, sensor_set, change):
     noise = load_sensor_set(sensor_set)
     ms = sample_measurements(drift_truth.trajectory, noise, 5, ROVER.wheel_radius, ROVER.gravity)
-    estimator = _make(cls, _pose(drift_truth), noise.filter_noise())
+    estimator = _make(cls, _pose(drift_truth), noise.filter_noise(), uncertainty=ModelUncertainty(set_point_change_probability=change))
     for m in ms:
         estimator.step(m)
         p = estimator.covariance
@@ -366,3 +440,37 @@ def test_hold_bridges_a_long_gap_without_integrating_stale_rates(drift_truth, cl
     assert np.linalg.eigvalsh(estimator.covariance).min() > 0.0
     after = estimator.step(dataclasses.replace(ms[21], stamp=late.stamp + 60.0))
     assert math.hypot(after.x - held.x, after.y - held.y) < 1.0  # one period's drive
+
+
+def test_tilt_drift_oscillator_rotates_with_the_drift_period():
+    """No information over a quarter of the drift's period (``hold``: the biases only evolve):
+    the in-phase state hands its value to the quadrature one, negated, exactly (undamped, no
+    process noise), and its variance stays the prior's A^2/4."""
+    noise = FilterNoise()
+    estimator = SlipCorrectedOdometry(ROVER, load_soil("drift"), (0.0, 0.0, 0.0), noise=noise)
+    ms = _straight_measurements(1, 0.08)
+    estimator.step(ms[0])
+    i, q = estimator._bias_index["tilt_x"], estimator._bias_index["tilt_x_quadrature"]
+    estimator.state[i], estimator.state[q] = 1e-3, 0.0
+    quarter = 0.5 * math.pi * noise.tilt_drift_time  # the period is 2 pi tilt_drift_time
+    estimator.hold(dataclasses.replace(ms[1], stamp=ms[0].stamp + quarter))
+    assert estimator.state[i] == pytest.approx(0.0, abs=1e-15)
+    assert estimator.state[q] == pytest.approx(-1e-3, rel=1e-12)
+    amplitude = math.sqrt(2.0) * noise.tilt_drift_sigma
+    assert math.sqrt(estimator.covariance[i, i]) == pytest.approx(amplitude / 2.0, rel=1e-9)
+
+
+@pytest.mark.parametrize("psi", [0.3, 1.4, -2.0])
+@pytest.mark.parametrize("direction", [0.0, 0.5 * math.pi, 1.0])
+def test_slope_error_maps_to_the_body_as_gravity_in_body_says(psi, direction):
+    """A small slope error rising towards ``direction`` changes the body's gravity as the tilt
+    biases' mapping predicts (first order, against rover_model.gravity_in_body)."""
+    from rover_slip_loc.estimation.estimators import _slope_error_to_body, _tilt_axes
+    from rover_slip_loc.physics.rover_model import gravity_in_body
+
+    g, e = ROVER.gravity, 1e-6
+    # A slope rising towards `direction` at heading psi is one rising towards +Y at psi - direction + pi/2.
+    exact = (gravity_in_body(e, psi - direction + 0.5 * math.pi, g) - gravity_in_body(0.0, psi, g))[:2] / e
+    world = np.array([math.cos(direction), math.sin(direction)])
+    mapped = (_tilt_axes(np.array([0.0, 0.0, -g])) @ (_slope_error_to_body(psi) @ world))[:2]
+    np.testing.assert_allclose(mapped, exact, rtol=1e-5, atol=1e-5)

@@ -98,9 +98,9 @@ def test_one_soil_is_the_slip_corrected_filter(traverse, soils, prior):
     bank = SoilBankOdometry(ROVER, soils, _pose(tr), prior, noise=noise)
     for m in ms:
         a, b = reference.step(m), bank.step(m)
-        assert abs(a.x - b.x) <= 1e-12 and abs(a.y - b.y) <= 1e-12 and abs(a.psi - b.psi) <= 1e-12
+        assert abs(a.x - b.x) <= 1e-9 and abs(a.y - b.y) <= 1e-9 and abs(a.psi - b.psi) <= 1e-12  # [m], [rad]: up to rounding
         n = len(reference.covariance)  # the bank's class indicators (several soils) come after
-        assert np.max(np.abs(reference.covariance - bank.covariance[:n, :n])) <= 1e-12
+        np.testing.assert_allclose(bank.covariance[:n, :n], reference.covariance, rtol=1e-12, atol=1e-12)  # up to rounding
         assert not np.any(bank.covariance[:n, n:])
         assert np.max(np.abs(a.twist_covariance - b.twist_covariance)) <= 1e-12
     assert bank.evaluated == ("drift",)
@@ -187,7 +187,11 @@ def test_the_models_spread_enters_the_covariance(uphill_mixed):
     bias, p_full = bank.state[3:].copy(), bank.covariance[3:, 3:].copy()
     p_b = bank.bias_covariance.copy()
     mixed = bank.velocity_prior(ms[1], ms[0], bias)
-    members = [SlipCorrectedOdometry(ROVER, SOILS[name], _pose(tr)).velocity_prior(ms[1], ms[0], bias[:len(p_b)]) for name in NAMES]
+    members = []
+    for name in NAMES:
+        single = SlipCorrectedOdometry(ROVER, SOILS[name], _pose(tr))
+        single.state[:] = bank.state[:len(single.state)]  # the bank's pose, rim speed and biases
+        members.append(single.velocity_prior(ms[1], ms[0], bias[:len(p_b)]))
     mean = sum(p.mean for p in members) / 3.0
     total = sum(p.bias_jacobian @ p_b @ p.bias_jacobian.T + p.noise + np.outer(p.mean - mean, p.mean - mean) for p in members) / 3.0
     np.testing.assert_allclose(mixed.mean, mean, rtol=1e-12, atol=1e-15)

@@ -149,3 +149,15 @@ def test_a_terrain_moves_no_draw_of_the_other_sensors():
     for a, b in zip(plane, terrain):
         np.testing.assert_array_equal(a.wheel_rates, b.wheel_rates)
         assert (a.yaw_rate, a.heading) == (b.yaw_rate, b.heading)
+
+
+def test_commanded_rate_option_adds_a_command_and_leaves_the_other_draws():
+    paper, commanded = load_sensor_set("paper"), load_sensor_set("paper_commanded_rate")
+    a, b = _sample(paper)[:2000], _sample(commanded)[:2000]
+    assert all(m.commanded_wheel_rate is None for m in a)
+    assert paper.filter_noise().commanded_rate_sigma is None
+    assert all(np.array_equal(x.wheel_rates, y.wheel_rates) and x.yaw_rate == y.yaw_rate for x, y in zip(a, b))
+    relative = np.array([m.commanded_wheel_rate for m in b]) / NOMINAL_WHEEL_RATE - 1.0
+    assert np.std(relative) == pytest.approx(commanded.commanded_rate_sigma_rel, rel=0.05)
+    assert abs(np.mean(relative)) < 0.1 * commanded.commanded_rate_sigma_rel
+    assert commanded.filter_noise().commanded_rate_sigma == pytest.approx(commanded.commanded_rate_sigma_rel)
