@@ -44,6 +44,7 @@ setup(
             "evaluate = rover_sim.evaluate_cli:main",
             "demo = rover_sim.demo:main",
             "orbital_map = rover_sim.orbital_map:main",
+            "localization_sweep = rover_sim.localization_sweep:main",
         ],
     },
 )

@@ -17,9 +17,9 @@ from rover_sim.traverse import TraverseRun  # noqa: E402
 from rover_sim.world_traverse import WorldRun  # noqa: E402
 
 LABELS = {"dead_reckoning": "gyro dead reckoning (WO + gyro)", "steering_odometry": "steering odometry (WO + steering)",
-          "slip_corrected": "model-based slip correction"}
+          "slip_corrected": "model-based slip correction", "soil_map": "slip correction, soil bank on the soil map"}
 SOIL_COLOURS = {"drift": "tab:orange", "mixed": "tab:olive", "cloddy": "tab:brown", "hard": "tab:gray"}
-COLOURS = {"dead_reckoning": "tab:red", "steering_odometry": "tab:orange", "slip_corrected": "tab:blue"}
+COLOURS = {"dead_reckoning": "tab:red", "steering_odometry": "tab:orange", "slip_corrected": "tab:blue", "soil_map": "tab:green"}
 
 
 def _save(fig, path: Path) -> None:
@@ -218,4 +218,28 @@ def write_figures(out: Path, truth: TraverseRun | WorldRun, runs, mismodel, nois
     ax2.set_xlabel("time [h]")
     paths.append(out / "fig17_nees.png")
     _save(fig, paths[-1])
+    if isinstance(truth, WorldRun):
+        paths.append(heading_by_segment_figure(out / "fig18_heading_by_segment.png", truth, runs))
     return paths
+
+
+def heading_by_segment_figure(path: Path, truth: WorldRun, runs) -> Path:
+    """How fast each method's heading error grows on flat ground, up/down and across slopes
+    (:func:`rover_sim.localization_study.heading_error_by_segment`), with the time shares."""
+    from rover_sim.localization_study import heading_error_by_segment
+    from rover_sim.world_traverse import SEGMENT_TYPES, segment_shares
+
+    rates = heading_error_by_segment(truth, runs)
+    shares = segment_shares(truth.trajectory, truth.world)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    width = 0.8 / len(rates)
+    for k, (method, by_segment) in enumerate(rates.items()):
+        values = [by_segment[kind] or 0.0 for kind in SEGMENT_TYPES]
+        ax.bar(np.arange(len(SEGMENT_TYPES)) + (k - (len(rates) - 1) / 2) * width, values, width, color=COLOURS[method], label=LABELS[method])
+    ax.set_xticks(range(len(SEGMENT_TYPES)), [f"{kind}\n({100 * shares[kind]:.0f} % of the time)" for kind in SEGMENT_TYPES])
+    ax.set_yscale("log")
+    ax.set_ylabel("RMS heading-error rate [deg/h]")
+    ax.set_title(f"{truth.world.name}: heading error growth by segment type ({len(runs)} seeds)")
+    ax.legend(fontsize=7)
+    _save(fig, path)
+    return path

@@ -41,7 +41,7 @@ from rover_slip_loc.physics.rover_model import PAPER, VEHICLE_MODELS, wrap_angle
 from rover_sim.orbital_map import OrbitalErrors, derive_orbital_map, truth_soil_map
 from rover_sim.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.traverse import TraverseRun, run_traverse
-from rover_sim.world_traverse import WorldRun, run_world, segment_shares
+from rover_sim.world_traverse import SEGMENT_TYPES, WorldRun, run_world, segment_shares, segment_types
 from rover_sim.worlds import World, list_worlds, load_world
 
 METHODS = ("dead_reckoning", "steering_odometry", "slip_corrected")
@@ -226,6 +226,22 @@ def world_section(truth: WorldRun, runs: list[SeedRun]) -> dict:
     }
 
 
+def heading_error_by_segment(truth: WorldRun, runs: list[SeedRun]) -> dict[str, dict[str, float | None]]:
+    """Per method and segment type (flat, up_down, across: :func:`segment_types`), how fast the
+    heading error grows there: the RMS over the seeds' periods of that type of the change of the
+    heading error over a period, divided by the period [deg/h] (None: no such period)."""
+    tr = truth.trajectory
+    kinds = segment_types(tr, truth.world)[:-1]  # a row's type holds over the period it starts
+    dt_h = np.diff(tr.t) / 3600.0
+    out: dict[str, dict[str, float | None]] = {}
+    for method in runs[0].tracks:
+        rates = np.array([np.diff(np.unwrap(r.tracks[method][:, 3] - tr.psi)) for r in runs])  # (seeds, n-1) [rad]
+        rates = np.degrees(rates) / dt_h
+        out[method] = {kind: (float(np.sqrt(np.mean(rates[:, kinds == kind] ** 2))) if np.any(kinds == kind) else None)
+                       for kind in SEGMENT_TYPES}
+    return out
+
+
 def _map_summary(runs: list[SeedRun]) -> dict | None:
     """The soil bank's map over the seeds (None: no ``soil_map`` estimator ran)."""
     records = [r.soil_map for r in runs if r.soil_map is not None]
@@ -265,6 +281,9 @@ def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set:
             # Issue 13: the final heading error within 2 sigma of the estimator's own variance.
             within = [abs(wrap_angle(r.tracks[method][-1, 3] - truth.trajectory.psi[-1])) <= 2.0 * math.sqrt(r.covariances[method][-1, 2, 2]) for r in runs]
             summary[method]["final_heading_within_2sigma_share"] = float(np.mean(within))
+    if on_world:
+        for method, by_segment in heading_error_by_segment(truth, runs).items():
+            summary[method]["heading_error_rate_degph_by_segment"] = by_segment
     corrected = max(summary["slip_corrected"]["final_error_m"]["median"], 1e-12)
     summary["improvement_ratio_median"] = float(summary["dead_reckoning"]["final_error_m"]["median"] / corrected)
     summary["improvement_ratio_vs_steering_median"] = float(summary["steering_odometry"]["final_error_m"]["median"] / corrected)
@@ -336,6 +355,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="vehicle model of the simulated truth (default paper; per_wheel adds a structural model error: the estimator keeps paper)")
     parser.add_argument("--assumed-soil", default=None, help="soil the slip-corrected estimator assumes (default drift; on a --world, its prevailing class)")
     parser.add_argument("--soil-error", type=float, default=0.1, help="relative mis-modelling of the assumed soil: c up, phi and rho down (default 0.1)")
+    parser.add_argument("--soil-tolerance", type=float, default=ModelUncertainty.soil_error_tolerance,
+                        help="the soil error the slip-corrected estimators tolerate, 1-sigma relative per parameter, in (0, 0.9] "
+                             f"(default {ModelUncertainty.soil_error_tolerance:g}, METHOD §7's 10 %%; e.g. smaller with --soil-error 0: soils known)")
     parser.add_argument("--soil-error-draw", action="store_true", help="draw each seed's soil error signs (c, phi, rho) at random, same magnitude")
     parser.add_argument("--slope-noise-deg", type=float, default=None, help="white noise of the slope the accelerometer sees [deg] (default: the sensor set's)")
     parser.add_argument("--slope-drift-deg", type=float, default=None, help="amplitude of its slow drift [deg] (default: the sensor set's)")
@@ -363,6 +385,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             parser.error(f"--world: {exc}")
     if args.soil_map is not None and args.world_config is None:
         parser.error("--soil-map needs --world NAME (the reference traverse has one soil)")
+    if not 0.0 < args.soil_tolerance <= 0.9:
+        parser.error(f"--soil-tolerance {args.soil_tolerance}: allowed range is (0, 0.9]")
     if not 0.0 <= args.map_error <= 0.9:
         parser.error(f"--map-error {args.map_error}: allowed range is [0, 0.9]")
     args.map_setup = None
@@ -402,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         change = None if args.no_rim_speed_state else args.set_point_change_probability
-        uncertainty = ModelUncertainty(set_point_change_probability=change)
+        uncertainty = ModelUncertainty(soil_error_tolerance=args.soil_tolerance, set_point_change_probability=change)
         truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model, world=args.world_config,
                                 soil_map=args.map_setup, uncertainty=uncertainty)
     truth_model = args.truth_model
@@ -415,7 +439,7 @@ def main(argv: list[str] | None = None) -> int:
             "map_stream": MAP_STREAM, "torque_evidence": not args.no_torque_evidence} if args.soil_map else {}),
         "seeds": seeds, "hazard_seed": truth.hazards.seed, "sensor_set": noise.name, "sensor_noise": asdict(noise),
         "truth_model": truth_model, "assumed_soil": args.assumed_soil, "soil_error": args.soil_error,
-        "soil_error_draw": args.soil_error_draw, "set_point_change_probability": None if args.no_rim_speed_state else args.set_point_change_probability, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
+        "soil_error_draw": args.soil_error_draw, "soil_tolerance": args.soil_tolerance, "set_point_change_probability": None if args.no_rim_speed_state else args.set_point_change_probability, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
     }, indent=2) + "\n")
     if not args.no_figures:
         from rover_sim.localization_figures import write_figures

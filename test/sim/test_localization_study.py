@@ -112,3 +112,36 @@ def test_a_world_study(tmp_path, capsys):
         assert pct["p95"] >= pct["median"] > 0.0
     assert (tmp_path / "fig10_world.png").stat().st_size > 10_000 and not (tmp_path / "fig10_traverse.png").exists()
     assert "world rolling (seed 1302)" in capsys.readouterr().out
+
+
+def test_a_world_study_with_an_orbital_soil_map(tmp_path):
+    """``--soil-map orbital --map-error 0.3`` (1 seed, with figures): the soil bank runs beside
+    the single-soil estimators on a map whose realised misclassification is the asked one, drawn
+    from the recorded stream; the world's summary carries the heading-within-2-sigma share and
+    the heading-error rate per segment type; fig18 is drawn."""
+    assert main(["--world", "patches_flat", "--soil-map", "orbital", "--map-error", "0.3", "--seeds", "1", "--workers", "1",
+                 "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    config = json.loads((tmp_path / "study_config.json").read_text())
+    soil_map = results["world"]["soil_map"]
+    assert soil_map["kind"] == "orbital" and soil_map["misclassified_fraction_mean"] == pytest.approx(0.3, abs=0.011)
+    assert soil_map["seeds"]["1000"]["errors"]["misclassified_fraction"] == 0.3
+    assert (config["soil_map"], config["map_error"], config["map_stream"]) == ("orbital", 0.3, 17)
+    s = results["summary"]
+    assert set(s) >= {"soil_map", "slip_corrected"}
+    for method in ("soil_map", "slip_corrected"):
+        assert s[method]["final_heading_within_2sigma_share"] in (0.0, 1.0)  # one seed
+        rates = s[method]["heading_error_rate_degph_by_segment"]
+        assert rates["flat"] > 0.0 and rates["up_down"] is None and rates["across"] is None  # a flat world
+    assert (tmp_path / "fig18_heading_by_segment.png").stat().st_size > 10_000
+
+
+def test_soil_map_arguments_exit_2(capsys):
+    for argv, word in ((["--soil-map", "truth"], "--soil-map needs --world"),
+                       (["--world", "slopes", "--soil-map", "orbital", "--map-error", "0.95"], "allowed range is [0, 0.9]"),
+                       (["--world", "slopes", "--soil-map", "orbital", "--map-pixel-m", "3"], "whole multiple")):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert word in err and err.count("\n") == 1, err
