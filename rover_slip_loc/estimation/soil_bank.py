@@ -267,6 +267,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
         return self.covariance[3:3 + self._n_common, 3:3 + self._n_common]
 
     def reset(self) -> None:
+        self._period: dict | None = None  # the current period's weights and soil priors (velocity_prior)
         self.map_fallbacks = 0  # look-ups where the map gave nothing usable (uniform instead)
         super().reset()
         for member in self._members:
@@ -412,24 +413,44 @@ class SoilBankOdometry(PlanarKalmanFilter):
         odometry.state[:n] = self.state[:n]
 
     def velocity_prior(self, m, previous, bias):
-        prior = self._estimate_prior()
-        weights = _normalised(prior, self.log_evidence)
-        active = [i for i in range(len(weights)) if weights[i] >= self.prune_below]
-        if not active:  # every weight below a large threshold: keep the most likely
-            active = [int(np.argmax(weights))]
-        w = weights[active] / np.sum(weights[active])
-        self.evaluated = tuple(self.names[i] for i in active)
+        """The mixed prior of the period (module steps 1–4). With the rim-speed IMM of the base
+        filter this is called once per mode of the same period: the weights, the evidence and
+        the soils' own bias filters are the period's (computed and updated at the first call
+        only), the class indicators' dynamics apply to each mode's covariance, and with several
+        soils the second mode reuses the first's soil priors scaled to its rim speed (the balance
+        is homogeneous of degree one in the wheel rates: w, its sensitivities and its white
+        noise's square root scale with the rate; the modes' other states differ by far less than
+        their uncertainty). With one soil every mode is evaluated exactly."""
+        key = (m.stamp, previous.stamp)
+        first = self._period is None or self._period["key"] != key
         common = bias[: self._n_common]
-        wants_evidence = len(active) > 1 and (self.gyro_evidence or self.torque_evidence)
-        if not wants_evidence:
-            predictions = []
-            for i in active:
-                self._sync(self._members[i].odometry)
-                predictions.append(self._members[i].odometry.velocity_prior(m, previous, common))
-            priors = predictions
+        if first:
+            prior = self._estimate_prior()
+            weights = _normalised(prior, self.log_evidence)
+            active = [i for i in range(len(weights)) if weights[i] >= self.prune_below]
+            if not active:  # every weight below a large threshold: keep the most likely
+                active = [int(np.argmax(weights))]
+            w = weights[active] / np.sum(weights[active])
         else:
-            predictions = [self.predict(i, m, previous, common) for i in active]
-            priors = [p.prior for p in predictions]
+            prior, active, w = self._period["prior"], self._period["active"], self._period["w"]
+        self.evaluated = tuple(self.names[i] for i in active)
+        wants_evidence = len(active) > 1 and (self.gyro_evidence or self.torque_evidence)
+        rim = self._bias_index.get("rim_speed")
+        if first or len(active) == 1:
+            if not wants_evidence:
+                predictions = []
+                for i in active:
+                    self._sync(self._members[i].odometry)
+                    predictions.append(self._members[i].odometry.velocity_prior(m, previous, common))
+                priors = predictions
+            else:
+                predictions = [self.predict(i, m, previous, common) for i in active]
+                priors = [p.prior for p in predictions]
+        else:
+            scale = 1.0 if rim is None or self._period["rim"] == 0.0 else self.state[rim] / self._period["rim"]
+            keep = None if rim is None else rim - 3  # the rim column, mean / Vbar, does not scale
+            priors = [_scaled(p, scale, keep) for p in self._period["priors"]]
+            predictions = priors
         mixed = priors[0] if len(active) == 1 else _mix(priors, w, self.bias_covariance)
         distance = math.hypot(mixed.mean[0], mixed.mean[1]) * (m.stamp - previous.stamp)
         if self.consider_states:
@@ -442,11 +463,14 @@ class SoilBankOdometry(PlanarKalmanFilter):
             for i, p in zip(active, priors):
                 offsets[:, i] = p.mean - mixed.mean
             mixed = replace(mixed, bias_jacobian=np.hstack([mixed.bias_jacobian, offsets]))
-        if len(self.names) > 1:
-            self._advance_members(m.stamp - previous.stamp)
-        if wants_evidence:
-            self._update_evidence(active, w, predictions, distance, common)
-        self.weights = dict(zip(self.names, _normalised(prior, self.log_evidence).tolist()))
+        if first:
+            self._period = {"key": key, "prior": prior, "active": active, "w": w, "priors": priors,
+                            "rim": 0.0 if rim is None else float(self.state[rim])}
+            if len(self.names) > 1:
+                self._advance_members(m.stamp - previous.stamp)
+            if wants_evidence:
+                self._update_evidence(active, w, predictions, distance, common)
+            self.weights = dict(zip(self.names, _normalised(prior, self.log_evidence).tolist()))
         return mixed
 
     def _advance_indicators(self, weights: np.ndarray, distance: float) -> None:
@@ -513,6 +537,15 @@ class SoilBankOdometry(PlanarKalmanFilter):
         for i in range(len(self._members)):
             self._member_bias[i] = f @ self._member_bias[i]
             self._member_covariance[i] = f @ self._member_covariance[i] @ f.T + q
+
+
+def _scaled(prior: VelocityPrior, scale: float, keep: int | None) -> VelocityPrior:
+    """``prior`` at ``scale`` times its wheel rate: mean and bias Jacobian times ``scale`` (but
+    column ``keep``, the rim speed's ``mean / Vbar``), white covariance times ``scale^2``."""
+    jac = prior.bias_jacobian * scale
+    if keep is not None:
+        jac[:, keep] = prior.bias_jacobian[:, keep]
+    return VelocityPrior(prior.mean * scale, prior.noise * scale**2, jac, prior.slip)
 
 
 def _normalised(pi: np.ndarray, log_evidence: np.ndarray) -> np.ndarray:
