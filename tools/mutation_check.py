@@ -257,6 +257,12 @@ MUTATIONS: list[Mutation] = [
         ("test/estimation/test_soil_bank.py::test_evidence_analytic_agrees_with_monte_carlo",),
     ),
     Mutation(
+        "map-lookup-weights", "the map's expectation over the position weighs its centre node as 1 (not 2/3)", "rover_slip_loc/estimation/soil_bank.py",
+        "(0.0, 2.0 / 3.0)",
+        "(0.0, 1.0)",
+        ("test/estimation/test_soil_bank.py::test_the_map_is_looked_up_over_the_position_uncertainty",),
+    ),
+    Mutation(
         "rim-speed-held-walks", "the rim-speed IMM's held mode walks like the changing one (the rate forgotten)", ESTIMATORS,
         "for j, walk_var in enumerate((0.0, (u.set_point_rate * dt) ** 2)):",
         "for j, walk_var in enumerate(((u.set_point_rate * dt) ** 2, (u.set_point_rate * dt) ** 2)):",

@@ -5,7 +5,8 @@ of the gyro and the wheel torques (issue 13 item 4; METHOD §7).
 with a set of candidate soils instead of one assumed soil. Per sample period ``(t_{k-1}, t_k]``:
 
 1. **Prior weights.** The map gives the class probabilities ``pi_i`` at the estimated position
-   (the pose at ``t_{k-1}``); the bank keeps a log-evidence ``lambda_i`` per soil from the
+   (the pose at ``t_{k-1}``), averaged over that position's uncertainty (:meth:`SoilBankOdometry.map_prior`:
+   near a patch's edge a position uncertain by metres may be on either side); the bank keeps a log-evidence ``lambda_i`` per soil from the
    residuals of the past periods. The weights of the period are
    ``w_i ∝ pi_i exp(lambda_i)``: Bayes' rule with the map as the prior of the class *at this
    place* and the residuals as its likelihood. Where the map is confident (``pi_i`` ≈ 1) the
