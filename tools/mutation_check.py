@@ -199,8 +199,8 @@ MUTATIONS: list[Mutation] = [
     ),
     Mutation(
         "heading-gain-1", "absolute heading update with gain 1 (the measurement replaces the prediction)", ESTIMATORS,
-        "wrap_angle(m.heading - new[2]), self.noise.heading_sigma**2)",
-        "wrap_angle(m.heading - new[2]), 0.0)",
+        "wrap_angle(m.heading - new[2]), self.noise.heading_sigma**2, self.consider_states)",
+        "wrap_angle(m.heading - new[2]), 0.0, self.consider_states)",
         (f"{T_EST}::test_heading_update_is_the_inverse_variance_weighted_mean",),
     ),
     Mutation(
