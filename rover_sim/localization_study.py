@@ -137,6 +137,7 @@ class MapSetup:
 
     def estimator(self, rover: Rover, pose, noise: SensorNoise, mismodel: Mismodel, seed: int,
                   uncertainty: ModelUncertainty | None = None) -> tuple[SoilBankOdometry, dict]:
+        """The soil bank of ``seed`` over the world's soils, on its map, and the map's record."""
         soil_map, record = self.soil_map(seed)
         names = sorted(set(self.world.class_names))
         soils = {name: mismodel.soil(seed, name) for name in names}

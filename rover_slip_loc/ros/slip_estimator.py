@@ -2,7 +2,9 @@
 
 Subscribes ``joint_states`` (sensor_msgs/JointState) and ``imu/data`` (sensor_msgs/Imu) -- the
 contract is in :mod:`rover_slip_loc.estimation.inputs` -- pairs them by exact stamp and feeds
-each pair to :class:`SlipCorrectedOdometry` (the assumed soil) and :class:`DeadReckoning`. On
+each pair to the slip correction -- :class:`~rover_slip_loc.estimation.soil_bank.SoilBankOdometry`
+over the soils of config/soils.yaml on the node's soil map, which without a map is the
+single-soil :class:`SlipCorrectedOdometry` on the assumed soil -- and to :class:`DeadReckoning`. On
 every measurement (no timer) it publishes:
 
 * ``odometry/slip_corrected`` and ``odometry/wheel_imu`` (nav_msgs/Odometry, ``odom_frame`` ->
