@@ -451,7 +451,6 @@ class SoilBankOdometry(PlanarKalmanFilter):
             scale = 1.0 if rim is None or self._period["rim"] == 0.0 else self.state[rim] / self._period["rim"]
             keep = None if rim is None else rim - 3  # the rim column, mean / Vbar, does not scale
             priors = [_scaled(p, scale, keep) for p in self._period["priors"]]
-            predictions = priors
         mixed = priors[0] if len(active) == 1 else _mix(priors, w, self.bias_covariance)
         distance = math.hypot(mixed.mean[0], mixed.mean[1]) * (m.stamp - previous.stamp)
         if self.consider_states:

@@ -4,7 +4,6 @@ noise so that a seed's other samples do not change when it is switched on."""
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
