@@ -146,9 +146,8 @@ class MeasurementStream:
             self.slip_corrected = SlipCorrectedOdometry(rover, soil, self.initial_pose, fuse_gyro=fuse_gyro, **options)
         else:
             candidates = {soil.name: soil, **{k: v for k, v in load_soils().items() if k != soil.name}}
-            # No torque noise among the node's parameters: FilterNoise's None, so no torque is fused.
-            self.slip_corrected = SoilBankOdometry(rover, candidates, self.initial_pose, soil_prior, fuse_gyro=fuse_gyro,
-                                                   torque_evidence=options["noise"].wheel_torque_sigma is not None, **options)
+            # No torque noise among the node's parameters: FilterNoise's None, so the bank fuses no torque.
+            self.slip_corrected = SoilBankOdometry(rover, candidates, self.initial_pose, soil_prior, fuse_gyro=fuse_gyro, **options)
         self.dead_reckoning = DeadReckoning(rover, self.initial_pose, **options)
         self.counts = {"joint_states_received": 0, "imu_received": 0, "measurements_used": 0, "resets": 0,
                        "lost_epochs": 0, "gaps_held": 0}

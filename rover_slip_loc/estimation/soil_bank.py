@@ -57,7 +57,7 @@ with a set of candidate soils instead of one assumed soil. Per sample period ``(
    the second through the balance's implicit-function sensitivities), ``G_i`` its sensitivity
    to the white inputs (the wheel-rate scale: ``dw/ds = w`` and ``dtau/ds = 0`` since the
    contact forces depend on speed ratios only; the tilt's white noise), ``R`` the gyro's and
-   the torque sensor's variances (white, and the per-wheel scale error as ``(s tau_i)^2``).
+   the torque sensor's variances (white, and the per-wheel scale error as ``(s tau_i)^2`` at the measured torques).
    Each soil keeps its own estimate ``(b_i, P_i)`` of the bias states given its class (a
    small Kalman filter on its residuals, same dynamics as the shared biases): its innovation
    ``e_i = z - h_i - H_i (b_i - b)`` has ``S_i = H_i P_i H_i^T + G_i N G_i^T + R``, and
@@ -106,9 +106,6 @@ SoilPrior = Callable[[float, float], Mapping[str, float]]
 
 PRUNE_BELOW = 1e-3  # default: a soil whose period weight is below this is not evaluated
 EVIDENCE_LENGTH = 20.0  # [m] default: the residual evidence decays as exp(-distance / this)
-# Drive-torque noise [N m] per wheel and sample when FilterNoise states none: the paper_torque
-# sensor set's (config/sensor_sets.yaml: 1.1 % of a +-25 N m full scale).
-DEFAULT_TORQUE_SIGMA = 0.3
 CHANNELS = ("gyro", "torque", "both")  # which residuals weigh the soils
 # The 3-point Gauss–Hermite rule of a standard normal: (node, weight).
 GAUSS_HERMITE_3 = ((-math.sqrt(3.0), 1.0 / 6.0), (0.0, 2.0 / 3.0), (math.sqrt(3.0), 1.0 / 6.0))
@@ -196,10 +193,12 @@ class SoilBankOdometry(PlanarKalmanFilter):
     evidence_length: decay length of the residual evidence [m], > 0 (``inf``: never forgets).
     gyro_evidence, torque_evidence: whether the gyro's / the torques' residuals weigh the soils.
     torque_sigma: the torque sensor's white noise [N m] per wheel and sample; default
-    ``noise.wheel_torque_sigma``, else :data:`DEFAULT_TORQUE_SIGMA`. torque_scale_sigma: its
+    ``noise.wheel_torque_sigma``; ``None`` there too: no torque is fused, whatever the
+    measurements carry (as :class:`FilterNoise` reads it). torque_scale_sigma: its
     per-wheel scale-factor error (relative, 1-sigma); default ``noise.wheel_torque_scale_sigma``.
     A constant per wheel, it enters each period's residual as the variance
-    ``(torque_scale_sigma tau)^2`` (conservative: it is common to all soils' residuals).
+    ``(torque_scale_sigma tau)^2`` at the measured torque ``tau`` (conservative, and the same
+    for every soil's residual).
     map_position_uncertainty: look the map up over the position's uncertainty, not at its mean
     alone (:meth:`map_prior`).
     """
@@ -240,8 +239,8 @@ class SoilBankOdometry(PlanarKalmanFilter):
         self.gyro_evidence = bool(gyro_evidence)
         self.torque_evidence = bool(torque_evidence)
         sigma = torque_sigma if torque_sigma is not None else noise.wheel_torque_sigma
-        self.torque_sigma = float(sigma) if sigma is not None else DEFAULT_TORQUE_SIGMA
-        if not self.torque_sigma > 0.0:
+        self.torque_sigma = None if sigma is None else float(sigma)
+        if self.torque_sigma is not None and not self.torque_sigma > 0.0:
             raise ConfigError(f"torque_sigma = {self.torque_sigma!r}: must be > 0 [N m]")
         scale = noise.wheel_torque_scale_sigma if torque_scale_sigma is None else torque_scale_sigma
         self.torque_scale_sigma = float(scale)
@@ -338,8 +337,8 @@ class SoilBankOdometry(PlanarKalmanFilter):
     def predict(self, index: int, m: Measurement, previous: Measurement, bias: np.ndarray, *,
                 torques: bool | None = None) -> SoilPrediction:
         """Soil ``index``'s model of the period: its velocity prior and its prediction of the
-        gyro (and, with ``torques`` — default: ``torque_evidence`` and a measurement that
-        carries them — of the six drive torques), with the Jacobians of module step 4."""
+        gyro (and, with ``torques`` — default: ``torque_evidence``, a torque noise and a
+        measurement that carries them — of the six drive torques), with the Jacobians of module step 4."""
         member = self._members[index]
         odo = member.odometry
         bias = bias[: self._n_common]
@@ -362,9 +361,11 @@ class SoilBankOdometry(PlanarKalmanFilter):
             predicted_gyro += bias[index_of["gyro_bias"] - 3]
         g_gyro = np.array([w0[2], *tilt_body[2]])
         gyro_variance = self.noise.gyro_sigma**2 + VELOCITY_FLOOR[2] ** 2
-        use = (self.torque_evidence and m.wheel_torques is not None) if torques is None else torques
+        use = (self.torque_evidence and self.torque_sigma is not None and m.wheel_torques is not None) if torques is None else torques
         if use and m.wheel_torques is None:
             raise ConfigError("torques were asked for, but the measurement carries no wheel_torques")
+        if use and self.torque_sigma is None:
+            raise ConfigError("torques were asked for, but no torque noise is set (torque_sigma or noise.wheel_torque_sigma)")
         if not use:
             return SoilPrediction(prior, np.array([m.yaw_rate]), np.array([predicted_gyro]), h_gyro[None, :],
                                   g_gyro[None, :], input_variance, np.array([gyro_variance]))
@@ -396,14 +397,18 @@ class SoilBankOdometry(PlanarKalmanFilter):
         predicted_tau = tau0 + h_tau[:, i_soil] @ bias[i_soil]  # first order in the soil error, as the mean
         # The torques depend on slip and sideslip only: d tau / d(rate scale) = 0.
         g_tau = np.column_stack([np.zeros(6), dtau_dbody])
+        measured_tau = np.asarray(m.wheel_torques, dtype=float)
+        # The scale error's variance (s tau)^2 at the measured torque, the one every soil's
+        # residual shares: at each soil's own prediction it would favour the soil predicting the
+        # larger torque (a larger variance), whatever the data.
         return SoilPrediction(
             prior,
-            np.concatenate([[m.yaw_rate], np.asarray(m.wheel_torques, dtype=float)]),
+            np.concatenate([[m.yaw_rate], measured_tau]),
             np.concatenate([[predicted_gyro], predicted_tau]),
             np.vstack([h_gyro[None, :], h_tau]),
             np.vstack([g_gyro[None, :], g_tau]),
             input_variance,
-            np.concatenate([[gyro_variance], self.torque_sigma**2 + (self.torque_scale_sigma * predicted_tau) ** 2]),
+            np.concatenate([[gyro_variance], self.torque_sigma**2 + (self.torque_scale_sigma * measured_tau) ** 2]),
         )
 
     def _sync(self, odometry: SlipCorrectedOdometry) -> None:
@@ -470,6 +475,9 @@ class SoilBankOdometry(PlanarKalmanFilter):
                 self._advance_members(m.stamp - previous.stamp)
             if wants_evidence:
                 self._update_evidence(active, w, predictions, distance, common)
+            else:  # no news this period, but the old evidence still fades with the distance: a soil
+                # it pruned comes back once the rover has left the place that spoke against it
+                self.log_evidence = math.exp(-abs(distance) / self.evidence_length) * self.log_evidence
             self.weights = dict(zip(self.names, _normalised(prior, self.log_evidence).tolist()))
         return mixed
 
@@ -490,6 +498,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
         torques = len(predictions[0].measured) > 1
         channel = ("both" if self.gyro_evidence else "torque") if torques else "gyro"
         if channel == "gyro" and not self.gyro_evidence:
+            self.log_evidence = decay * self.log_evidence
             return
         log_l = np.empty(len(active))
         for j, (i, prediction) in enumerate(zip(active, predictions)):

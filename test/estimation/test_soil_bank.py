@@ -148,19 +148,46 @@ def test_gyro_identifies_the_soil_across_a_slope_and_not_on_level_ground(across_
         assert bank.weights["drift"] > 0.2, (seed, bank.weights)
 
 
+def test_evidence_fades_with_the_distance_even_while_one_soil_runs(level_soft):
+    """A soil pruned by old evidence comes back once the rover has driven on: the log-evidence
+    decays as exp(-d / L) with the distance d also in periods where only one soil is evaluated
+    (level ground: no news, and no other soil to weigh it against)."""
+    tr = level_soft
+    ms = _noisy(tr, 4, load_sensor_set("paper"))
+    bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), torque_evidence=False)
+    _run(bank, ms[:2])
+    bank.log_evidence = np.array([0.0, -20.0, -20.0])  # drift alone: the others far below prune_below
+    distance = 0.0
+    for m in ms[2:12]:
+        previous = bank.estimate
+        e = bank.step(m)
+        assert bank.evaluated == ("drift",)
+        distance += math.hypot(e.x - previous.x, e.y - previous.y)
+    np.testing.assert_allclose(bank.log_evidence[1:], -20.0 * math.exp(-distance / bank.evidence_length), rtol=0.02)
+    for m in ms[12:]:  # faded to the threshold: the others are evaluated again
+        bank.step(m)
+        if len(bank.evaluated) > 1:
+            break
+    assert set(bank.evaluated) == set(NAMES)
+
+
 def test_torques_identify_a_soil_of_other_bearing_only_when_on(level_soft):
     """Table 2's soils share their bearing (kc, kphi, n), so their torques hardly differ (the
     evidence table); a soil that sinks deeper needs more torque on level ground, where the gyro
-    says nothing: with torques on the bank finds it, with them off the weights stay put."""
+    says nothing: with torques on the bank finds it, with them off — or with no torque noise
+    known, as the node's filter parameters have none — the weights stay put."""
     tr = level_soft
     soils = {"drift": SOILS["drift"], "soft_drift": SOFT}
     ms = _noisy(tr, 3)
-    on = SoilBankOdometry(ROVER, soils, _pose(tr), uniform(soils))
-    off = SoilBankOdometry(ROVER, soils, _pose(tr), uniform(soils), torque_evidence=False)
-    _run(on, ms)
-    _run(off, ms)
+    noise = TORQUED.filter_noise()
+    on = SoilBankOdometry(ROVER, soils, _pose(tr), uniform(soils), noise=noise)
+    off = SoilBankOdometry(ROVER, soils, _pose(tr), uniform(soils), noise=noise, torque_evidence=False)
+    unknown = SoilBankOdometry(ROVER, soils, _pose(tr), uniform(soils))  # FilterNoise(): no torque sigma
+    for bank in (on, off, unknown):
+        _run(bank, ms)
     assert on.weights["soft_drift"] > 0.999, on.weights
     assert abs(off.weights["soft_drift"] - 0.5) < 0.05, off.weights
+    assert unknown.weights == off.weights
 
 
 def test_the_models_spread_enters_the_covariance(uphill_mixed):
@@ -204,8 +231,9 @@ def test_the_models_spread_enters_the_covariance(uphill_mixed):
 
 def test_covariance_stays_symmetric_positive_definite(traverse_start, across_mixed):
     for tr in (traverse_start, across_mixed):
-        bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES))
-        for m in _noisy(tr, 6, dataclasses.replace(load_sensor_set("paper_gyro_bias"), wheel_torque_sigma_nm=0.3)):
+        sensors = dataclasses.replace(load_sensor_set("paper_gyro_bias"), wheel_torque_sigma_nm=0.3)
+        bank = SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES), noise=sensors.filter_noise())
+        for m in _noisy(tr, 6, sensors):
             bank.step(m)
             p = bank.covariance
             assert np.array_equal(p, p.T)
@@ -258,7 +286,7 @@ def test_evidence_analytic_agrees_with_monte_carlo(case, across_drift, level_sof
         tr, soils, channel = across_drift, {"drift": SOILS["drift"], "cloddy": SOILS["cloddy"]}, "gyro"
     else:
         tr, soils, channel = level_soft, {"soft_drift": SOFT, "drift": SOILS["drift"]}, "torque"
-    bank = SoilBankOdometry(ROVER, soils, _pose(tr))
+    bank = SoilBankOdometry(ROVER, soils, _pose(tr), noise=sensors.filter_noise())
     perfect = sample_measurements(tr, perfect_with_torques(), 0, ROVER.wheel_radius, ROVER.gravity)
     analytic = expected_log_likelihoods(bank, perfect, (channel,), fall_line_tilt(tr, sensors, ROVER.gravity))[channel]
     analytic_llr = analytic[0] - analytic[1]
