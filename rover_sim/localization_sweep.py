@@ -19,6 +19,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from rover_slip_loc.errors import ConfigError
+from rover_slip_loc.estimation.estimators import ModelUncertainty
 from rover_sim.localization_study import MapSetup, Mismodel, run_study, summarise
 from rover_sim.sensors import DEFAULT_SENSOR_SET, load_sensor_set
 from rover_sim.worlds import list_worlds, load_world
@@ -45,6 +46,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--first-seed", type=int, default=1000, help="seeds first-seed .. first-seed+N-1 (default 1000)")
     parser.add_argument("--sensors", default=DEFAULT_SENSOR_SET, help=f"sensor set (default {DEFAULT_SENSOR_SET})")
     parser.add_argument("--soil-error", type=float, default=0.1, help="relative soil mis-modelling of every soil (default 0.1, METHOD §7)")
+    parser.add_argument("--soil-tolerance", type=float, default=ModelUncertainty.soil_error_tolerance,
+                        help="the soil error the estimators tolerate, 1-sigma relative per parameter, in (0, 0.9] "
+                             f"(default {ModelUncertainty.soil_error_tolerance:g}; e.g. 0.01 with --soil-error 0: soils known)")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: the CPU count)")
     parser.add_argument("--out", type=Path, default=Path("out/sweep"), help="output directory (default out/sweep)")
     args = parser.parse_args(argv)
@@ -54,15 +58,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         args.fractions = [float(f) for f in args.map_errors.split(",")]
     except (ConfigError, ValueError) as exc:
         parser.exit(2, f"localization_sweep: error: {exc} (see localization_sweep --help)\n")
-    if any(not 0.0 <= f <= 0.9 for f in args.fractions) or args.seeds < 1:
-        parser.exit(2, "localization_sweep: error: --map-errors must lie in [0, 0.9] and --seeds be at least 1\n")
+    if any(not 0.0 <= f <= 0.9 for f in args.fractions) or args.seeds < 1 or not 0.0 < args.soil_tolerance <= 0.9:
+        parser.exit(2, "localization_sweep: error: --map-errors must lie in [0, 0.9], --soil-tolerance in (0, 0.9] "
+                       "and --seeds be at least 1\n")
     return args
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    sweep: dict = {"seeds": seeds, "sensor_set": args.sensor_set.name, "soil_error": args.soil_error, "worlds": {}}
+    sweep: dict = {"seeds": seeds, "sensor_set": args.sensor_set.name, "soil_error": args.soil_error,
+                   "soil_tolerance": args.soil_tolerance, "worlds": {}}
+    uncertainty = ModelUncertainty(soil_error_tolerance=args.soil_tolerance)
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         for world in args.world_configs:
@@ -71,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
             conditions = [("none", MapSetup(world, "none"))] + [
                 (f"{f:g}", MapSetup(world, "truth") if f == 0.0 else MapSetup(world, "orbital", f)) for f in args.fractions]
             for label, setup in conditions:
-                truth, runs = run_study(seeds, args.sensor_set, mismodel, executor=pool, world=world, soil_map=setup)
+                truth, runs = run_study(seeds, args.sensor_set, mismodel, executor=pool, world=world, soil_map=setup,
+                                        uncertainty=uncertainty)
                 rows[label] = _condition(summarise(truth, runs, sensor_set=args.sensor_set.name, mismodel=mismodel))
                 bank = rows[label]["soil_map"]["final_error_pct_of_distance"]["median"]
                 single = rows[label]["slip_corrected"]["final_error_pct_of_distance"]["median"]

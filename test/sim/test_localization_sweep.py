@@ -13,6 +13,7 @@ def test_a_one_seed_sweep_writes_every_condition(tmp_path, capsys):
     sweep = json.loads((tmp_path / "sweep.json").read_text())
     rows = sweep["worlds"]["patches_flat"]
     assert set(rows) == {"none", "0", "0.3"} and sweep["seeds"] == [1000]
+    assert (sweep["soil_error"], sweep["soil_tolerance"]) == (0.1, 0.1)
     assert rows["0"]["misclassified_fraction_mean"] == 0.0 and rows["0.3"]["misclassified_fraction_mean"] == pytest.approx(0.3, abs=0.011)
     assert rows["none"]["misclassified_fraction_mean"] is None
     # The single-soil estimator does not read the map: the same in every condition.
@@ -22,7 +23,7 @@ def test_a_one_seed_sweep_writes_every_condition(tmp_path, capsys):
     assert "patches_flat   map 0.3" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("argv", [["--map-errors", "0.95"], ["--worlds", "moon"], ["--map-errors", "x"]])
+@pytest.mark.parametrize("argv", [["--map-errors", "0.95"], ["--worlds", "moon"], ["--map-errors", "x"], ["--soil-tolerance", "0"]])
 def test_bad_arguments_exit_2(argv, capsys):
     with pytest.raises(SystemExit) as exc:
         main(argv)
