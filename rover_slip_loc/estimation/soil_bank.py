@@ -57,14 +57,19 @@ with a set of candidate soils instead of one assumed soil. Per sample period ``(
    the second through the balance's implicit-function sensitivities), ``G_i`` its sensitivity
    to the white inputs (the wheel-rate scale: ``dw/ds = w`` and ``dtau/ds = 0`` since the
    contact forces depend on speed ratios only; the tilt's white noise), ``R`` the gyro's and
-   the torque sensor's variances (white, and the per-wheel scale error as ``(s tau_i)^2`` at the measured torques).
-   Each soil keeps its own estimate ``(b_i, P_i)`` of the bias states given its class (a
-   small Kalman filter on its residuals, same dynamics as the shared biases): its innovation
-   ``e_i = z - h_i - H_i (b_i - b)`` has ``S_i = H_i P_i H_i^T + G_i N G_i^T + R``, and
-   ``lambda_i += log N(e_i; 0, S_i)`` before ``(b_i, P_i)`` is updated. The log-likelihoods
-   then add up to each class's marginal likelihood: a constant soil error within the tolerance
-   is learned once per class, not counted against it every period (which made a bank on
-   mismodelled soils confidently wrong). A pruned soil gets the log-likelihood of the mixture,
+   the torque sensor's white variances. The torque sensors' per-wheel scale errors ``sigma``
+   (constants of 1-sigma ``s``) add ``H_s sigma``, ``H_s = diag(tau)`` at the measured torques
+   (the same for every soil: at each soil's prediction their variance would favour the soil
+   predicting the larger torque).
+   Each soil keeps its own estimate ``(b_i, sigma_i, P_i)`` of the bias states and the scale
+   errors given its class (a small Kalman filter on its residuals, same dynamics as the shared
+   biases, the scale errors constant): its innovation ``e_i = z - h_i - H_i (b_i - b) - H_s sigma_i``
+   has ``S_i = [H_i H_s] P_i [H_i H_s]^T + G_i N G_i^T + R``, and
+   ``lambda_i += log N(e_i; 0, S_i)`` before the update. The log-likelihoods then add up to
+   each class's marginal likelihood: a constant soil error within the tolerance, or a torque
+   scale error, is learned once per class, not counted against it every period (which made a
+   bank on mismodelled soils confidently wrong, and the torques move the weights where they
+   carry no information). A pruned soil gets the log-likelihood of the mixture,
    i.e. no evidence for or against it.
    How much evidence each sensor carries where: :mod:`rover_slip_loc.estimation.soil_evidence`
    and the table in docs/localization.md.
@@ -124,8 +129,10 @@ class SoilPrediction:
     measured, predicted (k,): the gyro's yaw rate [rad/s] and, where used, the six drive torques
     [N m]. jacobian (k, m): d predicted / d bias states. input_jacobian (k, 3): d predicted / d
     the white inputs (relative wheel-rate scale, tilt roll and pitch [rad]), whose variances
-    are input_variance (3,). sensor_variance (k,): the gyro's and the torque sensor's noise
-    (the gyro's with the velocity floor)."""
+    are input_variance (3,). sensor_variance (k,): the gyro's and the torque sensor's white
+    noise (the gyro's with the velocity floor). scale_jacobian (k, 6): d measured / d the six
+    torque sensors' relative scale errors (``diag(tau)`` in the torque rows, 0 in the gyro's),
+    constants of 1-sigma ``scale_sigma``."""
 
     prior: VelocityPrior
     measured: np.ndarray
@@ -134,12 +141,22 @@ class SoilPrediction:
     input_jacobian: np.ndarray
     input_variance: np.ndarray
     sensor_variance: np.ndarray
+    scale_jacobian: np.ndarray | None = None
+    scale_sigma: float = 0.0
 
     @property
     def white(self) -> np.ndarray:
         """The residual's white covariance (k, k): ``G N G^T + R``."""
         g = self.input_jacobian
         return (g * self.input_variance) @ g.T + np.diag(self.sensor_variance)
+
+    @property
+    def scale_covariance(self) -> np.ndarray:
+        """What the torque scale errors at their prior add to one period's residual (k, k):
+        ``s^2 H_s H_s^T`` (0 without torques)."""
+        if self.scale_jacobian is None:
+            return np.zeros((len(self.measured), len(self.measured)))
+        return self.scale_sigma**2 * self.scale_jacobian @ self.scale_jacobian.T
 
     def channel(self, name: str) -> SoilPrediction:
         """The rows that channel ``name`` uses: ``gyro`` (row 0), ``torque`` (rows 1-6) or
@@ -150,11 +167,13 @@ class SoilPrediction:
             raise ConfigError(f"channel {name!r} needs measurements with wheel_torques")
         rows = {"gyro": slice(0, 1), "torque": slice(1, None), "both": slice(0, None)}[name]
         return replace(self, measured=self.measured[rows], predicted=self.predicted[rows], jacobian=self.jacobian[rows],
-                       input_jacobian=self.input_jacobian[rows], sensor_variance=self.sensor_variance[rows])
+                       input_jacobian=self.input_jacobian[rows], sensor_variance=self.sensor_variance[rows],
+                       scale_jacobian=None if self.scale_jacobian is None else self.scale_jacobian[rows])
 
     def residual_covariance(self, bias_covariance: np.ndarray) -> np.ndarray:
-        """``S = H P_b H^T + G N G^T + R`` (k, k) for the bias states' covariance ``P_b`` (m, m)."""
-        return self.jacobian @ bias_covariance @ self.jacobian.T + self.white
+        """One period's ``S = H P_b H^T + s^2 H_s H_s^T + G N G^T + R`` (k, k) for the bias
+        states' covariance ``P_b`` (m, m), the torque scale errors at their prior."""
+        return self.jacobian @ bias_covariance @ self.jacobian.T + self.scale_covariance + self.white
 
     def log_likelihood(self, bias_covariance: np.ndarray) -> float:
         """``log N(measured - predicted; 0, S)`` [nats]."""
@@ -195,10 +214,8 @@ class SoilBankOdometry(PlanarKalmanFilter):
     torque_sigma: the torque sensor's white noise [N m] per wheel and sample; default
     ``noise.wheel_torque_sigma``; ``None`` there too: no torque is fused, whatever the
     measurements carry (as :class:`FilterNoise` reads it). torque_scale_sigma: its
-    per-wheel scale-factor error (relative, 1-sigma); default ``noise.wheel_torque_scale_sigma``.
-    A constant per wheel, it enters each period's residual as the variance
-    ``(torque_scale_sigma tau)^2`` at the measured torque ``tau`` (conservative, and the same
-    for every soil's residual).
+    per-wheel scale-factor error (relative, 1-sigma); default ``noise.wheel_torque_scale_sigma``:
+    a constant per wheel, six states of each soil's own bias filter (module step 4).
     map_position_uncertainty: look the map up over the position's uncertainty, not at its mean
     alone (:meth:`map_prior`).
     """
@@ -273,9 +290,14 @@ class SoilBankOdometry(PlanarKalmanFilter):
         for member in self._members:
             member.odometry.reset()
         self.log_evidence = np.zeros(len(self._members))  # lambda_i, relative (max 0)
-        # Each soil's own estimate of the bias states given its class (step 4).
-        self._member_bias = [np.zeros(self._n_common) for _ in self._members]
-        self._member_covariance = [self.bias_covariance.copy() for _ in self._members]
+        # Each soil's own estimate of the bias states given its class (step 4), and of the six
+        # torque sensors' scale errors (constants, learned once like a soil error).
+        n = self._n_common
+        p0 = np.zeros((n + 6, n + 6))
+        p0[:n, :n] = self.bias_covariance
+        p0[n:, n:] = self.torque_scale_sigma**2 * np.eye(6)
+        self._member_bias = [np.zeros(n + 6) for _ in self._members]
+        self._member_covariance = [p0.copy() for _ in self._members]
         self.weights = self._weights(*self.initial_pose[:2])
         self.evaluated: tuple[str, ...] = ()
         if self.consider_states:
@@ -398,9 +420,9 @@ class SoilBankOdometry(PlanarKalmanFilter):
         # The torques depend on slip and sideslip only: d tau / d(rate scale) = 0.
         g_tau = np.column_stack([np.zeros(6), dtau_dbody])
         measured_tau = np.asarray(m.wheel_torques, dtype=float)
-        # The scale error's variance (s tau)^2 at the measured torque, the one every soil's
-        # residual shares: at each soil's own prediction it would favour the soil predicting the
-        # larger torque (a larger variance), whatever the data.
+        # The scale errors multiply the true torque, which the measurement estimates for every
+        # soil alike: at each soil's own prediction their variance would favour the soil that
+        # predicts the larger torque, whatever the data.
         return SoilPrediction(
             prior,
             np.concatenate([[m.yaw_rate], measured_tau]),
@@ -408,7 +430,9 @@ class SoilBankOdometry(PlanarKalmanFilter):
             np.vstack([h_gyro[None, :], h_tau]),
             np.vstack([g_gyro[None, :], g_tau]),
             input_variance,
-            np.concatenate([[gyro_variance], self.torque_sigma**2 + (self.torque_scale_sigma * measured_tau) ** 2]),
+            np.concatenate([[gyro_variance], np.full(6, self.torque_sigma**2)]),
+            np.vstack([np.zeros((1, 6)), np.diag(measured_tau)]),
+            self.torque_scale_sigma,
         )
 
     def _sync(self, odometry: SlipCorrectedOdometry) -> None:
@@ -513,15 +537,20 @@ class SoilBankOdometry(PlanarKalmanFilter):
             self.log_evidence = evidence - np.max(evidence)
 
     def _member_update(self, i: int, prediction: SoilPrediction, bias: np.ndarray) -> float:
-        """Soil ``i``'s own estimate of the bias states (soil error, tilt, gyro bias) given its
-        class: the innovation ``e = z - h_i - H_i (b_i - b)`` (first order from the shared
-        estimate ``b`` the prediction was made at), its log-likelihood ``log N(e; 0, S)``,
-        ``S = H P_i H^T + W``, and the Kalman update of ``(b_i, P_i)`` (Joseph form). So a
-        constant soil error is learned once per class instead of counted against it every
-        period: the log-likelihoods add up to the class's marginal likelihood."""
-        h = prediction.jacobian
+        """Soil ``i``'s own estimate of the bias states (soil error, tilt, gyro bias) and of the
+        torque scale errors ``sigma_i`` given its class: the innovation
+        ``e = z - h_i - H_i (b_i - b) - H_s sigma_i`` (first order from the shared estimate ``b``
+        the prediction was made at), its log-likelihood ``log N(e; 0, S)``,
+        ``S = [H H_s] P_i [H H_s]^T + W``, and the Kalman update of ``(b_i, sigma_i, P_i)``
+        (Joseph form). So a constant soil error or torque scale error is learned once per class
+        instead of counted against it every period: the log-likelihoods add up to the class's
+        marginal likelihood."""
+        scale = prediction.scale_jacobian if prediction.scale_jacobian is not None else np.zeros((len(prediction.measured), 6))
+        h = np.hstack([prediction.jacobian, scale])
+        self._share_rim_speed(i, bias)
         p_i = self._member_covariance[i]
-        e = prediction.measured - prediction.predicted - h @ (self._member_bias[i] - bias)
+        own = self._member_bias[i]
+        e = prediction.measured - prediction.predicted - h @ (own - np.concatenate([bias, np.zeros(6)]))
         white = prediction.white
         s = h @ p_i @ h.T + white
         log_l = gaussian_log_density(e, s)
@@ -532,17 +561,31 @@ class SoilBankOdometry(PlanarKalmanFilter):
         self._member_covariance[i] = 0.5 * (p_new + p_new.T)
         return log_l
 
+    def _share_rim_speed(self, i: int, bias: np.ndarray) -> None:
+        """The rim-speed state (a value, the encoders' and the set point's, not a soil's bias) is
+        the shared filter's in every soil's own filter: its estimate and variance, uncorrelated
+        with the soil's own states. (Left to each soil's filter from 0, the offset ``0 - Vbar``
+        times ``dh/dVbar`` made every soil predict a yaw rate near 0 and torques far off.)"""
+        k = self._bias_index.get("rim_speed")
+        if k is None:
+            return
+        k -= 3
+        self._member_bias[i][k] = bias[k]
+        p = self._member_covariance[i]
+        p[k, :] = p[:, k] = 0.0
+        p[k, k] = self.bias_covariance[k, k]
+
     def _advance_members(self, dt: float) -> None:
         """The soils' own bias filters over ``dt``: the bias states' dynamics (``Bias.transition``,
         and the tilt oscillator's rotation)."""
         common = self.biases[: self._n_common]
         phi_q = [b.transition(dt) for b in common]
-        f = np.diag([phi for phi, _ in phi_q])
+        f = np.diag([phi for phi, _ in phi_q] + [1.0] * 6)  # the torque scale errors are constants
         for a, b in enumerate(common):
             if b.frequency > 0.0:  # an oscillator's two states rotate, as in the shared filter
                 c, s = math.cos(b.frequency * dt), math.sin(b.frequency * dt)
                 f[a:a + 2, a:a + 2] = [[c, s], [-s, c]]
-        q = np.diag([v for _, v in phi_q])
+        q = np.diag([v for _, v in phi_q] + [0.0] * 6)
         for i in range(len(self._members)):
             self._member_bias[i] = f @ self._member_bias[i]
             self._member_covariance[i] = f @ self._member_covariance[i] @ f.T + q

@@ -38,7 +38,9 @@ TiltCovariance = Callable[[Measurement, Measurement], np.ndarray]
 def expected_log_density(prediction: SoilPrediction, bias_covariance: np.ndarray, tilt_covariance: np.ndarray | None = None,
                          actual_bias_covariance: np.ndarray | None = None) -> float:
     """``E[log N(e; 0, S)]`` [nats] for ``e ~ N(measured - predicted, C)``, ``prediction`` made
-    from noise-free measurements; ``C = G N_a G^T + R + H P_a H^T`` (module doc): ``N_a`` the
+    from noise-free measurements; ``C = G N_a G^T + R + s^2 H_s H_s^T + H P_a H^T`` (module doc;
+    ``s^2 H_s H_s^T`` the torque scale errors' spread, which the truth draws with the specification's
+    sigma): ``N_a`` the
     true covariance of the white inputs, the wheel-rate scale's as the bank assumes it (the
     sensor specification) and the tilt's ``tilt_covariance`` (2, 2) (default: as the bank
     assumes), ``P_a`` (m, m) the bias states' true spread (default: none)."""
@@ -47,7 +49,7 @@ def expected_log_density(prediction: SoilPrediction, bias_covariance: np.ndarray
     n_a = np.diag(prediction.input_variance)
     if tilt_covariance is not None:
         n_a[1:, 1:] = tilt_covariance
-    c = g @ n_a @ g.T + np.diag(prediction.sensor_variance)
+    c = g @ n_a @ g.T + np.diag(prediction.sensor_variance) + prediction.scale_covariance  # the scale errors' true spread: s
     if actual_bias_covariance is not None:
         c = c + prediction.jacobian @ actual_bias_covariance @ prediction.jacobian.T
     mean = prediction.measured - prediction.predicted

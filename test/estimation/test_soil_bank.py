@@ -148,6 +148,26 @@ def test_gyro_identifies_the_soil_across_a_slope_and_not_on_level_ground(across_
         assert bank.weights["drift"] > 0.2, (seed, bank.weights)
 
 
+def test_the_bank_gathers_the_evidence_its_residuals_carry(across_drift):
+    """With each class's parameters known, no soil's own filter has anything to learn, so the
+    evidence the bank gathers over the hour across 15° (its log-evidence, never forgetting) is
+    the sum of the period likelihoods of the soils' residuals on the same measurements
+    (soil_evidence.sampled_log_likelihoods, made at the prior without the bank's own filters),
+    to 10 % (they differ by 6 %). Each soil's filter must share the rim-speed state's estimate: its own copy,
+    started at 0, made every soil predict a yaw rate near 0 (16 % off)."""
+    exact = ModelUncertainty(soil_error_tolerance=1e-6)
+    soils = {"drift": SOILS["drift"], "cloddy": SOILS["cloddy"]}
+    ms = _noisy(across_drift, 5, load_sensor_set("paper"))
+    bank = SoilBankOdometry(ROVER, soils, _pose(across_drift), uniform(soils), uncertainty=exact, torque_evidence=False,
+                            evidence_length=math.inf, prune_below=0.0)
+    _run(bank, ms)
+    gathered = bank.log_evidence[0] - bank.log_evidence[1]
+    reference = SoilBankOdometry(ROVER, soils, _pose(across_drift), uncertainty=exact, torque_evidence=False)
+    sampled = sampled_log_likelihoods(reference, ms, ("gyro",))["gyro"]
+    assert sampled[0] - sampled[1] > 20.0  # drift's evidence over cloddy in the hour
+    assert gathered == pytest.approx(sampled[0] - sampled[1], rel=0.1), (gathered, sampled)
+
+
 def test_evidence_fades_with_the_distance_even_while_one_soil_runs(level_soft):
     """A soil pruned by old evidence comes back once the rover has driven on: the log-evidence
     decays as exp(-d / L) with the distance d also in periods where only one soil is evaluated
