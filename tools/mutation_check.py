@@ -251,6 +251,18 @@ MUTATIONS: list[Mutation] = [
          "test/estimation/test_soil_bank.py::test_torques_identify_a_soil_of_other_bearing_only_when_on"),
     ),
     Mutation(
+        "bank-evidence-frozen", "old evidence fades only in periods with news (one soil running: frozen)", "rover_slip_loc/estimation/soil_bank.py",
+        "self.log_evidence = math.exp(-abs(distance) / self.evidence_length) * self.log_evidence",
+        "self.log_evidence = self.log_evidence",
+        ("test/estimation/test_soil_bank.py::test_evidence_fades_with_the_distance_even_while_one_soil_runs",),
+    ),
+    Mutation(
+        "member-rim-speed-own", "each soil's own filter keeps its own rim speed, started at 0", "rover_slip_loc/estimation/soil_bank.py",
+        "        self._share_rim_speed(i, bias)\n",
+        "",
+        ("test/estimation/test_soil_bank.py::test_the_bank_gathers_the_evidence_its_residuals_carry",),
+    ),
+    Mutation(
         "evidence-mean-halved", "the analytic evidence counts half the residual mean's term", "rover_slip_loc/estimation/soil_evidence.py",
         "+ float(mean @ np.linalg.solve(s, mean)))",
         "+ 0.5 * float(mean @ np.linalg.solve(s, mean)))",
