@@ -263,6 +263,12 @@ MUTATIONS: list[Mutation] = [
         ("test/estimation/test_soil_bank.py::test_the_bank_gathers_the_evidence_its_residuals_carry",),
     ),
     Mutation(
+        "torque-rim-jacobian", "the torques' Jacobian in the rim speed through the balance only (not 0)", "rover_slip_loc/estimation/soil_bank.py",
+        '            h_tau[:, index_of["rim_speed"] - 3] = 0.0\n',
+        "            pass\n",
+        ("test/estimation/test_soil_bank.py::test_torques_tell_table_2_soils_apart_no_better_than_chance",),
+    ),
+    Mutation(
         "evidence-mean-halved", "the analytic evidence counts half the residual mean's term", "rover_slip_loc/estimation/soil_evidence.py",
         "+ float(mean @ np.linalg.solve(s, mean)))",
         "+ 0.5 * float(mean @ np.linalg.solve(s, mean)))",

@@ -411,6 +411,9 @@ class SoilBankOdometry(PlanarKalmanFilter):
         loads_z = model.wheel_loads(gravity + np.array([0.0, 0.0, FD_GRAVITY]))  # W = -m g_z / 6
         dtau_dgz = (model.wheel_state(*w0, rates, steer, loads_z).contact.torque - tau0) / FD_GRAVITY
         h_tau = dtau_dw @ prior.bias_jacobian  # (6, m)
+        if "rim_speed" in index_of:  # the torques depend on speed ratios only: at the balance, which
+            # scales with the rim speed, d tau / d Vbar = dtau/dw w/Vbar + dtau/dOmega Omega/Vbar = 0
+            h_tau[:, index_of["rim_speed"] - 3] = 0.0
         for k, nudged in zip(i_soil, member.nudged):
             h_tau[:, k] += (nudged.wheel_state(*w0, rates, steer, loads).contact.torque - tau0) / FD_REL
         # The loads' part of the tilt: per body axis, then into the tilt states through to_body.

@@ -168,6 +168,21 @@ def test_the_bank_gathers_the_evidence_its_residuals_carry(across_drift):
     assert gathered == pytest.approx(sampled[0] - sampled[1], rel=0.1), (gathered, sampled)
 
 
+def test_torques_tell_table_2_soils_apart_no_better_than_chance():
+    """Table 2's soils share their bearing (kc, kphi, n): on level ground their drive torques
+    agree to 0.001 N m, so the expected evidence of the torques for the true soil (mixed) over
+    drift is 0 to within 0.1 nats/h either way. With the rim-speed state the torque's Jacobian
+    in it must vanish (torques depend on speed ratios only): without that, each soil's residual
+    covariance carried its own large rim-speed term and the torques 'preferred' drift by
+    16 nats/h, whatever the truth."""
+    tr = segment_truth(ROVER, SOILS["mixed"], LEVEL, 1.0)
+    soils = {"mixed": SOILS["mixed"], "drift": SOILS["drift"]}
+    bank = SoilBankOdometry(ROVER, soils, _pose(tr), noise=TORQUED.filter_noise())
+    perfect = sample_measurements(tr, perfect_with_torques(), 0, ROVER.wheel_radius, ROVER.gravity)
+    rate = expected_log_likelihoods(bank, perfect, ("torque",))["torque"]
+    assert abs(rate[0] - rate[1]) < 0.1, rate
+
+
 def test_evidence_fades_with_the_distance_even_while_one_soil_runs(level_soft):
     """A soil pruned by old evidence comes back once the rover has driven on: the log-evidence
     decays as exp(-d / L) with the distance d also in periods where only one soil is evaluated
