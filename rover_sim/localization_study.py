@@ -34,7 +34,7 @@ from scipy.stats import chi2
 
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, ModelUncertainty, SlipCorrectedOdometry, SteeringOdometry
-from rover_slip_loc.estimation.soil_bank import SoilBankOdometry
+from rover_slip_loc.estimation.soil_bank import EVIDENCE_LENGTH, SoilBankOdometry
 from rover_slip_loc.maps.soil_map import SoilMap
 from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.physics.rover_model import PAPER, VEHICLE_MODELS, wrap_angle
@@ -114,7 +114,8 @@ class MapSetup:
     ``shift_m``, pixels of ``pixel_m``; each class's confidence 1 - the realised fraction) or
     ``none`` (no map: every soil of the world equally likely everywhere). Every soil of the bank
     carries the seed's soil error (:class:`Mismodel`), as the single-soil estimator does.
-    ``torques``: whether the torque residuals weigh the soils (when the sensors measure them)."""
+    ``torques``: whether the torque residuals weigh the soils (when the sensors measure them).
+    ``evidence_length``: the bank's evidence memory [m] (:class:`SoilBankOdometry`)."""
 
     world: World
     kind: str = "truth"
@@ -122,6 +123,7 @@ class MapSetup:
     shift_m: float = 0.0
     pixel_m: float | None = None
     torques: bool = True
+    evidence_length: float = EVIDENCE_LENGTH
 
     def soil_map(self, seed: int) -> tuple[SoilMap | None, dict]:
         """The map of ``seed`` and what to record of it."""
@@ -143,7 +145,7 @@ class MapSetup:
         soils = {name: mismodel.soil(seed, name) for name in names}
         prior = soil_map.soil_probabilities if soil_map is not None else (lambda x, y: {name: 1.0 / len(names) for name in names})
         return SoilBankOdometry(rover, soils, pose, prior, noise=noise.filter_noise(), uncertainty=uncertainty,
-                                torque_evidence=self.torques), record
+                                torque_evidence=self.torques, evidence_length=self.evidence_length), record
 
 
 def run_seed(truth: TraverseRun | WorldRun, rover: Rover, seed: int, noise: SensorNoise, mismodel: Mismodel,
@@ -348,6 +350,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--map-shift-m", type=float, default=0.0, help="--soil-map orbital: boundary shift [m] (default 0; counts in --map-error)")
     parser.add_argument("--map-pixel-m", type=float, default=None, help="--soil-map orbital: the orbiter's pixel [m], a multiple of the world's cell (default: the cell; counts in --map-error)")
     parser.add_argument("--no-torque-evidence", action="store_true", help="the soil bank ignores the torques even where the sensors measure them")
+    parser.add_argument("--evidence-length", type=float, default=EVIDENCE_LENGTH, metavar="M",
+                        help=f"the soil bank's evidence memory and class-indicator correlation length [m], > 0 (default {EVIDENCE_LENGTH:g})")
     parser.add_argument("--seeds", type=int, default=20, help="number of noise seeds (default 20)")
     parser.add_argument("--first-seed", type=int, default=1000, help="seeds are first-seed .. first-seed+N-1 (default 1000; seeds < 1000 are kept for tuning)")
     parser.add_argument("--out", type=Path, default=Path("out/localization"), help="output directory (default out/localization)")
@@ -390,10 +394,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error(f"--soil-tolerance {args.soil_tolerance}: allowed range is (0, 0.9]")
     if not 0.0 <= args.map_error <= 0.9:
         parser.error(f"--map-error {args.map_error}: allowed range is [0, 0.9]")
+    if not args.evidence_length > 0.0:
+        parser.error(f"--evidence-length {args.evidence_length}: must be > 0 [m]")
     args.map_setup = None
     if args.soil_map is not None:
         try:
-            args.map_setup = MapSetup(args.world_config, args.soil_map, args.map_error, args.map_shift_m, args.map_pixel_m, not args.no_torque_evidence)
+            args.map_setup = MapSetup(args.world_config, args.soil_map, args.map_error, args.map_shift_m, args.map_pixel_m, not args.no_torque_evidence,
+                                      args.evidence_length)
             args.map_setup.soil_map(args.first_seed)  # a bad --map-* value: one line now, not in a worker
         except ConfigError as exc:
             parser.error(f"--soil-map {args.soil_map}: {exc}")
@@ -437,7 +444,8 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "study_config.json").write_text(json.dumps({
         **({"world": args.world} if args.world else {}),
         **({"soil_map": args.soil_map, "map_error": args.map_error, "map_shift_m": args.map_shift_m, "map_pixel_m": args.map_pixel_m,
-            "map_stream": MAP_STREAM, "torque_evidence": not args.no_torque_evidence} if args.soil_map else {}),
+            "map_stream": MAP_STREAM, "torque_evidence": not args.no_torque_evidence,
+            "evidence_length_m": args.evidence_length} if args.soil_map else {}),
         "seeds": seeds, "hazard_seed": truth.hazards.seed, "sensor_set": noise.name, "sensor_noise": asdict(noise),
         "truth_model": truth_model, "assumed_soil": args.assumed_soil, "soil_error": args.soil_error,
         "soil_error_draw": args.soil_error_draw, "soil_tolerance": args.soil_tolerance, "set_point_change_probability": None if args.no_rim_speed_state else args.set_point_change_probability, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},

@@ -139,7 +139,8 @@ def test_a_world_study_with_an_orbital_soil_map(tmp_path):
 def test_soil_map_arguments_exit_2(capsys):
     for argv, word in ((["--soil-map", "truth"], "--soil-map needs --world"),
                        (["--world", "slopes", "--soil-map", "orbital", "--map-error", "0.95"], "allowed range is [0, 0.9]"),
-                       (["--world", "slopes", "--soil-map", "orbital", "--map-pixel-m", "3"], "whole multiple")):
+                       (["--world", "slopes", "--soil-map", "orbital", "--map-pixel-m", "3"], "whole multiple"),
+                       (["--world", "slopes", "--soil-map", "truth", "--evidence-length", "0"], "must be > 0")):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2
