@@ -63,7 +63,8 @@ with a set of candidate soils instead of one assumed soil. Per sample period ``(
    predicting the larger torque).
    Each soil keeps its own estimate ``(b_i, sigma_i, P_i)`` of the bias states and the scale
    errors given its class (a small Kalman filter on its residuals, same dynamics as the shared
-   biases, the scale errors constant): its innovation ``e_i = z - h_i - H_i (b_i - b) - H_s sigma_i``
+   biases, the scale errors constant; the rim-speed state, a value the encoders measure and no
+   soil's bias, is the shared filter's): its innovation ``e_i = z - h_i - H_i (b_i - b) - H_s sigma_i``
    has ``S_i = [H_i H_s] P_i [H_i H_s]^T + G_i N G_i^T + R``, and
    ``lambda_i += log N(e_i; 0, S_i)`` before the update. The log-likelihoods then add up to
    each class's marginal likelihood: a constant soil error within the tolerance, or a torque
