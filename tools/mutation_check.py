@@ -251,7 +251,7 @@ MUTATIONS: list[Mutation] = [
          "test/estimation/test_soil_bank.py::test_torques_identify_a_soil_of_other_bearing_only_when_on"),
     ),
     Mutation(
-        "bank-evidence-frozen", "old evidence fades only in periods with news (one soil running: frozen)", "rover_slip_loc/estimation/soil_bank.py",
+        "bank-evidence-frozen", "old evidence never fades with the distance", "rover_slip_loc/estimation/soil_bank.py",
         "self.log_evidence = math.exp(-abs(distance) / self.evidence_length) * self.log_evidence",
         "self.log_evidence = self.log_evidence",
         ("test/estimation/test_soil_bank.py::test_evidence_fades_with_the_distance_even_while_one_soil_runs",),

@@ -501,11 +501,11 @@ class SoilBankOdometry(PlanarKalmanFilter):
                             "rim": 0.0 if rim is None else float(self.state[rim])}
             if len(self.names) > 1:
                 self._advance_members(m.stamp - previous.stamp)
+            # Old evidence fades with the distance, news or not: a soil it pruned comes back once
+            # the rover has left the place that spoke against it.
+            self.log_evidence = math.exp(-abs(distance) / self.evidence_length) * self.log_evidence
             if wants_evidence:
-                self._update_evidence(active, w, predictions, distance, common)
-            else:  # no news this period, but the old evidence still fades with the distance: a soil
-                # it pruned comes back once the rover has left the place that spoke against it
-                self.log_evidence = math.exp(-abs(distance) / self.evidence_length) * self.log_evidence
+                self._update_evidence(active, w, predictions, common)
             self.weights = dict(zip(self.names, _normalised(prior, self.log_evidence).tolist()))
         return mixed
 
@@ -519,14 +519,12 @@ class SoilBankOdometry(PlanarKalmanFilter):
         p[:, c] *= phi
         p[np.ix_(c, c)] += (1.0 - phi * phi) * _indicator_covariance(weights)
 
-    def _update_evidence(self, active, w, predictions, distance: float, bias: np.ndarray) -> None:
-        """Step 4: decay with the distance of the period, add each soil's log-likelihood (the
+    def _update_evidence(self, active, w, predictions, bias: np.ndarray) -> None:
+        """Step 4 (after the period's decay, in velocity_prior): add each soil's log-likelihood (the
         innovation likelihood of its own bias filter, which it then updates)."""
-        decay = math.exp(-abs(distance) / self.evidence_length)
         torques = len(predictions[0].measured) > 1
         channel = ("both" if self.gyro_evidence else "torque") if torques else "gyro"
         if channel == "gyro" and not self.gyro_evidence:
-            self.log_evidence = decay * self.log_evidence
             return
         log_l = np.empty(len(active))
         for j, (i, prediction) in enumerate(zip(active, predictions)):
@@ -536,7 +534,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
         mixture = peak + math.log(float(np.sum(w * np.exp(log_l - peak))))
         increment = np.full(len(self._members), mixture)
         increment[active] = log_l
-        evidence = decay * self.log_evidence + increment
+        evidence = self.log_evidence + increment
         if np.all(np.isfinite(evidence)):
             self.log_evidence = evidence - np.max(evidence)
 
