@@ -41,20 +41,29 @@ slip_estimator:
     base_frame: base_link
     # Broadcast odom -> base_link (like robot_localization); needs tf2_ros (any ROS install).
     publish_tf: true
-    # Input subscriptions: reliable (default; the simulator and bag_player publish reliable) or
-    # best_effort (for an IMU or joint driver publishing with SensorDataQoS). A reliable
-    # subscription refuses a best-effort publisher; a best-effort one takes either.
-    input_qos: reliable
+    # Input subscriptions, per topic: joint_states reliable (ros2_control's joint_state_broadcaster
+    # publishes reliable), imu/data best_effort (IMU drivers publish with SensorDataQoS; a
+    # best-effort subscription also takes a reliable publisher, a reliable one refuses a
+    # best-effort publisher). Each: reliable or best_effort.
+    joint_states_qos: reliable
+    imu_qos: best_effort
     # History depth per input: the whole traverse (661 epochs) fits in one burst.
     input_depth: 2000
-    # Expected sensor cadence [s]: measurements more than 1.5 periods apart count as lost
-    # epochs (WARN in /diagnostics, with the count).
+    # The estimator's period [s] (METHOD 7; not the sensors' message rate): joint_states and
+    # imu/data of any rate are integrated over periods ending at multiples of it (message time);
+    # periods more than 1.5 of it apart count as lost epochs (WARN in /diagnostics, with the count).
     sample_period_s: 60.0
     # A gap of more than this many periods is not bridged with the stale rates: the pose is
-    # held and its covariance grown by (v_max * gap)^2 (gaps_held in /diagnostics).
+    # held and its covariance grown by (v_max * gap)^2 (gaps_held in /diagnostics). A message this
+    # far behind or ahead of its topic is a jump: dropped, unless the next one of its topic follows it.
     max_bridged_gap_periods: 5.0
-    # Messages per topic waiting for their partner of the same stamp, [1, 1000].
-    max_pending: 10
+    # A topic silent for longer than this [s] of message time while the other goes on is timed out
+    # (WARN; the periods it misses are skipped). Must exceed its message interval: 60 s in the
+    # simulator's 60 s contract; on a sensor-rate stack a few intervals, e.g. 1.0. (0, 1e6].
+    sensor_timeout_s: 150.0
+    # Messages up to this much [s] older than the newest of their topic are sorted in (0: taken in
+    # arrival order); older ones are counted late. [0, 60].
+    reorder_window_s: 0.0
     # At most one input warning per this many seconds of wall time, [0, 3600]; counts in
     # /diagnostics are exact regardless.
     warn_throttle_s: 10.0

@@ -66,6 +66,7 @@ REASONS = (
     "covariance_not_provided",
     "stamp_mismatch",
     "invalid_measurement",
+    "missing_value",
 )
 """The ``reason`` keys of :class:`InputError` raised here (the stream of
 :mod:`rover_slip_loc.estimation.measurement_stream` adds its own)."""
@@ -110,22 +111,21 @@ def _finite(where: str, values: Sequence[float]) -> None:
         raise InputError(f"{where} holds non-finite values at index {bad}: {array.tolist()}", "non_finite")
 
 
-def wheel_inputs_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np.ndarray | None]:
-    """``(stamp [s], wheel_rates (6,), steer (6,), wheel_torques (6,) [N m] or None)`` in
-    :data:`WHEEL_NAMES` order; the torques are the drive joints' ``effort``, None when ``effort``
-    is empty.
+def wheel_sample_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """``(stamp [s], drive positions (6,) [rad], drive velocities (6,) [rad/s], steer (6,) [rad],
+    wheel_torques (6,) [N m] or None)`` in :data:`WHEEL_NAMES` order, as ros2_control's
+    joint_state_broadcaster publishes them: ``position``, ``velocity`` and ``effort`` each either
+    empty (that interface is not provided: NaN for the drive joints) or one entry per name.
 
-    Raises :class:`InputError` for unequal array lengths, duplicate, unknown or missing joint
-    names, and non-finite values of the joints used."""
+    Raises :class:`InputError` for other lengths, duplicate, unknown or missing joint names, a
+    non-finite value of a joint used, steering joints without positions, and a drive joint with
+    neither a position nor a velocity (``missing_value``)."""
     names = list(msg.name)
     n = len(names)
-    for field in ("position", "velocity"):
-        if len(getattr(msg, field)) != n:
-            raise InputError(
-                f"joint_states: {len(getattr(msg, field))} {field} values for {n} names", "unequal_lengths"
-            )
-    if len(msg.effort) not in (0, n):
-        raise InputError(f"joint_states: {len(msg.effort)} effort values for {n} names (must be 0 or {n})", "unequal_lengths")
+    for field in ("position", "velocity", "effort"):
+        if len(getattr(msg, field)) not in (0, n):
+            raise InputError(f"joint_states: {len(getattr(msg, field))} {field} values for {n} names (must be 0 or {n})",
+                             "unequal_lengths")
     duplicates = sorted(name for name, k in Counter(names).items() if k > 1)
     if duplicates:
         raise InputError(f"joint_states: joint(s) named more than once: {', '.join(duplicates)}", "duplicate_joint")
@@ -138,17 +138,39 @@ def wheel_inputs_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarr
     missing = [name for name in ALL_JOINTS if name not in names]
     if missing:
         raise InputError(f"joint_states: missing joint(s) {', '.join(missing)}", "missing_joint")
+    if not len(msg.position):
+        raise InputError("joint_states: no position values: the steering joints' angles are needed", "missing_value")
     index = {name: i for i, name in enumerate(names)}
-    rates = np.array([msg.velocity[index[j]] for j in DRIVE_JOINTS], dtype=float)
+
+    def drive(field: str) -> np.ndarray:
+        values = getattr(msg, field)
+        return np.array([values[index[j]] for j in DRIVE_JOINTS], dtype=float) if len(values) else np.full(6, np.nan)
+
+    positions, rates = drive("position"), drive("velocity")
     steer = np.array([msg.position[index[j]] for j in STEER_JOINTS], dtype=float)
     stamp = seconds_from_time(msg.header.stamp)
-    _finite("joint_states drive velocity (" + ", ".join(DRIVE_JOINTS) + ")", rates)
+    for what, values in (("position", positions), ("velocity", rates)):
+        if np.any(np.isinf(values)):  # NaN: that joint does not provide it (ros2_control's habit)
+            _finite(f"joint_states drive {what} (" + ", ".join(DRIVE_JOINTS) + ")", values)
+    neither = [j for j, p, r in zip(DRIVE_JOINTS, positions, rates) if math.isnan(p) and math.isnan(r)]
+    if neither:
+        raise InputError(f"joint_states: drive joint(s) {', '.join(neither)} with neither a position nor a velocity "
+                         "(NaN or not provided): their wheel rate is unknown", "missing_value")
     _finite("joint_states steer position (" + ", ".join(STEER_JOINTS) + ")", steer)
     torques = None
     if len(msg.effort):
-        torques = np.array([msg.effort[index[j]] for j in DRIVE_JOINTS], dtype=float)
+        torques = drive("effort")
         _finite("joint_states drive effort (" + ", ".join(DRIVE_JOINTS) + "; each wheel's torque [N m] must be finite, "
                 "or effort empty for no torque sensor)", torques)
+    return stamp, positions, rates, steer, torques
+
+
+def wheel_inputs_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np.ndarray | None]:
+    """``(stamp [s], wheel_rates (6,), steer (6,), wheel_torques (6,) [N m] or None)`` of one
+    message of the 60 s contract (:func:`wheel_sample_from_joint_state`; the rates are the drive
+    joints' ``velocity``, which this contract requires)."""
+    stamp, _, rates, steer, torques = wheel_sample_from_joint_state(msg)
+    _finite("joint_states drive velocity (" + ", ".join(DRIVE_JOINTS) + "; the 60 s contract carries the period's mean rates)", rates)
     return stamp, rates, steer, torques
 
 

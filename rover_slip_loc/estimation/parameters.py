@@ -87,7 +87,7 @@ class ParameterSpec:
 
         rclpy refuses an integer for a float parameter (``soil_error: 0`` in a params file,
         ``-p soil_error:=0``: an easy slip, meaning 0.0); here it is that float, which the node
-        then declares. A float is never an integer (``2.0`` for ``max_pending``), a bool never
+        then declares. A float is never an integer (``2.0`` for ``input_depth``), a bool never
         a number, a string never anything else (``'8.2e5'``), as for ROS."""
         given = value
         value = _as_float(value) if self.type is float else value
@@ -157,11 +157,13 @@ SCHEMA: tuple[ParameterSpec, ...] = (
     ParameterSpec("odom_frame", str, "odom", "frame_id of the published odometry and TF parent", nonempty=True),
     ParameterSpec("base_frame", str, "base_link", "child_frame_id of the published odometry and TF child", nonempty=True),
     ParameterSpec("publish_tf", bool, True, "broadcast odom_frame -> base_frame from the slip-corrected estimate (needs tf2_ros)"),
-    ParameterSpec("input_qos", str, "reliable", "reliability of the joint_states and imu/data subscriptions: reliable, or best_effort for sensor-data publishers (SensorDataQoS)", choices=("reliable", "best_effort")),
+    ParameterSpec("joint_states_qos", str, "reliable", "reliability of the joint_states subscription: reliable (ros2_control's joint_state_broadcaster), or best_effort (takes either)", choices=("reliable", "best_effort")),
+    ParameterSpec("imu_qos", str, "best_effort", "reliability of the imu/data subscription: best_effort (SensorDataQoS, as IMU drivers publish; takes a reliable publisher too), or reliable", choices=("reliable", "best_effort")),
     ParameterSpec("input_depth", int, 2000, "history depth of each input subscription: large enough for a whole traverse published in one burst", 1, 1_000_000),
-    ParameterSpec("sample_period_s", float, 60.0, "expected sensor cadence [s]: stamps further apart than 1.5 periods count as lost epochs", 1e-3, 1e6),
-    ParameterSpec("max_bridged_gap_periods", float, 5.0, "a gap between used measurements of more than this many periods is not bridged with the stale rates: the pose is held and its covariance grown", 1.0, 1e6),
-    ParameterSpec("max_pending", int, 10, "messages per topic waiting for their partner of the same stamp", 1, 1000),
+    ParameterSpec("sample_period_s", float, 60.0, "the estimator's period [s] (METHOD 7): the inputs are integrated over periods ending at its multiples of message time; periods further apart than 1.5 of it count as lost", 1e-3, 1e6),
+    ParameterSpec("max_bridged_gap_periods", float, 5.0, "a gap between periods of more than this many periods is not bridged with the stale rates: the pose is held and its covariance grown; a message this far behind or ahead of its topic is a jump (dropped unless the next one follows it)", 1.0, 1e6),
+    ParameterSpec("sensor_timeout_s", float, 150.0, "a topic silent for longer (message time, while the other goes on) is timed out and the periods it misses are skipped; must exceed its message interval (60 s in the simulator's 60 s contract; a few intervals on a sensor-rate stack, e.g. 1.0)", 1e-3, 1e6),
+    ParameterSpec("reorder_window_s", float, 0.0, "messages up to this much older than the newest of their topic are sorted in (0: in arrival order); older ones are counted late", 0.0, 60.0),
     ParameterSpec("warn_throttle_s", float, 10.0, "at most one input warning per this many seconds (wall time); the counts in /diagnostics are exact regardless", 0.0, 3600.0),
     # The filters' assumed noise, which IMU fields fuse, the gyro-bias state (issue 10): the rows
     # of estimators.FILTER_PARAMETERS, the one table the estimators read them by.

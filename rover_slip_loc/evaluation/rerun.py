@@ -13,8 +13,7 @@ from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.errors import ConfigError, EvaluationError
 from rover_slip_loc.estimation.estimators import Estimate
 from rover_slip_loc.estimation import measurement_stream as stream
-from rover_slip_loc.estimation.estimators import FILTER_PARAMETERS
-from rover_slip_loc.estimation.measurement_stream import MeasurementStream
+from rover_slip_loc.estimation.measurement_stream import MeasurementStream, stream_options
 from rover_slip_loc.estimation.parameters import ParameterWarning, load_parameters, soil_from_parameters
 from rover_slip_loc.resources import config_path
 
@@ -74,8 +73,9 @@ class OfflineSlipEstimator:
         initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
         **stream_options: Any,
     ) -> None:
-        """``stream_options``: ``sample_period_s``, ``max_bridged_gap_periods``, ``max_pending`` and ``filter_parameters`` of the
-        :class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStream` (default: the node's)."""
+        """``stream_options``: the keyword arguments of
+        :class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStream` (default: the node's;
+        :func:`~rover_slip_loc.estimation.measurement_stream.stream_options` gives them from its parameters)."""
         self.stream = MeasurementStream(rover, soil, initial_pose, **stream_options)
         self.soil = self.stream.soil
         self.initial_pose = self.stream.initial_pose
@@ -121,11 +121,7 @@ def offline_estimator(
         assumed = load_soil(soil) if isinstance(soil, str) else soil
         if soil_error:
             assumed = assumed.scaled(float(soil_error))
-    est = OfflineSlipEstimator(
-        load_rover(), assumed, initial_pose,
-        sample_period_s=p["sample_period_s"], max_bridged_gap_periods=p["max_bridged_gap_periods"], max_pending=p["max_pending"],
-        filter_parameters={name: p[name] for name, *_ in FILTER_PARAMETERS if name in p},
-    )
+    est = OfflineSlipEstimator(load_rover(), assumed, initial_pose, **stream_options(p))
     present = set(topics)
     missing = [t for t in (JOINT_TOPIC, IMU_TOPIC) if t not in present]
     if missing:
@@ -154,8 +150,8 @@ def rerun(
         initial_pose: (x [m], y [m], heading [rad]), as the node's ``initial_*`` parameters.
         soil_error: mis-models the soil (:meth:`Soil.scaled`); ``None``: the params' value
             when ``soil`` is ``None``, else 0.
-        params: the node's params file (for the soil and the stream's options: ``sample_period_s``,
-            ``max_bridged_gap_periods``, ``max_pending``), checked as the node checks it.
+        params: the node's params file (for the soil and the stream's options:
+            :data:`~rover_slip_loc.estimation.measurement_stream.STREAM_PARAMETERS`), checked as the node checks it.
     """
     p = node_parameters(params)
     est = offline_estimator(bag_path, topic_infos(bag_path), soil, soil_error, initial_pose, p)

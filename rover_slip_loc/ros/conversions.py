@@ -97,6 +97,15 @@ def slip_message(estimate: Estimate, stamp: Time | None = None) -> JointState:
     return msg
 
 
+def wheel_angles(measurements: Sequence[Measurement]) -> np.ndarray:
+    """(n, 6) [rad]: the drive wheels' angles at the measurements' stamps, the integral of
+    their period rates from 0 at the first (what the encoders of the 60 s contract read: each
+    period's angle increment over its length is its mean rate)."""
+    rates = np.array([m.wheel_rates for m in measurements], dtype=float).reshape(-1, 6)
+    dt = np.diff([m.stamp for m in measurements], prepend=measurements[0].stamp if measurements else 0.0)
+    return np.cumsum(rates * dt[:, None], axis=0)
+
+
 def joint_state_from_measurement(
     m: Measurement, wheel_angles: Sequence[float] | None = None, stamp: Time | None = None
 ) -> JointState:

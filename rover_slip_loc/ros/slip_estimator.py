@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -158,7 +159,8 @@ class SlipEstimatorNode(Node):
         self.soil = self.stream.soil
         self.initial_pose = self.stream.initial_pose
 
-        input_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p["input_depth"], reliability=RELIABILITY[p["input_qos"]])
+        joint_qos, imu_qos = (QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p["input_depth"], reliability=RELIABILITY[p[name]])
+                              for name in ("joint_states_qos", "imu_qos"))
         # Outputs: reliable, transient-local (a recorder or a late subscriber that joins after the
         # first measurements still gets them), as deep as the inputs.
         output_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p["input_depth"], reliability=ReliabilityPolicy.RELIABLE,
@@ -175,18 +177,20 @@ class SlipEstimatorNode(Node):
                     f"publish_tf: tf2_ros is not importable here (the PyPI ROS wheels have no tf2), so "
                     f"{self.odom_frame} -> {self.base_frame} is not broadcast; the odometry topics carry the same pose")
                 self.get_logger().info(self.startup_notes[-1])
-        self.create_subscription(JointState, JOINT_TOPIC, self._on_joint_state, input_qos)
-        self.create_subscription(Imu, IMU_TOPIC, self._on_imu, input_qos)
+        self.create_subscription(JointState, JOINT_TOPIC, self._on_joint_state, joint_qos)
+        self.create_subscription(Imu, IMU_TOPIC, self._on_imu, imu_qos)
         self._init_soil_map(p)
         self.get_logger().info(
             f"assumed soil {self.soil.name} (c {self.soil.c:.1f} Pa, phi {math.degrees(self.soil.phi):.2f} deg, "
             f"rho {self.soil.rho:.0f} kg/m^3); initial pose ({self.initial_pose[0]:g} m, {self.initial_pose[1]:g} m, "
             f"{math.degrees(self.initial_pose[2]):g} deg); frames {self.odom_frame} -> {self.base_frame}; "
-            f"inputs {p['input_qos']}, depth {p['input_depth']}")
+            f"inputs {JOINT_TOPIC} {p['joint_states_qos']}, {IMU_TOPIC} {p['imu_qos']}, depth {p['input_depth']}; "
+            f"period {p['sample_period_s']:g} s")
         # /diagnostics from start-up, before any input, and at least every second of wall time
         # (diagnostic_updater's habit), whatever the inputs do or the clock (sim time) says.
+        self._rate_mark, self._rates = (time.monotonic(), (0, 0)), (0.0, 0.0)
         self._publish_diagnostics()
-        self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics,
+        self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._periodic_diagnostics,
                                                     clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # -- soil map -----------------------------------------------------------------------------
@@ -285,8 +289,8 @@ class SlipEstimatorNode(Node):
         if event.kind == "reset":
             self.get_logger().warning(f"estimators reset to the initial pose: {event.text}")
             return  # the message goes on: its outputs carry the WARN
-        elif event.kind == "rejected":
-            self._warn(event.reason, f"skipped: {event.text}")
+        elif event.kind in ("rejected", "timeout", "refused"):
+            self._warn(event.reason, f"skipped: {event.text}" if event.kind == "rejected" else event.text)
         else:  # lost epochs, a held gap: the measurement's own output carries the WARN
             self._warn(event.reason, event.text)
             return
@@ -328,6 +332,20 @@ class SlipEstimatorNode(Node):
         t.transform.rotation = quaternion_from_euler(0.0, 0.0, float(estimate.psi))
         return t
 
+    def _periodic_diagnostics(self) -> None:
+        """Every DIAGNOSTICS_PERIOD_S of wall time: the input rates since the last tick, then
+        the diagnostics."""
+        now = time.monotonic()
+        counts = (self.stream.counts["joint_states_received"], self.stream.counts["imu_received"])
+        last_t, last_counts = self._rate_mark
+        self._rate_mark = (now, counts)
+        self._rates = tuple((c - c0) / (now - last_t) for c, c0 in zip(counts, last_counts))
+        self._publish_diagnostics()
+
+    def _input_rates(self) -> dict[str, str]:
+        """Messages per second of wall time per input topic over the last diagnostics period."""
+        return {"joint_states_rate_hz": f"{self._rates[0]:.1f}", "imu_rate_hz": f"{self._rates[1]:.1f}"}
+
     def _publish_diagnostics(self) -> None:
         status = DiagnosticStatus()
         status.name = f"{self.get_name()}: localization"
@@ -343,7 +361,8 @@ class SlipEstimatorNode(Node):
         values["mean_slip"] = f"{mean_slip:.6f}"
         values["last_stamp_s"] = "none" if stream.last_used is None else f"{stream.last_used:.3f}"
         values["assumed_soil"] = self.soil.name
-        values["input_qos"] = self.params["input_qos"]
+        values["joint_states_qos"], values["imu_qos"] = self.params["joint_states_qos"], self.params["imu_qos"]
+        values.update(self._input_rates())
         values["soil_map"] = self.soil_map_source
         m = self.soil_map
         values["soil_map_cells"] = "none" if m is None else f"{m.shape[1]}x{m.shape[0]}@{m.resolution:g}m"

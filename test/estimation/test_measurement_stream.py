@@ -18,7 +18,7 @@ from rover_slip_loc.estimation.inputs import estimate_is_finite
 from rover_slip_loc.estimation.limits import InputLimits
 from rover_slip_loc.estimation.measurement_stream import ALL_REASONS, MeasurementStream
 from rover_slip_loc.physics.config import load_rover, load_soil
-from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement
+from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, wheel_angles
 
 PERIOD = 60.0
 FUZZ_SEED = 20261215
@@ -42,9 +42,10 @@ def measurements(n: int, start: float = PERIOD, seed: int = 7) -> list[Measureme
 
 
 def pairs(ms: list[Measurement]) -> list[tuple[str, object]]:
+    """The 60 s contract's messages of ``ms``: the drive angles their integrated rates."""
     out = []
-    for m in ms:
-        out += [("js", joint_state_from_measurement(m)), ("imu", imu_from_measurement(m))]
+    for m, angles in zip(ms, wheel_angles(ms)):
+        out += [("js", joint_state_from_measurement(m, angles)), ("imu", imu_from_measurement(m))]
     return out
 
 
@@ -87,9 +88,9 @@ def test_one_bad_stamp_on_one_topic_is_rejected_never_a_reset(clean, topic, kind
     messages = pairs(ms)
     template = dict(messages[10 if topic == "js" else 11:12])  # a valid message of that topic, epoch 5
     sec, nanosec, reason = {
-        "zero": (0, 0, "out_of_order"),  # an uninitialised header
-        "past": (100, 123, "out_of_order"),
-        "far_future": (2_000_000_000, 5, "unmatched_joint_states" if topic == "js" else "unmatched_imu"),
+        "zero": (0, 0, "late"),  # an uninitialised header
+        "past": (100, 123, "late"),
+        "far_future": (2_000_000_000, 5, "unconfirmed_jump"),
         "negative": (-5, 0, "bad_stamp"),
         "bad_nanosec": (400, 1_500_000_000, "bad_stamp"),
     }[kind]
@@ -105,11 +106,11 @@ def test_one_bad_stamp_on_one_topic_is_rejected_never_a_reset(clean, topic, kind
 # -- loops ---------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("length", [3, 5])
+@pytest.mark.parametrize("length", [12, 15])
 def test_a_short_bag_loops(length):
     """A bag of ``length`` epochs played three times: two resets, each loop the same estimates.
-    (A jump back is confirmed by the next pair, so a bag of one or two epochs cannot loop: its
-    second play repeats the last stamp used, ``repeated_stamp``.)"""
+    (A jump back is one of more than ``max_bridged_gap_periods`` (5) periods, confirmed by the
+    next message of each topic, also that far back: a bag of up to 11 epochs replays late.)"""
     ms = measurements(length)
     stream = new_stream()
     loops = [as_rows(feed(stream, pairs(ms))) for _ in range(3)]
@@ -122,9 +123,10 @@ def test_a_short_bag_loops(length):
 def test_loop_with_one_topic_arriving_first():
     """Across the jump the new run's IMU may come before its joint_states, and several of one
     topic before the other: still one reset, nothing rejected, every epoch used."""
-    ms = measurements(5)
+    ms = measurements(12)
     first = pairs(ms)
-    again = [m for m in first if m[0] == "imu"][:3] + [m for m in first if m[0] == "js"] + [m for m in first if m[0] == "imu"][3:]
+    imu, js = [m for m in first if m[0] == "imu"], [m for m in first if m[0] == "js"]
+    again = imu[:2] + js[:3] + [m for pair in zip(imu[2:], js[3:] + [None]) for m in pair if m is not None]
     stream = new_stream()
     feed(stream, first)
     second = feed(stream, again)
@@ -182,15 +184,18 @@ def test_lost_epochs_are_counted_from_the_cadence():
 
 def test_a_long_gap_is_held_not_bridged():
     """Five hours without data: the stale rates are not integrated over the gap (the issue's
-    185 m step); the position is held and its variance grows by (v_max gap)^2."""
+    185 m step); the position is held and its variance grows by (v_max gap)^2. The first pair
+    after the gap only restarts the integration (its period's start is unobserved: the
+    integrator's R9), the second is held, the third an ordinary period again."""
     ms = measurements(6)
-    late = measurements(3, start=ms[-1].stamp + 5 * 3600.0, seed=8)
+    late = measurements(4, start=ms[-1].stamp + 5 * 3600.0, seed=8)
     stream = new_stream()
-    out = feed(stream, pairs(ms + late))
-    assert stream.counts["gaps_held"] == 1 and stream.counts["lost_epochs"] == 299
+    out = feed(stream, pairs(ms) + pairs(late))
+    assert stream.counts["gaps_held"] == 1 and stream.counts["lost_epochs"] == 300
+    assert stream.rejected["sensor_timeout"] == 2  # the two messages that restarted the topics
     before, after = out[5][0], out[6][0]
-    assert (after.x, after.y) == (before.x, before.y)
-    grown = (load_rover().v_max * 5 * 3600.0) ** 2
+    assert after.stamp == late[1].stamp and (after.x, after.y) == (before.x, before.y)
+    grown = (load_rover().v_max * (5 * 3600.0 + PERIOD)) ** 2
     assert after.covariance[0, 0] == pytest.approx(before.covariance[0, 0] + grown, rel=1e-12)
     assert after.psi == pytest.approx(before.psi, abs=1e-12)  # held too: no heading sensor is fused by default (issue 10)
     step = math.hypot(out[7][0].x - after.x, out[7][0].y - after.y)
@@ -204,10 +209,10 @@ def _corruptions(rng: np.random.Generator, m: Measurement, stamps: dict):
     """One invalid message for epoch ``m``: (topic, message, expected reason)."""
     js, imu = joint_state_from_measurement(m), imu_from_measurement(m)
     kind = int(rng.integers(16))
-    if stamps["used"] is None and kind in (10, 13, 14):
-        kind = 0  # nothing used yet: no repeat, nothing is "in the past"
+    if stamps["used"] is None and kind in (10, 13, 14, 15):
+        kind = 0  # nothing used yet: no repeat, nothing "in the past" or "ahead" (the first messages set the time)
     if kind == 0:
-        js.velocity = [math.nan] + list(js.velocity[1:])
+        js.velocity = [math.inf] + list(js.velocity[1:])
         return "js", js, "non_finite"
     if kind == 1:
         imu.linear_acceleration.y = -math.inf
@@ -236,20 +241,26 @@ def _corruptions(rng: np.random.Generator, m: Measurement, stamps: dict):
     if kind == 9:
         imu.angular_velocity_covariance[0] = -1.0
         return "imu", imu, "covariance_not_provided"
-    if kind == 10:  # a repeat of a stamp already received on that topic
+    if kind == 10:  # a repeat of a stamp already received on that topic (the newest: repeated, else late)
         topic = "js" if rng.random() < 0.5 else "imu"
         return topic, with_stamp(js if topic == "js" else imu, *stamps["used"]), "repeated_stamp"
     if kind == 11:
         return "js", with_stamp(js, -int(rng.integers(1, 10**6))), "bad_stamp"
     if kind == 12:
         return "imu", with_stamp(imu, 10, 1_000_000_000 + int(rng.integers(10**6))), "bad_stamp"
-    if kind in (13, 14):  # a lone stamp in the past (also 0), never on the 60 s grid
+    if kind in (13, 14):  # a lone stamp in the past (down to 0), never on the 60 s grid
+        # Each topic's strays go back in time: two that followed each other on both topics would
+        # be a jump back that persists, i.e. a loop (the reset rule), not strays.
         topic = "js" if kind == 13 else "imu"
-        sec = int(rng.integers(0, max(1, stamps["used"][0])))
-        return topic, with_stamp(js if topic == "js" else imu, sec, 1 + int(rng.integers(10**8))), "out_of_order"
+        floor = stamps.setdefault(topic, stamps["used"][0])
+        if floor < 2:
+            return "js", with_stamp(js, -1), "bad_stamp"
+        sec = int(rng.integers(0, floor))
+        stamps[topic] = sec
+        return topic, with_stamp(js if topic == "js" else imu, sec, 1 + int(rng.integers(10**8))), "late"
     topic = "js" if rng.random() < 0.5 else "imu"  # a lone stamp far in the future
     bad = with_stamp(js if topic == "js" else imu, int(rng.integers(10**9, 2**31 - 1)), 1 + int(rng.integers(10**8)))
-    return topic, bad, "unmatched_joint_states" if topic == "js" else "unmatched_imu"
+    return topic, bad, "unconfirmed_jump"
 
 
 def test_fuzz_mixed_valid_and_invalid_messages():
@@ -261,8 +272,9 @@ def test_fuzz_mixed_valid_and_invalid_messages():
     expected = dict.fromkeys(ALL_REASONS, 0)
     messages, n_invalid = [], 0
     stamps = {"used": None}
+    every = pairs(ms)
     for k, m in enumerate(ms):
-        valid = pairs([m])
+        valid = every[2 * k:2 * k + 2]
         burst = int(rng.integers(40, 130))  # invalid messages around this epoch, some between its two
         split = int(rng.integers(0, 4))
         for i in range(burst):
@@ -278,13 +290,14 @@ def test_fuzz_mixed_valid_and_invalid_messages():
     out = feed(stream, messages)  # raises nothing: every failure is a count
     assert all(estimate_is_finite(e) for pair in out for e in pair)
     assert stream.counts["resets"] == 0 and stream.rejected["estimator_failure"] == 0
-    # lone future stamps still waiting at the end are the only ones not yet rejected
+    # every valid message used; a lone future stamp still waiting at the end is not yet rejected
+    assert stream.counts["samples_used"] == 2 * len(ms)
     assert sum(stream.rejected.values()) + stream.pending == n_invalid
-    waiting = stream.pending
-    unmatched = expected["unmatched_joint_states"] + expected["unmatched_imu"]
-    assert stream.rejected["unmatched_joint_states"] + stream.rejected["unmatched_imu"] == unmatched - waiting
+    assert stream.rejected["unconfirmed_jump"] == expected["unconfirmed_jump"] - stream.pending
+    # a repeat of the previous epoch's stamp is repeated while it is its topic's newest, else late
+    assert stream.rejected["repeated_stamp"] + stream.rejected["late"] == expected["repeated_stamp"] + expected["late"]
     for reason, n in expected.items():
-        if reason not in ("unmatched_joint_states", "unmatched_imu"):
+        if reason not in ("unconfirmed_jump", "repeated_stamp", "late"):
             assert stream.rejected[reason] == n, reason
     np.testing.assert_array_equal(as_rows(out), as_rows(feed(new_stream(), pairs(ms))))
 
@@ -371,44 +384,50 @@ def test_rates_no_encoder_resolves_are_read_as_zero(clean, value):
     got = feed(stream, pairs(tiny))
     assert stream.counts["resets"] == 0 and sum(stream.rejected.values()) == 0 and len(got) == 12
     assert_publishable(got)
-    np.testing.assert_array_equal(as_rows(got), as_rows(feed(new_stream(), pairs(zero))))
+    # equal to the run with zero rates up to the round-off of the (equal) wheel angles' increments
+    np.testing.assert_allclose(as_rows(got), as_rows(feed(new_stream(), pairs(zero))), rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("where", ["zero", "1 s back", "100 s back", "replayed 3 epochs back", "1e6 s ahead"])
 def test_one_stray_pair_on_both_topics_is_dropped_never_a_reset(clean, where):
     """A pair stamped 0, 1 s or 100 s back, replayed from 3 epochs back, or 1e6 s ahead, on both
     topics at once: the next pair continues the run, so the stray is dropped (both messages
-    ``unconfirmed_jump``); no reset, no held gap, no lost epoch, the estimates untouched."""
+    ``late`` behind, ``unconfirmed_jump`` ahead); no reset, no held gap, no lost epoch, the
+    estimates untouched."""
     ms, reference = clean
     last = ms[11].stamp
     stamp = {"zero": 0.0, "1 s back": last - 1.0, "100 s back": last - 100.0,
              "replayed 3 epochs back": ms[8].stamp, "1e6 s ahead": last + 1e6}[where]
-    source = ms[8] if where.startswith("replayed") else ms[11]
-    stray = pairs([dataclasses.replace(source, stamp=stamp)])
+    messages = pairs(ms)
+    source = messages[16:18] if where.startswith("replayed") else messages[22:24]  # epoch 8's pair, or epoch 11's
+    sec, nanosec = divmod(round(stamp * 1e9), 1_000_000_000)
+    stray = [(topic, with_stamp(msg, sec, nanosec)) for topic, msg in source]
     events = []
     stream = new_stream(on_event=events.append)
-    got = feed(stream, pairs(ms[:12]) + stray + pairs(ms[12:]))
+    got = feed(stream, messages[:24] + stray + messages[24:])
     assert stream.counts["resets"] == 0 and stream.counts["gaps_held"] == 0 and stream.counts["lost_epochs"] == 0
-    assert {r: n for r, n in stream.rejected.items() if n} == {"unconfirmed_jump": 2}
+    assert {r: n for r, n in stream.rejected.items() if n} == {"unconfirmed_jump" if stamp > last else "late": 2}
     assert stream.pending == 0
     np.testing.assert_array_equal(as_rows(got), reference)
     assert not any(e.kind == "reset" for e in events)
 
 
 def test_a_confirmed_jump_back_resets_and_warns():
-    """Two consecutive pairs older than the last one used (a loop): one reset, reported (``ok``
-    False with the reason) after the second pair, and the new run's estimates are the run's own."""
-    ms = measurements(6)
+    """Two consecutive pairs more than 5 periods older than the last one used (a loop): one
+    reset, reported (``ok`` False with the reason) after the second pair, and the new run's
+    estimates are the run's own."""
+    ms = measurements(12)
     stream = new_stream()
     feed(stream, pairs(ms))
     assert stream.ok
-    first = feed(stream, pairs(ms[:1]))
-    assert first == [] and stream.pending == 2 and stream.counts["resets"] == 0  # waits for the next pair
-    second = feed(stream, pairs(ms[1:2]))
+    again = pairs(ms)
+    first = feed(stream, again[:2])
+    assert first == [] and stream.pending == 2 and stream.counts["resets"] == 0  # waits for the next message
+    second = feed(stream, again[2:4])
     assert stream.counts["resets"] == 1 and len(second) == 2
     assert not stream.ok and "jumped back" in stream.last_event
-    np.testing.assert_array_equal(as_rows(second), as_rows(feed(new_stream(), pairs(ms[:2]))))
-    feed(stream, pairs(ms[2:3]))
+    np.testing.assert_array_equal(as_rows(second), as_rows(feed(new_stream(), again[:4])))
+    feed(stream, again[4:6])
     assert stream.ok  # the next clean measurement
 
 
@@ -416,9 +435,10 @@ def test_a_held_gap_warns_until_the_next_clean_measurement():
     ms = measurements(4)
     late = measurements(3, start=ms[-1].stamp + 3600.0, seed=8)
     stream = new_stream()
-    feed(stream, pairs(ms + late[:2]))
+    messages = pairs(ms + late)
+    feed(stream, messages[:12])
     assert stream.counts["gaps_held"] == 1 and not stream.ok and "not bridged" in stream.last_event
-    feed(stream, pairs(late[2:]))
+    feed(stream, messages[12:])
     assert stream.ok
 
 
@@ -458,8 +478,9 @@ def fuzz_messages(rng: np.random.Generator, epochs: int) -> list[tuple[str, obje
     (values, lengths, names, stamps; a tenth of them mutated pairs on both topics at once)."""
     ms = measurements(epochs)
     messages = []
-    for m in ms:
-        valid = pairs([m])
+    every = pairs(ms)
+    for k in range(len(ms)):
+        valid = every[2 * k:2 * k + 2]
         for _ in range(int(rng.integers(5, 50))):
             k = int(rng.integers(2))
             topic, msg = valid[k]
@@ -486,6 +507,6 @@ def test_fuzz_every_output_is_publishable_and_every_input_accounted_for():
     counts = stream.counts
     received = counts["joint_states_received"] + counts["imu_received"]
     assert received == len(messages)
-    assert 2 * counts["measurements_used"] + sum(stream.rejected.values()) + stream.pending == received
+    assert counts["samples_used"] + sum(stream.rejected.values()) + stream.pending == received
     assert counts["measurements_used"] >= 0.9 * epochs
     assert stream.rejected["estimator_failure"] == 0

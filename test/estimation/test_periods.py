@@ -486,7 +486,9 @@ def test_a_stream_restarting_far_behind_the_other_is_stale() -> None:
 
 def test_a_gap_shorter_than_the_timeout_is_bridged_across_periods() -> None:
     """A sample describes its whole interval (R2), even one spanning two boundaries: the drive
-    is held constant over (a_3, a_5] and neither stream has a sample strictly inside."""
+    is held constant over (a_3, a_5] and neither stream has a sample strictly inside. The period
+    (6, 8] that no sample lies in is merged into (8, 10]: one Measurement over (6, 10], nothing
+    invented for (6, 8] on its own (the estimator's period is then simply longer)."""
     drive = Drive.random(35)
     for values in (drive.rates, drive.steer, drive.torques, drive.yaw):
         values[4] = values[5] = values[3]
@@ -498,7 +500,7 @@ def test_a_gap_shorter_than_the_timeout_is_bridged_across_periods() -> None:
     hole = lambda ts: ts[(ts <= drive.anchors[2]) | (ts >= drive.anchors[4])]  # noqa: E731  (a_3, a_5): ~4 s
     tw, ti = hole(stamps(drive, 50.0, rng)), hole(stamps(drive, 200.0, rng))
     run = feed(merged(wheel_samples(drive, tw), imu_samples(drive, ti, heading=False)), timeout=5.0)
-    assert stamps_of(run) == [k * T for k in range(1, N + 1)]
+    assert stamps_of(run) == [k * T for k in range(1, N + 1) if k != 4]
     for m in run.measurements:
         assert_matches_truth(m, drive)
     assert run.events == []
