@@ -20,6 +20,9 @@ R2 Sample semantics (backward zero-order hold). A sample stamped ``t`` describes
    boundary is split there; its mean is that integral / ``T``. The co-stamped 60 s contract of
    :mod:`~rover_slip_loc.estimation.inputs` (one JointState and one Imu per period, both stamped
    ``k T``) is the case of one sample per period: it reproduces exactly the values it carries.
+   A period that no sample of a stream lies in (a gap of whole periods, within ``max_gap_s``)
+   is merged into the next one that has a sample: one record whose means are over both, so
+   nothing is invented for the gap and the estimator's next period is simply longer.
 R3 Wheel rates (rad/s). From the drive angles: ``(theta(k T) - theta((k-1) T)) / T``, each
    boundary angle interpolated linearly between the two samples around the boundary (exact at a
    sample on the boundary): the period's true mean rate at any message rate or jitter (the angle
@@ -44,9 +47,11 @@ R7 Order. A sample older than the newest of its stream by at most ``reorder_wind
    newer than the last committed one) is sorted in. An older one is counted ``late``; a stamp
    equal to the newest, to a buffered one or to the last committed one is ``repeated_stamp``.
    Nothing is silently dropped (R11).
-R8 Timeout. A stream is timed out when a stamp of the other stream is more than
-   ``sensor_timeout_s`` past its newest stamp, or when its own next sample is (an own gap, e.g. a
-   gap in a bag): event ``sensor_timeout`` naming the topic; its open period is abandoned.
+R8 Timeout. A stream is timed out when the other stream has gone on more than
+   ``sensor_timeout_s`` past its newest stamp with a sample in between (the first sample after a
+   gap of both is not that), or when its own next sample is more than ``max_gap_s`` after its
+   previous one (an own gap, e.g. a gap in a bag): event ``sensor_timeout`` naming the topic;
+   its open period is abandoned.
    Nothing is invented for it: the periods it does not provide are skipped (``period_skipped``
    events, no Measurement; the estimator downstream sees a gap, which it handles). A sample of a
    timed-out (or never started) stream that is more than ``sensor_timeout_s`` older than the
@@ -63,6 +68,17 @@ R10 Start. The very first sample of a stream is held back to the start of its pe
    with velocities for its wheel rates (R3). The first Measurement emitted is for the first
    period both streams provide; the estimator only initialises from it. Periods of one stream
    that the other does not provide (it started later, it timed out) are skipped, ``unpaired``.
+R12 Jumps. A sample more than ``max_gap_s`` behind its stream's newest stamp, or more than
+   that ahead of both streams' newest (a stream resuming after a silence is not ahead of the
+   other), waits in its stream's *jump run*; a later sample that follows the run (within
+   ``max_gap_s``, increasing) joins it, any other sample of the stream drops it (counted
+   ``late`` behind, ``unconfirmed_jump`` ahead). So one stray sample, or one stray pair on both
+   streams, changes nothing. A run is taken once it persists (two samples) on both streams,
+   their starts within ``max_gap_s``: ahead (an outage of both), both are integrated on (R8,
+   R9); behind (a looping bag), both streams start afresh from their runs (event ``reset``;
+   what waited from before the jump is counted ``unpaired``). A stream alone never moves the
+   time, except back onto the other stream's timeline (its own first samples were strays far
+   ahead): it alone restarts there. A run holds at most :data:`MAX_JUMP_RUN` samples.
 R11 Accounting. Every sample received is exactly one of: used (it lies in a period that became a
    Measurement), counted by a reason (:data:`REASONS`), or pending (:attr:`PeriodIntegrator.pending`:
    in the reorder buffer, in the open period, or in a closed period waiting for the other
@@ -388,13 +404,15 @@ class _ImuStream(_Stream):
 
 
 class PeriodIntegrator:
-    """Asynchronous wheel and IMU samples in, period :class:`Measurement` s out (rules R1-R11 of
+    """Asynchronous wheel and IMU samples in, period :class:`Measurement` s out (rules R1-R12 of
     the module docstring).
 
     ``sample_period_s`` [s]: the estimator's period ``T`` (> 0). ``sensor_timeout_s`` [s]: a
     stream silent for longer (in message time) is timed out (R8); must exceed each stream's
     message interval. ``reorder_window_s`` [s]: how far behind its stream's newest stamp a
     sample is still sorted in (R6, R7); 0 commits on arrival; must be below the timeout.
+    ``max_gap_s`` [s] (default ``sensor_timeout_s``): the longest own gap of a stream that is
+    bridged (R2, R8), and the distance beyond which a sample is a jump (R12).
     Raises :class:`~rover_slip_loc.errors.ConfigError` for values out of range."""
 
     def __init__(self, sample_period_s: float, *, sensor_timeout_s: float, reorder_window_s: float,

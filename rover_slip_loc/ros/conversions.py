@@ -106,6 +106,24 @@ def wheel_angles(measurements: Sequence[Measurement]) -> np.ndarray:
     return np.cumsum(rates * dt[:, None], axis=0)
 
 
+class WheelEncoder:
+    """The drive angles of the 60 s contract, measurement by measurement: each stamp's angles
+    are the previous ones plus the period's rates times its length (:func:`wheel_angles`), so
+    that a stream of :func:`joint_state_from_measurement` messages carries the rates in both its
+    positions and its velocities."""
+
+    def __init__(self) -> None:
+        self.angles = np.zeros(6)
+        self.stamp: float | None = None
+
+    def joint_state(self, m: Measurement, stamp: Time | None = None) -> JointState:
+        """``m``'s message with the encoders' angles at ``m.stamp``."""
+        if self.stamp is not None:
+            self.angles = self.angles + np.asarray(m.wheel_rates, dtype=float) * (m.stamp - self.stamp)
+        self.stamp = m.stamp
+        return joint_state_from_measurement(m, self.angles, stamp)
+
+
 def joint_state_from_measurement(
     m: Measurement, wheel_angles: Sequence[float] | None = None, stamp: Time | None = None
 ) -> JointState:

@@ -42,13 +42,14 @@ def test_the_stream_skips_and_counts_a_sample_with_a_non_finite_torque():
     from rover_slip_loc.estimation.inputs import estimate_is_finite
     from rover_slip_loc.estimation.measurement_stream import MeasurementStream
     from rover_slip_loc.physics.config import load_rover, load_soil
-    from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement
+    from rover_slip_loc.ros.conversions import WheelEncoder, imu_from_measurement
 
     ms = [dataclasses.replace(_measurement(np.full(6, 2.2)), stamp=60.0 * (k + 1)) for k in range(8)]
     stream = MeasurementStream(load_rover(), load_soil("drift"), (0.0, 0.0, 0.0))
     used = []
+    encoder = WheelEncoder()
     for k, m in enumerate(ms):
-        js = joint_state_from_measurement(m)
+        js = encoder.joint_state(m)
         if k == 4:
             js.effort = [math.nan] + list(js.effort[1:])
         step = stream.add_joint_state(js)
@@ -57,8 +58,8 @@ def test_the_stream_skips_and_counts_a_sample_with_a_non_finite_torque():
         for step in (step, stream.add_imu(imu_from_measurement(m))):
             if step.estimates is not None:
                 used.append(step.estimates)
-    # Its IMU partner then waits in vain: dropped as unmatched when the next pair completes.
-    assert {reason: n for reason, n in stream.rejected.items() if n} == {"non_finite": 1, "unmatched_imu": 1}
+    # Its IMU partner's period then has no wheel data: skipped (unpaired); the next period spans both.
+    assert {reason: n for reason, n in stream.rejected.items() if n} == {"non_finite": 1, "unpaired": 1}
     assert stream.counts["resets"] == 0
     assert all(estimate_is_finite(e) for pair in used for e in pair)
     assert len(used) == len(ms) - 1  # the first initialises; the bad one is lost; the rest are used
