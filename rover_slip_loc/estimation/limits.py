@@ -20,9 +20,7 @@ from rover_slip_loc.physics.config import load_yaml, number, number_list, requir
 from rover_slip_loc.resources import config_path
 
 SECTION = "input_limits"
-ANGLE_TOLERANCE = 0.01
-"""[rad] a drive angle may move beyond ``max_wheel_rate * dt`` between two samples (an encoder
-tick of a 600-count encoder): the encoders' quantisation."""
+
 
 
 @dataclass(frozen=True)
@@ -67,9 +65,9 @@ class InputLimits:
         return np.where(np.abs(values) < self.zero_below, 0.0, values)
 
     def wheel_fault(self, rates: Sequence[float], steer: Sequence[float]) -> str | None:
-        """What is implausible about one joint_states sample, or None."""
+        """What is implausible about one period's wheel rates [rad/s] (6,) and steering [rad]
+        (6,), or None."""
         signed = np.asarray(rates, dtype=float)
-        signed = np.where(np.isnan(signed), np.nanmedian(signed) if not np.all(np.isnan(signed)) else 0.0, signed)  # NaN: not provided
         rates, steer = np.abs(signed), np.abs(np.asarray(steer, dtype=float))
         if rates.max() > self.max_wheel_rate:
             return f"drive wheel rate {rates.max():.6g} rad/s exceeds the rover's plausible {self.max_wheel_rate:g} rad/s"
@@ -78,20 +76,13 @@ class InputLimits:
             k = int(np.argmax(spread))
             return (f"drive wheel {k + 1} of 6 turns at {signed[k]:.6g} rad/s, {spread[k]:.6g} rad/s from the median of the "
                     f"six ({np.median(signed):.6g} rad/s); a rigid chassis allows at most {self.max_wheel_rate_spread:g} rad/s")
+        return self.steer_fault(steer)
+
+    def steer_fault(self, steer: Sequence[float]) -> str | None:
+        """What is implausible about the steering angles [rad] (6,), or None."""
+        steer = np.abs(np.asarray(steer, dtype=float))
         if steer.max() > self.max_steer:
             return f"steering angle {math.degrees(steer.max()):.6g} deg exceeds the plausible {math.degrees(self.max_steer):g} deg"
-        return None
-
-    def angle_fault(self, angles: Sequence[float], previous: Sequence[float], dt: float) -> str | None:
-        """What is implausible about the drive angles [rad] (6,) ``dt`` [s] after ``previous``
-        (NaN: not provided): a wheel that turned faster than :attr:`max_wheel_rate` in between
-        (plus :data:`ANGLE_TOLERANCE`), or None."""
-        moved = np.abs(np.asarray(angles, dtype=float) - np.asarray(previous, dtype=float))
-        allowed = self.max_wheel_rate * abs(dt) + ANGLE_TOLERANCE
-        if np.nanmax(moved, initial=0.0) > allowed:
-            k = int(np.nanargmax(moved))
-            return (f"drive wheel {k + 1} of 6 turned {moved[k]:.6g} rad in {abs(dt):.6g} s since the previous joint_states; "
-                    f"plausible is at most {allowed:.6g} rad ({self.max_wheel_rate:g} rad/s)")
         return None
 
     def imu_fault(self, yaw_rate: float, specific_force: Sequence[float]) -> str | None:

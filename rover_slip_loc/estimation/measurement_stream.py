@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -171,7 +171,6 @@ class MeasurementStream:
         self.ok = True  # False after a rejection, loss, timeout, held gap or reset, until the next clean use
         self._events: list[Event] = []
         self._outputs: list[tuple[Estimate, Estimate]] = []
-        self._angles: tuple[float, np.ndarray] | None = None  # the newest drive angles passed on: (stamp, (6,))
 
     @classmethod
     def from_parameters(
@@ -262,24 +261,19 @@ class MeasurementStream:
         if key[0] < 0 or not 0 <= key[1] < 1_000_000_000:
             self.reject("bad_stamp", f"{topic} stamp sec {key[0]}, nanosec {key[1]}: allowed is sec >= 0 and 0 <= nanosec < 1e9")
             return
-        read = self.limits.as_read
+        # One message: the bounds that hold for any sample (a wheel sample's rate carries the
+        # sensor-rate noise, sigma sqrt(f T): its bounds are checked on the period, in _use).
         if is_joint:
             stamp, positions, velocities, steer, torques = sample
-            velocities, steer = read(velocities), read(steer)
-            fault = self.limits.wheel_fault(velocities, steer)
+            fault = self.limits.steer_fault(steer)
         else:
             stamp, yaw_rate, heading, force = sample
-            yaw_rate, force = float(read(yaw_rate)), read(force)
             fault = self.limits.imu_fault(yaw_rate, force)
-        if fault is None and is_joint and self._angles is not None:
-            fault = self.limits.angle_fault(positions, self._angles[1], stamp - self._angles[0])
         if fault is not None:
             self.reject("implausible_value", f"{topic} stamped {stamp:.3f} s: {fault}")
             return
         if is_joint:
-            if self._angles is None or stamp > self._angles[0]:
-                self._angles = (stamp, positions)
-            result = self.integrator.add_wheels(stamp, positions, velocities, steer, None if torques is None else read(torques))
+            result = self.integrator.add_wheels(stamp, positions, velocities, steer, torques)
         else:
             result = self.integrator.add_imu(stamp, yaw_rate, force, heading)
         self._integrated(result)
@@ -312,7 +306,29 @@ class MeasurementStream:
             self.last_event = e.text
             self._emit(Event("timeout", "sensor_timeout", e.text))
 
+    def _as_read(self, m: Measurement) -> Measurement:
+        """``m`` with every number below ``zero_below`` read as 0 (the rover config's one rule)."""
+        read = self.limits.as_read
+        return replace(m, wheel_rates=read(m.wheel_rates), steer=read(m.steer), yaw_rate=float(read(m.yaw_rate)),
+                       specific_force=read(m.specific_force),
+                       wheel_torques=None if m.wheel_torques is None else read(m.wheel_torques))
+
+    def _refuse(self, m: Measurement, why: str, *, stale: bool = False) -> None:
+        """A period not folded in: counted, WARN; the previous estimate is kept and the next
+        period bridges this one."""
+        if not stale:
+            self.last_used = m.stamp
+        self.counts["periods_refused"] += 1
+        self.ok = False
+        self.last_event = f"period ending {m.stamp:.3f} s refused: {why}; the previous estimate is kept"
+        self._emit(Event("refused", "periods_refused", self.last_event))
+
     def _use(self, m: Measurement) -> None:
+        m = self._as_read(m)
+        fault = self.limits.wheel_fault(m.wheel_rates, m.steer)
+        if fault is not None:
+            self._refuse(m, f"implausible: {fault}")
+            return
         gap = None if self.last_used is None else m.stamp - self.last_used
         periods = 0.0 if gap is None else gap / self.sample_period_s
         hold = periods > self.max_bridged_gap_periods
@@ -323,14 +339,8 @@ class MeasurementStream:
             else:
                 slip, dr = self.slip_corrected.step(m), self.dead_reckoning.step(m)
         except (RoverSlipLocError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
-            # Refused by a filter (FilterStepError, or a period whose Measurement is invalid): the
-            # previous estimate is kept and the next period bridges this one.
-            if not isinstance(exc, StaleMeasurementError):
-                self.last_used = m.stamp
-            self.counts["periods_refused"] += 1
-            self.ok = False
-            self.last_event = f"period ending {m.stamp:.3f} s refused: {type(exc).__name__}: {exc}; the previous estimate is kept"
-            self._emit(Event("refused", "periods_refused", self.last_event))
+            # Refused by a filter (FilterStepError, or a period whose Measurement is invalid).
+            self._refuse(m, f"{type(exc).__name__}: {exc}", stale=isinstance(exc, StaleMeasurementError))
             return
         self.last_used = m.stamp
         self.counts["measurements_used"] += 1
