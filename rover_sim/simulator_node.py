@@ -71,6 +71,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from rover_slip_loc.physics.config import load_rover
 from rover_slip_loc.errors import RoverSlipLocError
+from rover_slip_loc.estimation.inputs import contract_wheel_angles
 from rover_slip_loc.ros.pacing import DEFAULT_ACK_TOPIC, DEFAULT_MAX_IN_FLIGHT, InFlightWindow
 from rover_slip_loc.ros.run import declare_read_only, run_node
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, quaternion_from_euler, time_from_seconds
@@ -196,9 +197,7 @@ class SimulatorNode(Node):
             self._backed_off = False  # a publish was refused once (logged once)
             self._sim_target = 0.0  # real_time_factor > 0: sim time published up to [s]
             self.published = {"/clock": 0, "joint_states": 0, "imu/data": 0, "ground_truth/odom": 0}
-        rates = np.array([m.wheel_rates for m in self.measurements])
-        dt = np.concatenate([[0.0], np.diff(t)])
-        self.wheel_angles = np.cumsum(rates * dt[:, None], axis=0)
+        self.wheel_angles = contract_wheel_angles(self.measurements)
         self.index = 0
         self.finished = False
         self.get_logger().info(

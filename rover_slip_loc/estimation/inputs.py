@@ -208,6 +208,15 @@ def imu_inputs_from_imu(msg: Any) -> tuple[float, float, float | None, np.ndarra
     return stamp, float(msg.angular_velocity.z), yaw_from_quaternion(unit), force
 
 
+def contract_wheel_angles(measurements: Sequence[Measurement]) -> np.ndarray:
+    """(n, 6) [rad]: the drive wheels' angles at the measurements' stamps, the integral of
+    their period rates from 0 at the first: what the encoders of the 60 s contract read (each
+    period's angle increment over its length is its mean rate, periods R3)."""
+    rates = np.array([m.wheel_rates for m in measurements], dtype=float).reshape(-1, 6)
+    dt = np.diff([m.stamp for m in measurements], prepend=measurements[0].stamp if measurements else 0.0)
+    return np.cumsum(rates * dt[:, None], axis=0)
+
+
 def measurement_from_messages(joint_state: Any, imu: Any) -> Measurement:
     """The :class:`Measurement` of one sample from its wheel and IMU messages (equal stamps).
 

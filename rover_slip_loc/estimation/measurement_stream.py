@@ -31,10 +31,14 @@ used (it went into a period), rejected and counted by reason, or pending.
   (counted ``lost_epochs``); a gap of more than ``max_bridged_gap_periods`` periods is not
   bridged with the stale rates: the estimators hold the pose and grow its covariance
   (:meth:`~rover_slip_loc.estimation.estimators.SlipCorrectedOdometry.hold`, counted ``gaps_held``).
-* A filter step whose outcome is not finite or whose covariance is not symmetric PSD (or whose
-  force balance did not converge) is refused by the filter itself and leaves its previous
-  estimate (:class:`~rover_slip_loc.errors.FilterStepError`): counted ``periods_refused``,
-  nothing published; the next period bridges the refused one.
+* A period whose mean wheel rates are implausible (the rover config's bounds, among them one
+  wheel parting from the other five further than a rigid chassis allows: checked on the period,
+  since a single sample's rate carries the sensor-rate noise) is refused, its samples counted
+  ``implausible_value``. A filter step whose outcome is not finite or whose covariance is not
+  symmetric PSD (or whose force balance did not converge) is refused by the filter itself and
+  leaves its previous estimate (:class:`~rover_slip_loc.errors.FilterStepError`): its samples
+  counted ``filter_step_refused``. Either way ``periods_refused`` counts the period, nothing is
+  published, and the next period bridges the refused one.
 * After a reset, a timeout or a held gap :attr:`MeasurementStream.ok` is False (the node's
   ``/diagnostics`` WARN with the reason) until the next period used cleanly.
 * Bad input never raises: anything unexpected is counted ``estimator_failure``.
@@ -64,7 +68,7 @@ IMU_TOPIC = "imu/data"
 SLIP_ODOM_TOPIC = "odometry/slip_corrected"  # the slip-corrected estimate (node output)
 DR_ODOM_TOPIC = "odometry/wheel_imu"  # the dead-reckoning estimate (node output)
 
-STREAM_REASONS = ("bad_stamp", "implausible_value", "estimator_failure")
+STREAM_REASONS = ("bad_stamp", "implausible_value", "filter_step_refused", "estimator_failure")
 """Rejection reasons added by the stream to the message checks' :data:`REASONS`."""
 ALL_REASONS = REASONS + STREAM_REASONS + tuple(r for r in PERIOD_REASONS_ALL if r != "used")
 """Every reason a message is counted under (one count per message)."""
@@ -165,6 +169,7 @@ class MeasurementStream:
         self.counts = {"joint_states_received": 0, "imu_received": 0, "samples_used": 0, "measurements_used": 0,
                        "periods_refused": 0, "resets": 0, "lost_epochs": 0, "gaps_held": 0}
         self._rejected = dict.fromkeys(ALL_REASONS, 0)  # the stream's own (content, stamps, plausibility)
+        self._samples_refused = 0  # samples of periods refused (counted in _rejected, "used" by the integrator)
         self.last_used: float | None = None  # stamp of the last period fed [s]
         self.last_estimate: Estimate | None = None  # the last slip-corrected estimate returned
         self.last_event = "no input yet"
@@ -285,9 +290,9 @@ class MeasurementStream:
             self._period_event(e)
             if e.kind != "sample":
                 warning = self.last_event
-        for m in result.measurements:
-            self._use(m)
-        self.counts["samples_used"] = self.integrator.counts["used"]
+        for m, n in zip(result.measurements, result.samples, strict=True):
+            self._use(m, n)
+        self.counts["samples_used"] = self.integrator.counts["used"] - self._samples_refused
         if warning is not None and result.measurements and self.ok:  # a reset, timeout or skip stays reported (WARN)
             self.ok, self.last_event = False, warning
 
@@ -313,21 +318,24 @@ class MeasurementStream:
                        specific_force=read(m.specific_force),
                        wheel_torques=None if m.wheel_torques is None else read(m.wheel_torques))
 
-    def _refuse(self, m: Measurement, why: str, *, stale: bool = False) -> None:
-        """A period not folded in: counted, WARN; the previous estimate is kept and the next
-        period bridges this one."""
+    def _refuse(self, m: Measurement, samples: int, reason: str, why: str, *, stale: bool = False) -> None:
+        """A period not folded in: counted, its ``samples`` counted by ``reason``, WARN; the
+        previous estimate is kept and the next period bridges this one."""
         if not stale:
             self.last_used = m.stamp
         self.counts["periods_refused"] += 1
+        self._rejected[reason] += samples
+        self._samples_refused += samples
         self.ok = False
         self.last_event = f"period ending {m.stamp:.3f} s refused: {why}; the previous estimate is kept"
-        self._emit(Event("refused", "periods_refused", self.last_event))
+        self._emit(Event("refused", reason, self.last_event))
 
-    def _use(self, m: Measurement) -> None:
+    def _use(self, m: Measurement, samples: int) -> None:
+        """Step the estimators on one period integrated from ``samples`` messages."""
         m = self._as_read(m)
         fault = self.limits.wheel_fault(m.wheel_rates, m.steer)
         if fault is not None:
-            self._refuse(m, f"implausible: {fault}")
+            self._refuse(m, samples, "implausible_value", f"implausible: {fault}")
             return
         gap = None if self.last_used is None else m.stamp - self.last_used
         periods = 0.0 if gap is None else gap / self.sample_period_s
@@ -340,7 +348,8 @@ class MeasurementStream:
                 slip, dr = self.slip_corrected.step(m), self.dead_reckoning.step(m)
         except (RoverSlipLocError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             # Refused by a filter (FilterStepError, or a period whose Measurement is invalid).
-            self._refuse(m, f"{type(exc).__name__}: {exc}", stale=isinstance(exc, StaleMeasurementError))
+            self._refuse(m, samples, "filter_step_refused", f"{type(exc).__name__}: {exc}",
+                         stale=isinstance(exc, StaleMeasurementError))
             return
         self.last_used = m.stamp
         self.counts["measurements_used"] += 1

@@ -104,7 +104,9 @@ class ParameterSpec:
 
 
 def _g(x: float | None) -> str:
-    return "-inf" if x is None else f"{x:g}"
+    if x is None:
+        return "-inf"
+    return str(x) if type(x) is int else f"{x:g}"  # an integer bound in full (1000000, not 1e+06)
 
 
 def _as_float(value: Any) -> Any:

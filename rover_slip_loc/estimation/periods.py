@@ -33,9 +33,9 @@ R3 Wheel rates (rad/s). From the drive angles: ``(theta(k T) - theta((k-1) T)) /
    continuous (unwrapped), as the contract's cumulative joint position is.
 R4 Steering angles (rad): averaged by R2. Torques (N m): averaged by R2 when every sample of the
    period has all six (finite), else ``None``.
-R5 Gyro yaw rate (rad/s): integrated over the period by R2 and divided by ``T`` (its mean).
-   Specific force (m/s^2, body frame): the value at ``k T`` interpolated linearly between the two
-   samples around it (exactly the sample on the boundary in the contract). Heading (rad): the
+R5 Gyro yaw rate (rad/s) and specific force (m/s^2, body frame): integrated over the period by
+   R2 and divided by ``T`` (their means; the mean specific force is the period's tilt, and
+   averaging takes the accelerometer's per-sample noise down with the rate). Heading (rad): the
    latest one stamped in the period ``((k-1) T, k T]``, else ``None`` (an older heading is not
    repeated: the estimator would fuse one fix many times).
 R6 Closing. A period closes when each stream has a *committed* sample at or beyond its end.
@@ -146,10 +146,12 @@ class Event:
 
 @dataclass(frozen=True, slots=True)
 class PeriodResult:
-    """What one ``add_*`` call produced: the Measurements it closed, in time order, and its events."""
+    """What one ``add_*`` call produced: the Measurements it closed, in time order, the number of
+    samples (both topics) each was integrated from, and its events."""
 
     measurements: tuple[Measurement, ...] = ()
     events: tuple[Event, ...] = ()
+    samples: tuple[int, ...] = ()
 
 
 _EMPTY = PeriodResult()
@@ -354,62 +356,61 @@ class _WheelStream(_Stream):
 
 class _ImuStream(_Stream):
     """Payload ``(yaw_rate [rad/s], specific_force (3) [m/s^2], heading [rad] or None)``;
-    ``acc`` the running R2 integral of the yaw rate over the open period [rad]."""
+    ``acc`` the running R2 integrals of the yaw rate and the specific force over the open period
+    ``[rad, m/s, m/s, m/s]``."""
 
     def __init__(self, topic: str, period: float) -> None:
         super().__init__(topic, period)
-        self.acc = 0.0
+        self.acc = [0.0] * 4
         self.heading: float | None = None
-        self.f_prev: tuple[float, float, float] = (math.nan,) * 3
 
     def _open(self, k: int) -> None:
         self.k = k
         self.end = k * self.T
-        self.acc = 0.0
+        self.acc = [0.0] * 4
         self.heading = None
         self.n = 0
         self.span = 1
         self.partial = False
 
     def _first(self, s: float, payload: Any, mode: str, hold: float) -> None:
-        yaw, force, heading = payload
-        self.f_prev = force
+        held, heading = payload
         if mode == "hold":
-            self.acc = yaw * hold
+            self.acc = [z * hold for z in held]
             self.heading = heading
             if s == self.end:
-                self._close(force)
+                self._close(None)
         elif mode == "partial":
             self.heading = heading
 
     def advance(self, s: float, payload: Any) -> None:
-        yaw, force, heading = payload
-        t0 = t = self.last
+        held, heading = payload
+        t = self.last
         end = self.end
         while s >= end:
-            self.acc += yaw * (end - t)
+            dt = end - t
+            self.acc = [a + z * dt for a, z in zip(self.acc, held)]
             if s == end:
                 self.n += 1
                 if heading is not None:
                     self.heading = heading
-                self._close(force)
-                self.f_prev = force
+                self._close(None)
                 return
-            w = (end - t0) / (s - t0)
-            f0 = self.f_prev
-            self._close((f0[0] + (force[0] - f0[0]) * w, f0[1] + (force[1] - f0[1]) * w, f0[2] + (force[2] - f0[2]) * w))
+            self._close(None)
             t, end = end, self.end
-        self.acc += yaw * (s - t)
+        dt = s - t
+        self.acc = [a + z * dt for a, z in zip(self.acc, held)]
         self.n += 1
         if heading is not None:
             self.heading = heading
-        self.f_prev = force
 
-    def _values(self, force: tuple[float, float, float]) -> tuple:
-        """The closed period's ``(yaw rate, specific force, heading)``, ``force`` at its end (R5)."""
-        return self.acc / (self.T * self.span), force, self.heading
+    def _values(self, _: None) -> tuple:
+        """The closed period's ``(yaw rate, specific force, heading)`` (R5)."""
+        T = self.T * self.span
+        yaw, fx, fy, fz = self.acc
+        return yaw / T, (fx / T, fy / T, fz / T), self.heading
 
-    def _next(self, force: tuple[float, float, float]) -> None:
+    def _next(self, _: None) -> None:
         self._open(self.k + 1)
 
 
@@ -442,6 +443,7 @@ class PeriodIntegrator:
         self._wheels = _WheelStream(WHEEL_TOPIC, self.sample_period_s)
         self._imu = _ImuStream(IMU_TOPIC, self.sample_period_s)
         self._measurements: list[Measurement] = []
+        self._samples: list[int] = []  # samples integrated into each of _measurements
         self._events: list[Event] = []
 
     # -- inputs -------------------------------------------------------------------------------
@@ -499,7 +501,7 @@ class PeriodIntegrator:
                 raise _InvalidSample(f"heading {heading!r} is not finite (None when there is none)")
         except (_InvalidSample, TypeError, ValueError) as exc:
             return self._reject(m, stamp, "invalid", f"{m.topic}: {exc}")
-        return self._add(m, self._wheels, s, (r, (f[0], f[1], f[2]), h))
+        return self._add(m, self._wheels, s, ((r, f[0], f[1], f[2]), h))
 
     # -- accounting ---------------------------------------------------------------------------
 
@@ -722,6 +724,7 @@ class PeriodIntegrator:
             return
         self._wheels.counts["used"] += n_wheel
         self._imu.counts["used"] += n_imu
+        self._samples.append(n_wheel + n_imu)
         self._measurements.append(Measurement(
             stamp=k * self.sample_period_s,
             wheel_rates=np.array(rates),
@@ -755,8 +758,9 @@ class PeriodIntegrator:
     def _result(self) -> PeriodResult:
         if not self._measurements and not self._events:
             return _EMPTY
-        result = PeriodResult(tuple(self._measurements), tuple(self._events))
+        result = PeriodResult(tuple(self._measurements), tuple(self._events), tuple(self._samples))
         self._measurements.clear()
+        self._samples.clear()
         self._events.clear()
         return result
 

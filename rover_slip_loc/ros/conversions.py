@@ -97,45 +97,20 @@ def slip_message(estimate: Estimate, stamp: Time | None = None) -> JointState:
     return msg
 
 
-def wheel_angles(measurements: Sequence[Measurement]) -> np.ndarray:
-    """(n, 6) [rad]: the drive wheels' angles at the measurements' stamps, the integral of
-    their period rates from 0 at the first (what the encoders of the 60 s contract read: each
-    period's angle increment over its length is its mean rate)."""
-    rates = np.array([m.wheel_rates for m in measurements], dtype=float).reshape(-1, 6)
-    dt = np.diff([m.stamp for m in measurements], prepend=measurements[0].stamp if measurements else 0.0)
-    return np.cumsum(rates * dt[:, None], axis=0)
-
-
-class WheelEncoder:
-    """The drive angles of the 60 s contract, measurement by measurement: each stamp's angles
-    are the previous ones plus the period's rates times its length (:func:`wheel_angles`), so
-    that a stream of :func:`joint_state_from_measurement` messages carries the rates in both its
-    positions and its velocities."""
-
-    def __init__(self) -> None:
-        self.angles = np.zeros(6)
-        self.stamp: float | None = None
-
-    def joint_state(self, m: Measurement, stamp: Time | None = None) -> JointState:
-        """``m``'s message with the encoders' angles at ``m.stamp``."""
-        if self.stamp is not None:
-            self.angles = self.angles + np.asarray(m.wheel_rates, dtype=float) * (m.stamp - self.stamp)
-        self.stamp = m.stamp
-        return joint_state_from_measurement(m, self.angles, stamp)
-
-
 def joint_state_from_measurement(
     m: Measurement, wheel_angles: Sequence[float] | None = None, stamp: Time | None = None
 ) -> JointState:
-    """The ``joint_states`` message of a measurement: drive joints (angle ``wheel_angles``,
-    default 0, and rate), then steering joints (angle, zero velocity).
+    """The ``joint_states`` message of a measurement: drive joints (angle ``wheel_angles``
+    [rad], e.g. :func:`~rover_slip_loc.estimation.inputs.contract_wheel_angles`; default NaN,
+    "not provided", so that the period integration reads the rate from ``velocity``, and rate),
+    then steering joints (angle, zero velocity).
 
     ``effort``: with a torque sensor (``m.wheel_torques`` not None), each drive joint's torque
     [N m], positive in the joint's positive rotation (the sign of its velocity when driving
     forwards), and NaN for the steering joints, whose torque is not sensed (what ros2_control's
     joint_state_broadcaster publishes for a joint without that interface); without one, empty
     (sensor_msgs: an empty array is "not provided")."""
-    angles = np.zeros(6) if wheel_angles is None else np.asarray(wheel_angles, dtype=float)
+    angles = np.full(6, math.nan) if wheel_angles is None else np.asarray(wheel_angles, dtype=float)
     if angles.shape != (6,):
         raise ValueError(f"wheel_angles has shape {angles.shape}; expected (6,)")
     msg = JointState()

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from rover_slip_loc.estimation.estimators import Measurement
-from rover_slip_loc.estimation.inputs import estimate_is_finite
+from rover_slip_loc.estimation.inputs import contract_wheel_angles, estimate_is_finite
 from rover_slip_loc.estimation.limits import InputLimits
 from rover_slip_loc.estimation.measurement_stream import ALL_REASONS, MeasurementStream
 from rover_slip_loc.physics.config import load_rover, load_soil
-from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, wheel_angles
+from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement
 
 PERIOD = 60.0
 FUZZ_SEED = 20261215
@@ -44,7 +44,7 @@ def measurements(n: int, start: float = PERIOD, seed: int = 7) -> list[Measureme
 def pairs(ms: list[Measurement]) -> list[tuple[str, object]]:
     """The 60 s contract's messages of ``ms``: the drive angles their integrated rates."""
     out = []
-    for m, angles in zip(ms, wheel_angles(ms)):
+    for m, angles in zip(ms, contract_wheel_angles(ms)):
         out += [("js", joint_state_from_measurement(m, angles)), ("imu", imu_from_measurement(m))]
     return out
 
@@ -145,20 +145,15 @@ def test_limits_come_from_the_rover_config():
     assert low < rover.gravity < high
 
 
-@pytest.mark.parametrize("field, value", [
-    ("wheel_rate", 1e150), ("wheel_rate", -3.0), ("steer", 2.0), ("yaw_rate", 1e300), ("yaw_rate", -0.5),
-    ("force", 1e5), ("force", 0.5),
-])
+@pytest.mark.parametrize("field, value", [("steer", 2.0), ("yaw_rate", 1e300), ("yaw_rate", -0.5), ("force", 1e5), ("force", 0.5)])
 def test_absurd_finite_values_are_rejected_as_implausible(clean, field, value):
+    """A message whose own value no rover can read is rejected before it enters a period."""
     ms, reference = clean
     messages = pairs(ms)
     m = ms[6]
-    if field in ("wheel_rate", "steer"):
+    if field == "steer":
         bad = joint_state_from_measurement(m)
-        if field == "wheel_rate":
-            bad.velocity = [value] + list(bad.velocity[1:])
-        else:
-            bad.position = list(bad.position[:6]) + [value] + list(bad.position[7:])
+        bad.position = list(bad.position[:6]) + [value] + list(bad.position[7:])
         topic = "js"
     else:
         bad = imu_from_measurement(m)
@@ -171,6 +166,30 @@ def test_absurd_finite_values_are_rejected_as_implausible(clean, field, value):
     got = as_rows(feed(stream, messages[:12] + [(topic, bad)] + messages[12:]))
     assert {r: n for r, n in stream.rejected.items() if n} == {"implausible_value": 1}
     np.testing.assert_array_equal(got, reference)
+
+
+@pytest.mark.parametrize("value", [1e150, -3.0])
+def test_a_period_of_absurd_wheel_rates_is_refused_and_its_messages_counted(clean, value):
+    """A wheel rate is checked on the period, not on one sample (a sample's rate carries the
+    sensor-rate noise). Epoch 6's joint_states without angles and with one absurd velocity: the
+    period's rate is that velocity; the period is refused and both its messages are counted
+    ``implausible_value``; the estimates before it are untouched, every later one publishable."""
+    ms, reference = clean
+    messages = pairs(ms)
+    bad = copy.deepcopy(messages[12][1])
+    assert messages[12][0] == "js" and bad.header.stamp.sec == int(ms[6].stamp)
+    bad.position = [math.nan] * 6 + list(bad.position[6:])
+    bad.velocity = [value] + list(bad.velocity[1:])
+    events = []
+    stream = new_stream(on_event=events.append)
+    out = feed(stream, messages[:12] + [("js", bad)] + messages[13:])
+    assert {r: n for r, n in stream.rejected.items() if n} == {"implausible_value": 2}
+    assert stream.counts["periods_refused"] == 1 and stream.counts["samples_used"] == len(messages) - 2
+    assert any(e.kind == "refused" and "implausible" in e.text for e in events)
+    rows = as_rows(out)  # two rows (slip corrected, dead reckoning) per period
+    np.testing.assert_array_equal(rows[:12], reference[:12])
+    assert len(rows) == len(reference) - 2 and ms[6].stamp not in rows[:, 0]
+    assert_publishable(out)
 
 
 def test_lost_epochs_are_counted_from_the_cadence():
@@ -230,7 +249,7 @@ def _corruptions(rng: np.random.Generator, m: Measurement, stamps: dict):
         js.name = list(js.name[:-1]) + [js.name[0]]
         return "js", js, "duplicate_joint"
     if kind == 6:
-        js.velocity = [float(rng.choice([1e150, -1e30, 50.0]))] + list(js.velocity[1:])
+        js.position = list(js.position[:6]) + [float(rng.choice([1e150, -1e30, 2.0]))] + list(js.position[7:])
         return "js", js, "implausible_value"
     if kind == 7:
         imu.angular_velocity.z = float(rng.choice([1e300, -1.0]))
@@ -344,7 +363,8 @@ def test_one_wheel_spun_backwards_never_breaks_the_covariance(demo_epochs):
                                on_event=events.append)
     out = feed(stream, pairs(ms[:300] + [bad] + ms[301:320]))
     assert_publishable(out)
-    assert stream.rejected["implausible_value"] == 1 and stream.counts["resets"] == 0
+    # the period is refused: both its messages counted (the wheel bounds hold for a period's means)
+    assert stream.rejected["implausible_value"] == 2 and stream.counts["periods_refused"] == 1 and stream.counts["resets"] == 0
     assert any(e.reason == "implausible_value" and "rigid chassis" in e.text for e in events)
     slip = [pair[0] for pair in out]
     after = [e for e in slip if ms[300].stamp < e.stamp <= ms[310].stamp]
@@ -508,5 +528,9 @@ def test_fuzz_every_output_is_publishable_and_every_input_accounted_for():
     received = counts["joint_states_received"] + counts["imu_received"]
     assert received == len(messages)
     assert counts["samples_used"] + sum(stream.rejected.values()) + stream.pending == received
-    assert counts["measurements_used"] >= 0.9 * epochs
+    # A mutated message that arrives before the valid one of its stamp is that period's sample
+    # (the valid one is then repeated_stamp): a huge drive angle in it makes the period
+    # implausible. Every period is used or refused with its messages counted, none lost silently.
+    assert counts["measurements_used"] + counts["periods_refused"] >= 0.9 * epochs
+    assert counts["measurements_used"] >= 0.5 * epochs
     assert stream.rejected["estimator_failure"] == 0

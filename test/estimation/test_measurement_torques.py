@@ -39,17 +39,16 @@ def test_the_stream_skips_and_counts_a_sample_with_a_non_finite_torque():
     """A joint_states message whose drive effort holds NaN is the existing bad-input path: one
     rejection counted as non_finite, with a message naming the field; no reset, nothing
     non-finite published, and the other samples (torques and all) are used."""
-    from rover_slip_loc.estimation.inputs import estimate_is_finite
+    from rover_slip_loc.estimation.inputs import contract_wheel_angles, estimate_is_finite
     from rover_slip_loc.estimation.measurement_stream import MeasurementStream
     from rover_slip_loc.physics.config import load_rover, load_soil
-    from rover_slip_loc.ros.conversions import WheelEncoder, imu_from_measurement
+    from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement
 
     ms = [dataclasses.replace(_measurement(np.full(6, 2.2)), stamp=60.0 * (k + 1)) for k in range(8)]
     stream = MeasurementStream(load_rover(), load_soil("drift"), (0.0, 0.0, 0.0))
     used = []
-    encoder = WheelEncoder()
-    for k, m in enumerate(ms):
-        js = encoder.joint_state(m)
+    for k, (m, angles) in enumerate(zip(ms, contract_wheel_angles(ms))):
+        js = joint_state_from_measurement(m, angles)
         if k == 4:
             js.effort = [math.nan] + list(js.effort[1:])
         step = stream.add_joint_state(js)

@@ -58,10 +58,10 @@ def test_soil_by_value_defaults_are_drift():
     ("soil_error", 5, "a finite float in [-0.9, 0.9]"),  # an int is its float, then checked
     ("soil_error", "8.2e5", "a finite float"),  # a string stays a string
     ("soil_error", True, "a finite float"),  # a bool is no number
-    ("max_pending", 0, "an integer in [1, 1000]"),
-    ("max_pending", 2.0, "an integer"),
+    ("input_depth", 0, "an integer in [1, 1000000]"),
+    ("input_depth", 2.0, "an integer"),
     ("publish_tf", "yes", "true or false"),
-    ("input_qos", "fast", "one of reliable, best_effort"),
+    ("imu_qos", "fast", "one of reliable, best_effort"),
     ("odom_frame", "", "a non-empty string"),
     ("soil", "mud", "one of cloddy"),
 ])
@@ -86,11 +86,11 @@ def test_unknown_keys_are_warnings_naming_them_and_ros_own_keys_are_not():
 def test_params_file_sections(tmp_path):
     path = tmp_path / "p.yaml"
     path.write_text(yaml.safe_dump({
-        "/**": {"ros__parameters": {"soil_error": 0.2, "max_pending": 4}},
+        "/**": {"ros__parameters": {"soil_error": 0.2, "input_depth": 4}},
         "/rover/slip_estimator": {"ros__parameters": {"soil_error": 0.1}},
         "other_node": {"ros__parameters": {"soil_error": 0.5}},
     }))
-    assert read_params_file(path) == {"soil_error": 0.1, "max_pending": 4}
+    assert read_params_file(path) == {"soil_error": 0.1, "input_depth": 4}
     path.write_text(yaml.safe_dump({"other_node": {"ros__parameters": {"x": 1}}}))
     with pytest.raises(ConfigError, match="no slip_estimator.ros__parameters"):
         read_params_file(path)
@@ -101,10 +101,10 @@ def test_evaluate_params_uses_the_same_check(tmp_path, capsys):
     """A bad params file stops evaluate with one line and exit 2 before any bag is read; an
     unknown key is a warning naming it."""
     bad = tmp_path / "bad.yaml"
-    bad.write_text("slip_estimator:\n  ros__parameters:\n    max_pending: 0\n")
+    bad.write_text("slip_estimator:\n  ros__parameters:\n    input_depth: 0\n")
     assert evaluate_main([str(tmp_path / "no_bag"), "--rerun", "--params", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == f"evaluate: error: {bad}: max_pending = 0: allowed is an integer in [1, 1000]"
+    assert err == f"evaluate: error: {bad}: input_depth = 0: allowed is an integer in [1, 1000000]"
     typo = tmp_path / "typo.yaml"
     typo.write_text("slip_estimator:\n  ros__parameters:\n    soil_eror: 0.1\n")
     with pytest.warns(schema.ParameterWarning, match="'soil_eror'"):

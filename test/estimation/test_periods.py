@@ -1,8 +1,7 @@
 """PeriodIntegrator: sensor-rate wheel and IMU streams become the estimator's period measurements.
 
 The sensor-rate tests build a drive whose truth is known in closed form: wheel rates, steering,
-torques and yaw rate piecewise constant, the wheel angles their integral, the specific force
-piecewise linear, with one change per period at an *anchor* stamp ``k T - delta_k`` (delta a
+torques, yaw rate and specific force piecewise constant, the wheel angles their integral, with one change per period at an *anchor* stamp ``k T - delta_k`` (delta a
 few ms) that every stream samples. Each sample then carries exactly what the backward-hold rule
 says it describes (its value over ``(t_prev, t]``; a change strictly between two samples is not
 representable by any sample stream), so every period's mean, computed here from the truth's
@@ -22,7 +21,7 @@ import pytest
 
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimation.estimators import Measurement
-from rover_slip_loc.estimation.inputs import key_from_seconds, seconds_from_key
+from rover_slip_loc.estimation.inputs import contract_wheel_angles, key_from_seconds, seconds_from_key
 from rover_slip_loc.estimation.periods import (
     IMU_TOPIC,
     REASONS,
@@ -49,8 +48,7 @@ class Drive:
     steer: np.ndarray  # (N+1, 6) [rad]
     torques: np.ndarray  # (N+1, 6) [N m]
     yaw: np.ndarray  # (N+1,) [rad/s]
-    force_knots: np.ndarray  # (N+2,) [s]: -1, the anchors, N T + 1
-    force: np.ndarray  # (N+2, 3) [m/s^2] at the knots (linear between them)
+    force: np.ndarray  # (N+1, 3) [m/s^2] per segment
     angle0: np.ndarray  # (6,) [rad] at t = 0
     heading0: float  # [rad] at t = 0
 
@@ -58,15 +56,13 @@ class Drive:
     def random(cls, seed: int) -> Drive:
         rng = np.random.default_rng(seed)
         anchors = T * np.arange(1, N + 1) - rng.uniform(0.001, 0.009, N)
-        knots = np.concatenate([[-1.0], anchors, [N * T + 1.0]])
         return cls(
             anchors=anchors,
             rates=0.08 + 0.03 * rng.standard_normal((N + 1, 6)),
             steer=0.2 * rng.standard_normal((N + 1, 6)),
             torques=20.0 + 5.0 * rng.standard_normal((N + 1, 6)),
             yaw=0.01 * rng.standard_normal(N + 1),
-            force_knots=knots,
-            force=np.array([0.2, -0.1, 3.7]) + 0.05 * rng.standard_normal((N + 2, 3)),
+            force=np.array([0.2, -0.1, 3.7]) + 0.05 * rng.standard_normal((N + 1, 3)),
             angle0=rng.uniform(-3.0, 3.0, 6),
             heading0=0.4,
         )
@@ -87,10 +83,10 @@ class Drive:
         return self.heading0 + float(self.integral(self.yaw, 0.0, t))
 
     def force_at(self, t: float) -> np.ndarray:
-        return np.array([np.interp(t, self.force_knots, self.force[:, i]) for i in range(3)])
+        return self.force[self.segment(t)].copy()
 
     def expected(self, k: int) -> dict[str, np.ndarray | float]:
-        """The true period-``k`` values (means over ``((k-1) T, k T]``, force at ``k T``)."""
+        """The true period-``k`` values (means over ``((k-1) T, k T]``)."""
         lo, hi = (k - 1) * T, k * T
         return {
             "stamp": hi,
@@ -98,7 +94,7 @@ class Drive:
             "steer": self.integral(self.steer, lo, hi) / T,
             "wheel_torques": self.integral(self.torques, lo, hi) / T,
             "yaw_rate": float(self.integral(self.yaw, lo, hi)) / T,
-            "specific_force": self.force_at(hi),
+            "specific_force": self.integral(self.force, lo, hi) / T,
         }
 
 
@@ -222,10 +218,7 @@ def contract_measurements(n: int, start: float, seed: int, *, heading: bool, tor
 def test_the_60s_contract_reproduces_its_measurements_exactly(imu_first: bool, start: float, heading: bool, torques: bool) -> None:
     n = 300
     original = contract_measurements(n, start, seed=11, heading=heading, torques=torques)
-    # The simulator's joint positions: the cumulative sum of rate * dt, dt = 0 for the first sample.
-    t = np.array([m.stamp for m in original])
-    dt = np.concatenate([[0.0], np.diff(t)])
-    angles = np.cumsum(np.array([m.wheel_rates for m in original]) * dt[:, None], axis=0)
+    angles = contract_wheel_angles(original)  # the simulator's joint positions
     pi = PeriodIntegrator(60.0, sensor_timeout_s=150.0, reorder_window_s=0.0)
     got = []
     for k, m in enumerate(original):
@@ -245,7 +238,7 @@ def test_the_60s_contract_reproduces_its_measurements_exactly(imu_first: bool, s
         np.testing.assert_allclose(m.wheel_rates, o.wheel_rates, rtol=1e-12, atol=0)
         np.testing.assert_allclose(m.steer, o.steer, rtol=0, atol=1e-12)
         assert m.yaw_rate == pytest.approx(o.yaw_rate, rel=0, abs=1e-12)
-        np.testing.assert_array_equal(m.specific_force, o.specific_force)
+        np.testing.assert_allclose(m.specific_force, o.specific_force, rtol=1e-15, atol=0)  # f T / T: an ulp
         assert m.heading == o.heading
         if torques:
             np.testing.assert_allclose(m.wheel_torques, o.wheel_torques, rtol=0, atol=1e-12)
@@ -280,7 +273,6 @@ def test_a_step_exactly_at_a_boundary_costs_at_most_one_sample_interval() -> Non
     error of a period mean is at most |step| x the straddling interval / T."""
     drive = Drive.random(5)
     drive.anchors = T * np.arange(1, N + 1)  # the changes exactly at the boundaries
-    drive.force_knots = np.concatenate([[-1.0], drive.anchors, [N * T + 1.0]])
     rng = np.random.default_rng(6)
     base = np.arange(0.013, N * T + 0.05, 0.02)
     base = base + rng.uniform(-0.004, 0.004, base.size)
@@ -298,6 +290,7 @@ def test_a_step_exactly_at_a_boundary_costs_at_most_one_sample_interval() -> Non
         # Held quantities: the straddling sample at the end holds the next value over <= dt.
         assert abs(m.yaw_rate - want["yaw_rate"]) <= end_step(drive.yaw) * dt_imu / T + 1e-12
         assert np.all(np.abs(m.steer - want["steer"]) <= end_step(drive.steer) * dt_wheel / T + 1e-12)
+        assert np.all(np.abs(m.specific_force - want["specific_force"]) <= end_step(drive.force) * dt_imu / T + 1e-12)
         # Interpolated angles: the kink's error a b / (a + b) |step| <= dt / 4 |step| at each
         # boundary (the first period's start is held back exactly, its end held like the steer).
         error = np.abs(m.wheel_rates - want["wheel_rates"])
@@ -490,12 +483,8 @@ def test_a_gap_shorter_than_the_timeout_is_bridged_across_periods() -> None:
     (6, 8] that no sample lies in is merged into (8, 10]: one Measurement over (6, 10], nothing
     invented for (6, 8] on its own (the estimator's period is then simply longer)."""
     drive = Drive.random(35)
-    for values in (drive.rates, drive.steer, drive.torques, drive.yaw):
+    for values in (drive.rates, drive.steer, drive.torques, drive.yaw, drive.force):
         values[4] = values[5] = values[3]
-    drive.force[4] = drive.force[3] + (drive.force[6] - drive.force[3]) * (
-        (drive.force_knots[4] - drive.force_knots[3]) / (drive.force_knots[6] - drive.force_knots[3]))
-    drive.force[5] = drive.force[3] + (drive.force[6] - drive.force[3]) * (
-        (drive.force_knots[5] - drive.force_knots[3]) / (drive.force_knots[6] - drive.force_knots[3]))
     rng = np.random.default_rng(36)
     hole = lambda ts: ts[(ts <= drive.anchors[2]) | (ts >= drive.anchors[4])]  # noqa: E731  (a_3, a_5): ~4 s
     tw, ti = hole(stamps(drive, 50.0, rng)), hole(stamps(drive, 200.0, rng))

@@ -15,7 +15,7 @@ from rover_slip_loc import evaluation as ev
 from rover_slip_loc.bags import BagWriter, jazzy_typestore
 from rover_slip_loc.physics.config import load_rover, load_soil
 from rover_slip_loc.estimation.estimators import DeadReckoning, SlipCorrectedOdometry
-from rover_slip_loc.estimation.inputs import ALL_JOINTS
+from rover_slip_loc.estimation.inputs import ALL_JOINTS, contract_wheel_angles
 from rover_slip_loc.estimation.parameters import soil_from_parameters
 from rover_sim import evaluate_cli
 from rover_sim.sensors import SensorNoise, sample_measurements
@@ -36,8 +36,8 @@ PoseWithCovariance = T["geometry_msgs/msg/PoseWithCovariance"]
 Twist = T["geometry_msgs/msg/Twist"]
 TwistWithCovariance = T["geometry_msgs/msg/TwistWithCovariance"]
 
-T0 = 1000.0  # the bag's first stamp [s]
-BAD_EPOCH = 10  # its joint_states hold a NaN: the sample is skipped
+T0 = 1020.0  # the bag's first stamp [s]: on the period grid (multiples of 60 s), as the simulator's epochs are
+BAD_EPOCH = 10  # its joint_states hold a NaN steering angle: the sample is skipped
 OTHER_OFFSET_M = 1.0  # /odometry/other = truth shifted east by this
 # The bag's "recorded" node outputs are NOT the library's estimates: each differs from them at
 # one epoch by a known amount (topic -> epoch, dx [m], dy [m], dyaw [rad]), so the report's
@@ -64,14 +64,14 @@ def _quat_euler(roll: float, pitch: float, yaw: float):
     )
 
 
-def _joint_state(m, nan: bool = False):
-    rates = np.asarray(m.wheel_rates, dtype=float).copy()
+def _joint_state(m, angles, nan: bool = False):
+    steer = np.asarray(m.steer, dtype=float).copy()
     if nan:
-        rates[2] = math.nan
+        steer[2] = math.nan
     return JointState(
         header=_header(m.stamp), name=list(ALL_JOINTS),
-        position=np.concatenate([np.zeros(6), m.steer]).astype(float),
-        velocity=np.concatenate([rates, np.zeros(6)]).astype(float),
+        position=np.concatenate([angles, steer]).astype(float),
+        velocity=np.concatenate([m.wheel_rates, np.zeros(6)]).astype(float),
         effort=np.zeros(0),
     )
 
@@ -120,7 +120,12 @@ def scenario(tmp_path_factory) -> Scenario:
     tr = run.trajectory
     measurements = [dataclasses.replace(m, stamp=m.stamp + T0)
                     for m in sample_measurements(tr, SensorNoise(), 5, rover.wheel_radius, rover.gravity)]
-    used = [m for k, m in enumerate(measurements) if k != BAD_EPOCH]
+    # Without BAD_EPOCH's joint_states its period has no wheel sample: it merges into the next
+    # (periods R2), whose wheel rates are then the angle increment over both periods (R3) and
+    # whose steering is the next sample's, held back over both; the IMU's period BAD_EPOCH is unpaired.
+    bad, after = measurements[BAD_EPOCH], measurements[BAD_EPOCH + 1]
+    merged = dataclasses.replace(after, wheel_rates=0.5 * (np.asarray(bad.wheel_rates) + np.asarray(after.wheel_rates)))
+    used = [merged if k == BAD_EPOCH + 1 else m for k, m in enumerate(measurements) if k != BAD_EPOCH]
     reference = _library_estimates(used, load_soil(ev.node_parameters()["soil"]))
     estimate_at = {topic: {_key(e.stamp): e for e in estimates} for topic, estimates in reference.items()}
     recorded: dict = {topic: [] for topic in ev.NODE_OUTPUT_TOPICS}
@@ -131,9 +136,9 @@ def scenario(tmp_path_factory) -> Scenario:
         w.add_topic("ground_truth/odom", "nav_msgs/msg/Odometry")
         for topic in (*ev.NODE_OUTPUT_TOPICS, "odometry/other"):
             w.add_topic(topic, "nav_msgs/msg/Odometry")
-        for k, m in enumerate(measurements):
+        for k, (m, angles) in enumerate(zip(measurements, contract_wheel_angles(measurements))):
             ns = int(round(m.stamp * 1e9))
-            w.write("joint_states", ns, _joint_state(m, nan=k == BAD_EPOCH))
+            w.write("joint_states", ns, _joint_state(m, angles, nan=k == BAD_EPOCH))
             w.write("imu/data", ns, _imu(m))
             w.write("ground_truth/odom", ns, _odometry(m.stamp, float(tr.x[k]), float(tr.y[k]), float(tr.psi[k])))
             w.write("odometry/other", ns + 1, _odometry(m.stamp, float(tr.x[k]) + OTHER_OFFSET_M, float(tr.y[k]), float(tr.psi[k])))
@@ -205,8 +210,8 @@ def test_rerun_equals_library_estimators(scenario, evaluated) -> None:
     for topic, (_, dx, dy, dyaw) in RECORDED_OFFSETS.items():  # the one offset epoch, nothing else
         assert diffs[topic] == pytest.approx(max(abs(dx), abs(dy), abs(dyaw)), abs=1e-9), topic
     assert metrics["rerun_vs_recorded_samples"] == dict.fromkeys(ev.NODE_OUTPUT_TOPICS, len(scenario.used))
-    # the NaN joint_states is skipped as the node skips it; its IMU partner then goes unmatched
-    assert metrics["rerun_rejected"] == {"non_finite": 1, "unmatched_imu": 1}
+    # the NaN joint_states is skipped as the node skips it; its IMU period then has no partner
+    assert metrics["rerun_rejected"] == {"non_finite": 1, "unpaired": 1}
 
 
 def test_rerun_soil_and_initial_pose(scenario) -> None:
@@ -293,9 +298,9 @@ def test_bad_arguments_exit_2(case, scenario, tmp_path, capsys) -> None:
 
 def test_node_parameters_from_params_file(tmp_path) -> None:
     p = tmp_path / "params.yaml"
-    p.write_text("slip_estimator:\n  ros__parameters:\n    soil: cloddy\n    soil_error: 0.1\n    max_pending: 3\n")
+    p.write_text("slip_estimator:\n  ros__parameters:\n    soil: cloddy\n    soil_error: 0.1\n    sensor_timeout_s: 3.0\n")
     params = ev.node_parameters(p)
-    assert params["soil"] == "cloddy" and params["max_pending"] == 3 and params["sample_period_s"] == 60.0
+    assert params["soil"] == "cloddy" and params["sensor_timeout_s"] == 3.0 and params["sample_period_s"] == 60.0
     soil = soil_from_parameters(params)
     assert soil == load_soil("cloddy").scaled(0.1)
 

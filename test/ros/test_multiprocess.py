@@ -9,7 +9,7 @@
   ``bag_player`` process into a ``slip_estimator`` process, as one burst (``max_in_flight
   0``) and at a high rate, paced (the default): outputs == inputs, equal to the rerun to 1e-9.
 * ``test_best_effort_imu``: an IMU published best-effort (SensorDataQoS) reaches an estimator
-  started with ``input_qos:=best_effort``; SIGTERM ends it with exit code 0.
+  started with its default parameters (``imu_qos`` best_effort); SIGTERM ends it with exit code 0.
 """
 from __future__ import annotations
 
@@ -223,11 +223,12 @@ def test_bag_player_into_a_separate_estimator(launched, reference, ros_context, 
 
 
 def test_best_effort_imu(ros_context):
-    """A SensorDataQoS (best-effort) IMU driver is received with input_qos best_effort."""
+    """A SensorDataQoS (best-effort) IMU driver and a reliable joint_states publisher both
+    connect with the default parameters."""
     listener = Listener(ros_context)
     js_pub = listener.node.create_publisher(JointState, "joint_states", QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
     imu_pub = listener.node.create_publisher(Imu, "imu/data", qos_profile_sensor_data)
-    estimator = start("rover_slip_loc.ros.slip_estimator", {"input_qos": "best_effort"})
+    estimator = start("rover_slip_loc.ros.slip_estimator", {})
     try:
         listener.spin_until(lambda: imu_pub.get_subscription_count() > 0 and js_pub.get_subscription_count() > 0,
                             30.0, "the estimator's subscriptions", [estimator])

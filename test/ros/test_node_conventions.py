@@ -295,12 +295,12 @@ def test_parameter_values_from_a_command_line(tmp_path):
     from rover_slip_loc.ros.run import parameter_values_from_args
 
     path = tmp_path / "p.yaml"
-    path.write_text("/**:\n  ros__parameters:\n    max_pending: 4\nslip_estimator:\n  ros__parameters:\n    soil_error: 0.2\n"
+    path.write_text("/**:\n  ros__parameters:\n    input_depth: 4\nslip_estimator:\n  ros__parameters:\n    soil_error: 0.2\n"
                     "other:\n  ros__parameters:\n    soil_error: 0.5\n")
     args = ["slip_estimator", "--help", "--ros-args", "--params-file", str(path), "-p", "soil_error:=0.1",
-            "-p", "other:max_pending:=9", "-p", "input_qos:=best_effort", "--", "--ros-args", "-p", "publish_tf:=false"]
+            "-p", "other:input_depth:=9", "-p", "imu_qos:=reliable", "--", "--ros-args", "-p", "publish_tf:=false"]
     assert parameter_values_from_args(args, "slip_estimator") == {
-        "max_pending": 4, "soil_error": 0.1, "input_qos": "best_effort", "publish_tf": False}
+        "input_depth": 4, "soil_error": 0.1, "imu_qos": "reliable", "publish_tf": False}
     renamed = parameter_values_from_args(["x", "--ros-args", "-r", "__node:=other", "--params-file", str(path)], "slip_estimator")
-    assert renamed == {"max_pending": 4, "soil_error": 0.5}
+    assert renamed == {"input_depth": 4, "soil_error": 0.5}
     assert parameter_values_from_args(["slip_estimator", "-p", "soil_error:=0.1"], "slip_estimator") == {}  # not ROS args

@@ -240,11 +240,11 @@ def test_cli_args_and_overrides_in_process(ros_context):
 
     from rover_slip_loc.ros.slip_estimator import SlipEstimatorNode
 
-    node = SlipEstimatorNode(context=ros_context, cli_args=["--ros-args", "-p", "soil_error:=0", "-p", "max_pending:=4"],
-                             parameter_overrides=[Parameter("max_pending", value=7)])
+    node = SlipEstimatorNode(context=ros_context, cli_args=["--ros-args", "-p", "soil_error:=0", "-p", "input_depth:=4"],
+                             parameter_overrides=[Parameter("input_depth", value=7)])
     try:
         assert node.get_parameter("soil_error").type_.name == "DOUBLE" and node.get_parameter("soil_error").value == 0.0
-        assert node.params["max_pending"] == 7 and node.get_parameter("max_pending").value == 7
+        assert node.params["input_depth"] == 7 and node.get_parameter("input_depth").value == 7
     finally:
         node.destroy_node()
 
