@@ -64,6 +64,11 @@ slip_estimator:
     # Messages up to this much [s] older than the newest of their topic are sorted in (0: taken in
     # arrival order); older ones are counted late. [0, 60].
     reorder_window_s: 0.0
+    # Odometry at control rate [Hz of message time], [0, 1000]: between period closes the node
+    # publishes odometry/slip_corrected (and TF) on incoming joint_states, the last estimate carried
+    # over the open period's wheel increments with a growing covariance, at most this often;
+    # 0: one output per period. The 60 s contract closes a period with every pair: nothing between.
+    publish_rate_hz: 20.0
     # At most one input warning per this many seconds of wall time, [0, 3600]; counts in
     # /diagnostics are exact regardless.
     warn_throttle_s: 10.0

@@ -60,6 +60,7 @@ from rover_slip_loc.estimation.periods import REASONS as PERIOD_REASONS_ALL
 from rover_slip_loc.estimation.periods import Event as PeriodEvent
 from rover_slip_loc.estimation.periods import PeriodIntegrator, PeriodResult
 from rover_slip_loc.estimation.parameters import DEFAULTS, soil_from_parameters
+from rover_slip_loc.estimation.propagation import propagate
 from rover_slip_loc.estimation.soil_bank import SoilBankOdometry, SoilPrior
 from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soils
 
@@ -172,6 +173,9 @@ class MeasurementStream:
         self._samples_refused = 0  # samples of periods refused (counted in _rejected, "used" by the integrator)
         self.last_used: float | None = None  # stamp of the last period fed [s]
         self.last_estimate: Estimate | None = None  # the last slip-corrected estimate returned
+        self._last_wheel_rate = 0.0  # mean drive rate of the period of last_estimate [rad/s]
+        self._velocity_known = False  # last_estimate's velocity is a period's (not the first, not a held gap)
+        self.wheel_radius = rover.wheel_radius
         self.last_event = "no input yet"
         self.ok = True  # False after a rejection, loss, timeout, held gap or reset, until the next clean use
         self._events: list[Event] = []
@@ -207,6 +211,19 @@ class MeasurementStream:
         """Messages neither used nor counted yet (in a period still open, a reorder window or a
         jump run)."""
         return sum(self.integrator.pending.values())
+
+    def propagated(self) -> Estimate | None:
+        """The last slip-corrected estimate carried over what the sensors have reported of the
+        open period (:func:`~rover_slip_loc.estimation.propagation.propagate`), stamped with the
+        newest wheel sample integrated; None while there is nothing to carry (no estimate yet,
+        the streams not both in the period after it, no wheel sample in it yet)."""
+        e, open_period = self.last_estimate, self.integrator.open_period()
+        if not self._velocity_known or open_period is None or open_period.start != e.stamp:
+            return None
+        noise = self.slip_corrected.noise
+        rate_sigma = noise.wheel_rim_sigma / (self.wheel_radius * noise.nominal_wheel_rate)
+        return propagate(e, self._last_wheel_rate, open_period, wheel_radius=self.wheel_radius, rate_sigma=rate_sigma,
+                         period_s=self.sample_period_s)
 
     # -- input --------------------------------------------------------------------------------
 
@@ -250,6 +267,7 @@ class MeasurementStream:
         self.slip_corrected.reset()
         self.dead_reckoning.reset()
         self.last_used = None
+        self._velocity_known = False
         self.counts["resets"] += 1
         self.ok = False
         self.last_event = f"reset: {why}"
@@ -354,6 +372,8 @@ class MeasurementStream:
         self.last_used = m.stamp
         self.counts["measurements_used"] += 1
         self.last_estimate = slip
+        self._last_wheel_rate = float(np.mean(m.wheel_rates))
+        self._velocity_known = gap is not None and not hold
         self.last_event = f"measurement at {m.stamp:.3f} s used"
         self.ok = True
         if periods > LOST_EPOCH_FACTOR:

@@ -100,6 +100,7 @@ import numpy as np
 
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimation.estimators import Measurement
+from rover_slip_loc.estimation.propagation import OpenPeriod
 
 WHEEL_TOPIC = "joint_states"
 IMU_TOPIC = "imu/data"
@@ -502,6 +503,33 @@ class PeriodIntegrator:
         except (_InvalidSample, TypeError, ValueError) as exc:
             return self._reject(m, stamp, "invalid", f"{m.topic}: {exc}")
         return self._add(m, self._wheels, s, ((r, f[0], f[1], f[2]), h))
+
+    # -- the open period ----------------------------------------------------------------------
+
+    def open_period(self) -> OpenPeriod | None:
+        """What both streams have integrated of the one period they both have open, or None when
+        they are not in the same period, a stream is not running (not started, timed out,
+        resuming) or a closed period still waits for its partner.
+
+        Wheel rates from the drive angles as R3 (the increment since the period's start over the
+        time since, where both angles are known), else the mean velocity (R2); the gyro's mean
+        yaw rate (R5). Samples in the reorder window are not yet integrated."""
+        w, m = self._wheels, self._imu
+        if not (w.running and m.running) or w.partial or m.partial or w.records or m.records or w.k != m.k:
+            return None
+        start = (w.k - w.span) * self.sample_period_s
+        if start != (m.k - m.span) * self.sample_period_s or w.last <= start:
+            return None
+        tau = w.last - start
+        rates = np.empty(6)
+        for i in range(6):
+            r = (w.p_prev[i] - w.a0[i]) / tau
+            rates[i] = r if r == r else w.acc[i] / tau
+        if np.isnan(rates).any():
+            return None
+        imu_tau = m.last - start
+        yaw = m.acc[0] / imu_tau if imu_tau > 0.0 else math.nan
+        return OpenPeriod(start, w.last, rates, max(m.last, start), yaw)
 
     # -- accounting ---------------------------------------------------------------------------
 

@@ -177,6 +177,8 @@ class SlipEstimatorNode(Node):
                     f"publish_tf: tf2_ros is not importable here (the PyPI ROS wheels have no tf2), so "
                     f"{self.odom_frame} -> {self.base_frame} is not broadcast; the odometry topics carry the same pose")
                 self.get_logger().info(self.startup_notes[-1])
+        self._last_slot = -math.inf  # the publish_rate_hz slot of message time of the last odometry
+        self.propagated_published = 0
         self.create_subscription(JointState, JOINT_TOPIC, self._on_joint_state, joint_qos)
         self.create_subscription(Imu, IMU_TOPIC, self._on_imu, imu_qos)
         self._init_soil_map(p)
@@ -297,7 +299,29 @@ class SlipEstimatorNode(Node):
         self._publish_diagnostics()
 
     def _on_joint_state(self, msg: JointState) -> None:
-        self._publish(self.stream.add_joint_state(msg).outputs)
+        outputs = self.stream.add_joint_state(msg).outputs
+        self._publish(outputs)
+        if not outputs and self.params["publish_rate_hz"] > 0.0:
+            self._publish_propagated()
+
+    def _publish_propagated(self) -> None:
+        """Between period closes: the propagated estimate, at most one per ``1 / publish_rate_hz``
+        slot of message time (REP 105: odom -> base_link continuous at control rate)."""
+        estimate = self.stream.propagated()
+        if estimate is None:
+            return
+        slot = math.floor(estimate.stamp * self.params["publish_rate_hz"])
+        if slot <= self._last_slot:
+            return
+        try:
+            self.slip_odom_pub.publish(odometry_from_estimate(estimate, None, self.odom_frame, self.base_frame))
+            if self.tf_broadcaster is not None:
+                self.tf_broadcaster.sendTransform(self.transform(estimate))
+        except Exception as exc:  # noqa: BLE001 - the node never dies on input
+            self.stream.reject("estimator_failure", f"{type(exc).__name__}: {exc}")
+            return
+        self._last_slot = slot
+        self.propagated_published += 1
 
     def _on_imu(self, msg: Imu) -> None:
         self._publish(self.stream.add_imu(msg).outputs)
@@ -313,6 +337,7 @@ class SlipEstimatorNode(Node):
 
     def _publish_estimates(self, slip: Estimate, dr: Estimate) -> None:
         # Pose and twist covariances are the filters' own (REP 105 rows; unestimated rows large).
+        self._last_slot = math.floor(slip.stamp * self.params["publish_rate_hz"])
         self._check_soil_map_coverage(slip)
         for pub, estimate in ((self.slip_odom_pub, slip), (self.dr_odom_pub, dr)):
             pub.publish(odometry_from_estimate(estimate, None, self.odom_frame, self.base_frame))
@@ -355,6 +380,7 @@ class SlipEstimatorNode(Node):
         status.level = DiagnosticStatus.OK if stream.ok and not self.soil_map_error else DiagnosticStatus.WARN
         status.message = stream.last_event[:200]
         values: dict[str, Any] = dict(stream.counts)
+        values["odometry_propagated"] = self.propagated_published
         values["pending"] = stream.pending
         values["rejected_total"] = sum(stream.rejected.values())
         values.update({f"rejected_{reason}": n for reason, n in stream.rejected.items()})

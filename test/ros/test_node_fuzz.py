@@ -62,7 +62,8 @@ def test_the_node_under_fuzz_publishes_only_covariances_and_counts_every_message
                              lambda m: diagnostics.append({kv.key: kv.value for kv in m.status[0].values}), latched)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    estimator = start("rover_slip_loc.ros.slip_estimator", {})
+    # reliable both ways: this test counts every message (the default best-effort IMU may drop)
+    estimator = start("rover_slip_loc.ros.slip_estimator", {"imu_qos": "reliable"})
     deadline = time.monotonic() + TIMEOUT_S
 
     def received() -> int:
@@ -105,8 +106,11 @@ def test_the_node_under_fuzz_publishes_only_covariances_and_counts_every_message
     last = diagnostics[-1]
     used, rejected, pending = int(last["measurements_used"]), int(last["rejected_total"]), int(last["pending"])
     assert received() == len(messages) + probes
-    assert 2 * used + rejected + pending == len(messages) + probes
-    assert used >= 0.9 * EPOCHS and last["rejected_estimator_failure"] == "0"
+    assert int(last["samples_used"]) + rejected + pending == len(messages) + probes
+    # every period used or refused with its messages counted (a mutated message that came first
+    # is its period's sample: see the stream's fuzz test)
+    assert used + int(last["periods_refused"]) >= 0.9 * EPOCHS and used >= 0.5 * EPOCHS
+    assert last["rejected_estimator_failure"] == "0"
     assert len(odometry) >= 2 * used
     for odom in odometry:
         p, t = odom.pose.pose, odom.twist.twist

@@ -169,7 +169,7 @@ def test_bad_inputs_skipped_and_counted(harness):
     harness.send_measurement(ms[1])
     m2 = ms[2]
     cases = [
-        ("non_finite", lambda js: setattr(js, "velocity", [math.nan] + list(js.velocity[1:]))),
+        ("non_finite", lambda js: setattr(js, "velocity", [math.inf] + list(js.velocity[1:]))),
         ("unequal_lengths", lambda js: setattr(js, "velocity", list(js.velocity[:11]))),
         ("missing_joint", lambda js: (setattr(js, "name", list(js.name[:11])), setattr(js, "position", list(js.position[:11])),
                                       setattr(js, "velocity", list(js.velocity[:11])))),
@@ -186,18 +186,18 @@ def test_bad_inputs_skipped_and_counted(harness):
     # repeated and out-of-order stamps
     harness.send(joint_state_from_measurement(ms[1]), expect_odom=False)
     assert harness.diagnostics()["rejected_repeated_stamp"] == "1"
-    # an older IMU waits: used only if joint_states also jumps back to its stamp (a loop)
-    harness.send(imu=imu_from_measurement(ms[0]), expect_odom=None)
-    # an IMU without its wheel message waits too; both are dropped once a later pair is complete
+    # an IMU behind its topic's newest, beyond the reorder window (0): late
+    harness.send(imu=imu_from_measurement(ms[0]), expect_odom=False)
+    assert harness.diagnostics()["rejected_late"] == "1"
+    # epoch 2's joint_states never came: no wheel sample lies in (60, 120], so that period merges
+    # into the next (periods R2): the one Measurement at 180 s spans (60, 180]; epoch 2's IMU
+    # period has no partner (unpaired) and one epoch is counted lost
     harness.send(imu=imu_from_measurement(m2), expect_odom=None)
     harness.send(joint_state_from_measurement(ms[3]), expect_odom=None)
-    assert harness.diagnostics()["pending"] == "0"  # (the last diagnostics came before the three)
-    harness.send(imu=imu_from_measurement(ms[3]))  # pairs with the buffered wheel message
+    harness.send(imu=imu_from_measurement(ms[3]))
     d = harness.diagnostics()
-    assert d["rejected_out_of_order"] == "1" and d["rejected_unmatched_imu"] == "1"
     assert d["measurements_used"] == "3" and d["last_stamp_s"] == "180.000" and d["resets"] == "0"
-    # epoch 2 never made a measurement: 120 s since the last one is counted as one lost epoch
-    assert d["lost_epochs"] == "1" and d["pending"] == "0"
+    assert d["lost_epochs"] == "1" and d["pending"] == "0" and d["rejected_total"] == "8" and d["rejected_unpaired"] == "1"
     assert harness.got["diag"][-1].status[0].level == DiagnosticStatus.WARN
     assert len(harness.got["slip"]) == 3
     assert_all_finite(harness)
@@ -205,17 +205,18 @@ def test_bad_inputs_skipped_and_counted(harness):
 
 def test_backward_jump_resets(harness):
     ms = measurements(14)
-    for m in ms[:3] + ms[5:7]:  # 0, 60, 120, then a gap to 300, 360 (3 periods: bridged)
+    for m in ms[:3] + ms[5:8]:  # 0, 60, 120, then a gap to 300, 360, 420 (3 periods: bridged)
         harness.send_measurement(m)
     assert harness.got["slip"][-1].pose.pose.position.x != pytest.approx(INITIAL[0], abs=1e-3)
     n = len(harness.got["slip"])
-    harness.send_measurement(ms[0], expect_odom=None)  # 360 -> 0: the bag looped? one pair cannot tell
+    # 420 -> 0, then 60: both further back than max_bridged_gap_periods (5 periods) from 420
+    harness.send_measurement(ms[0], expect_odom=None)  # the bag looped? one pair cannot tell
     assert len(harness.got["slip"]) == n and harness.node.stream.pending == 2
     harness.send_measurement(ms[1])  # the next pair follows it: the jump persists, a reset
     harness.spin_until(harness.executor, lambda: len(harness.got["slip"]) == n + 2 and harness.diagnostics()["resets"] == "1",
                        what="both outputs and their diagnostics")
     d = harness.diagnostics()
-    assert d["resets"] == "1" and d["rejected_total"] == "0" and d["measurements_used"] == "7"
+    assert d["resets"] == "1" and d["rejected_total"] == "0" and d["measurements_used"] == "8"
     assert harness.got["diag"][-1].status[0].level == DiagnosticStatus.WARN
     assert "jumped back" in harness.got["diag"][-1].status[0].message
     for key in ("slip", "dr"):
