@@ -227,21 +227,23 @@ class MeasurementStream:
 
     # -- input --------------------------------------------------------------------------------
 
-    def add_joint_state(self, msg: Any) -> Step:
-        """One ``JointState`` message."""
+    def add_joint_state(self, msg: Any, *, arrival_s: float | None = None) -> Step:
+        """One ``JointState`` message; ``arrival_s``: when it arrived [s] on a monotonic clock
+        (the node's; None offline): a topic is timed out only once nothing of it has arrived for
+        ``sensor_timeout_s`` either (periods R8)."""
         self.counts["joint_states_received"] += 1
-        return self._add(JOINT_TOPIC, msg)
+        return self._add(JOINT_TOPIC, msg, arrival_s)
 
-    def add_imu(self, msg: Any) -> Step:
-        """One ``Imu`` message."""
+    def add_imu(self, msg: Any, *, arrival_s: float | None = None) -> Step:
+        """One ``Imu`` message (``arrival_s`` as for :meth:`add_joint_state`)."""
         self.counts["imu_received"] += 1
-        return self._add(IMU_TOPIC, msg)
+        return self._add(IMU_TOPIC, msg, arrival_s)
 
-    def _add(self, topic: str, msg: Any) -> Step:
+    def _add(self, topic: str, msg: Any, arrival_s: float | None) -> Step:
         self._events = []
         self._outputs = []
         try:
-            self._receive(topic, msg)
+            self._receive(topic, msg, arrival_s)
         except Exception as exc:  # noqa: BLE001 - input never stops the estimator
             self.reject("estimator_failure", f"{type(exc).__name__}: {exc}")
         return Step(tuple(self._outputs), tuple(self._events))
@@ -273,7 +275,7 @@ class MeasurementStream:
         self.last_event = f"reset: {why}"
         self._emit(Event("reset", reason, why))
 
-    def _receive(self, topic: str, msg: Any) -> None:
+    def _receive(self, topic: str, msg: Any, arrival_s: float | None) -> None:
         is_joint = topic == JOINT_TOPIC
         try:
             sample = wheel_sample_from_joint_state(msg) if is_joint else imu_inputs_from_imu(msg)
@@ -296,9 +298,9 @@ class MeasurementStream:
             self.reject("implausible_value", f"{topic} stamped {stamp:.3f} s: {fault}")
             return
         if is_joint:
-            result = self.integrator.add_wheels(stamp, positions, velocities, steer, torques)
+            result = self.integrator.add_wheels(stamp, positions, velocities, steer, torques, arrival_s=arrival_s)
         else:
-            result = self.integrator.add_imu(stamp, yaw_rate, force, heading)
+            result = self.integrator.add_imu(stamp, yaw_rate, force, heading, arrival_s=arrival_s)
         self._integrated(result)
 
     def _integrated(self, result: PeriodResult) -> None:

@@ -49,7 +49,10 @@ R7 Order. A sample older than the newest of its stream by at most ``reorder_wind
    Nothing is silently dropped (R11).
 R8 Timeout. A stream is timed out when the other stream has gone on more than
    ``sensor_timeout_s`` past its newest stamp with a sample in between (the first sample after a
-   gap of both is not that), or when its own next sample is more than ``max_gap_s`` after its
+   gap of both is not that) and, where the caller gives arrival times (``arrival_s``: the node
+   passes its monotonic clock; a bag rerun none), nothing of it has arrived for
+   ``sensor_timeout_s`` either (a backlog that delivers one topic ahead of the other is no
+   silence: the leading topic's periods wait for the other), or when its own next sample is more than ``max_gap_s`` after its
    previous one (an own gap, e.g. a gap in a bag): event ``sensor_timeout`` naming the topic;
    its open period is abandoned.
    Nothing is invented for it: the periods it does not provide are skipped (``period_skipped``
@@ -206,6 +209,8 @@ class _Stream:
         self.records: deque[tuple[int, int, Any]] = deque()
         self.jump: list[tuple[float, Any]] = []  # samples that jumped from the stream, in arrival order (R12)
         self.received = 0
+        self.arrival = _NINF  # when its last sample arrived [s, monotonic], where the caller says (R8)
+        self.first_arrival = _NINF
         self.counts = dict.fromkeys(REASONS, 0)
         self.span = 1  # periods the open period covers (R2: periods without a sample merge)
 
@@ -446,6 +451,7 @@ class PeriodIntegrator:
         self._measurements: list[Measurement] = []
         self._samples: list[int] = []  # samples integrated into each of _measurements
         self._events: list[Event] = []
+        self._now: float | None = None  # the arrival time of the sample being added (R8)
 
     # -- inputs -------------------------------------------------------------------------------
 
@@ -456,13 +462,16 @@ class PeriodIntegrator:
         velocities: np.ndarray | Sequence[float] | None,
         steer: np.ndarray | Sequence[float],
         torques: np.ndarray | Sequence[float] | None = None,
+        *,
+        arrival_s: float | None = None,
     ) -> PeriodResult:
         """One ``joint_states`` sample stamped ``stamp`` [s], wheels 1L, 1R, 2L, 2R, 3L, 3R:
         ``positions`` (6,) drive angles [rad] (None, or NaN for a joint, where there is no
         position), ``velocities`` (6,) drive rates [rad/s] (None or NaN likewise), ``steer``
-        (6,) steering angles [rad] (finite), ``torques`` (6,) drive torques [N m] or None."""
+        (6,) steering angles [rad] (finite), ``torques`` (6,) drive torques [N m] or None.
+        ``arrival_s``: when it arrived [s] on a monotonic clock (R8), or None."""
         w = self._wheels
-        w.received += 1
+        self._arrived(w, arrival_s)
         try:
             pos = _NAN6 if positions is None else _floats(positions, 6, "positions")
             vel = list(_NAN6) if velocities is None else _floats(velocities, 6, "velocities")
@@ -485,12 +494,14 @@ class PeriodIntegrator:
         yaw_rate: float,
         specific_force: np.ndarray | Sequence[float],
         heading: float | None = None,
+        *,
+        arrival_s: float | None = None,
     ) -> PeriodResult:
         """One ``imu/data`` sample stamped ``stamp`` [s]: ``yaw_rate`` [rad/s] about body z
         (base_link), ``specific_force`` (3,) [m/s^2] body frame, ``heading`` [rad] (absolute,
-        from +X, CCW) or None (no heading sensor)."""
+        from +X, CCW) or None (no heading sensor). ``arrival_s`` as for :meth:`add_wheels`."""
         m = self._imu
-        m.received += 1
+        self._arrived(m, arrival_s)
         try:
             f = _floats(specific_force, 3, "specific_force")
             _finite(f, "specific_force")
@@ -561,6 +572,20 @@ class PeriodIntegrator:
 
     # -- the machinery ------------------------------------------------------------------------
 
+    def _arrived(self, st: _Stream, arrival_s: float | None) -> None:
+        st.received += 1
+        self._now = arrival_s
+        if arrival_s is not None and st.first_arrival == _NINF:
+            st.first_arrival = arrival_s
+
+    def _silent(self, st: _Stream, other: _Stream) -> bool:
+        """R8: nothing of ``st`` arrived for ``sensor_timeout_s`` before the sample being added
+        (always true without arrival times); a stream that never arrived has been waited for
+        since the other's first arrival."""
+        if self._now is None:
+            return True
+        return self._now - max(st.arrival, other.first_arrival) > self.sensor_timeout_s
+
     def _add(self, st: _Stream, other: _Stream, s: float, payload: Any) -> PeriodResult:
         T = self.sample_period_s
         b = round(s / T) * T
@@ -574,6 +599,8 @@ class PeriodIntegrator:
             if st.jump:
                 self._drop_jump(st, f"{st.topic} went on at {s:.6f} s")
             self._accept(st, other, s, payload)
+        if self._now is not None:
+            st.arrival = self._now  # after the sample: _silent(st) sees the arrival before it
         return self._result()
 
     def _jumped(self, st: _Stream, other: _Stream, s: float, payload: Any) -> None:
@@ -632,6 +659,7 @@ class PeriodIntegrator:
         for st in streams:
             fresh = type(st)(st.topic, self.sample_period_s)
             fresh.received, fresh.counts = st.received, st.counts
+            fresh.arrival, fresh.first_arrival = st.arrival, st.first_arrival
             fresh.counts["unpaired"] += st.pending() - len(st.jump)
             if st is self._wheels:
                 self._wheels = fresh
@@ -647,8 +675,9 @@ class PeriodIntegrator:
         if s > st.newest:
             st.newest = s
             # The other stream is silent once this one has gone on past it by more than the
-            # timeout with a sample in between (the first sample after a common gap is not that).
-            if s - other.newest > self.sensor_timeout_s and other.running and st.last > other.newest:
+            # timeout with a sample in between (the first sample after a common gap is not that),
+            # and nothing of it arrived for as long (a backlog draining one topic first is no silence).
+            if s - other.newest > self.sensor_timeout_s and other.running and st.last > other.newest and self._silent(other, st):
                 self._time_out(other, "silent", st)
             if window == 0.0:
                 self._commit(st, other, s, payload)
@@ -687,7 +716,7 @@ class PeriodIntegrator:
             self._event("sensor_timeout", "gap", st, s,
                         f"{st.topic}: {s - st.last:.3f} s since its previous sample at {st.last:.3f} s "
                         f"(max_gap_s = {self.max_gap_s:g}): the open period is abandoned, integration restarts")
-        if s <= other.newest - timeout:
+        if s <= other.newest - timeout and self._silent(st, other):
             self._count_sample(st, s, "stale",
                                f"{st.topic}: stamp {s:.6f} s is more than sensor_timeout_s = {timeout:g} s behind "
                                f"{other.topic} ({other.newest:.6f} s): not restarting behind it")
@@ -716,7 +745,8 @@ class PeriodIntegrator:
         """The smallest period index ``st`` can still provide (R8-R10: a lower bound)."""
         if st.running:
             return st.k + 1 if st.partial else st.k
-        lo = max(st.newest - self.reorder_window_s, other.newest - self.sensor_timeout_s)
+        # A silent stream cannot restart more than the timeout behind the other (R8: stale).
+        lo = max(st.newest - self.reorder_window_s, other.newest - self.sensor_timeout_s if self._silent(st, other) else _NINF)
         if lo == _NINF:
             return _NINF
         k = math.floor(lo / self.sample_period_s)

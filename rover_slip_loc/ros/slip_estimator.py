@@ -299,7 +299,7 @@ class SlipEstimatorNode(Node):
         self._publish_diagnostics()
 
     def _on_joint_state(self, msg: JointState) -> None:
-        outputs = self.stream.add_joint_state(msg).outputs
+        outputs = self.stream.add_joint_state(msg, arrival_s=time.monotonic()).outputs
         self._publish(outputs)
         if not outputs and self.params["publish_rate_hz"] > 0.0:
             self._publish_propagated()
@@ -324,7 +324,7 @@ class SlipEstimatorNode(Node):
         self.propagated_published += 1
 
     def _on_imu(self, msg: Imu) -> None:
-        self._publish(self.stream.add_imu(msg).outputs)
+        self._publish(self.stream.add_imu(msg, arrival_s=time.monotonic()).outputs)
 
     # -- output -------------------------------------------------------------------------------
 

@@ -477,6 +477,47 @@ def test_a_stream_restarting_far_behind_the_other_is_stale() -> None:
     assert stamps_of(run) == [2.0, 4.0]
 
 
+def _backlog(samples: list[Sample], lead: str, skew_s: float) -> list[Sample]:
+    """The arrival order of a backlog that delivers ``lead`` ``skew_s`` of message time ahead
+    of the other topic (what a node sees while a burst drains one topic first)."""
+    return sorted(samples, key=lambda x: x.stamp - (skew_s if x.topic == lead else 0.0))
+
+
+@pytest.mark.parametrize("lead", [WHEEL_TOPIC, IMU_TOPIC])
+def test_a_backlog_delivering_one_topic_ahead_is_no_silence_where_arrivals_are_known(lead: str) -> None:
+    """R8: with arrival times (both topics arriving all along), one topic 3 s of message time
+    ahead of the other (timeout 0.5 s) times nothing out: the same Measurements as in stamp
+    order. Without arrival times (a rerun, in log order) that arrival order would lose periods."""
+    drive = Drive.random(41)
+    rng = np.random.default_rng(42)
+    samples = merged(wheel_samples(drive, stamps(drive, 50.0, rng)), imu_samples(drive, stamps(drive, 200.0, rng)))
+    ordered = feed(samples)
+    late = _backlog(samples, lead, 3.0)
+    pi = PeriodIntegrator(T, sensor_timeout_s=0.5, reorder_window_s=0.0)
+    got = []
+    for i, x in enumerate(late):
+        got.extend((pi.add_wheels if x.topic == WHEEL_TOPIC else pi.add_imu)(*x.args, arrival_s=1e-3 * i).measurements)
+    assert [m.stamp for m in got] == stamps_of(ordered)
+    for a, b in zip(got, ordered.measurements):
+        np.testing.assert_array_equal(a.wheel_rates, b.wheel_rates)
+        assert a.yaw_rate == b.yaw_rate
+    blind = feed(late)  # message time alone: the late topic's first samples are stale, periods lost
+    assert len(blind.measurements) < len(ordered.measurements)
+
+
+def test_a_real_silence_times_out_also_where_arrivals_are_known() -> None:
+    """The IMU stops arriving (message time and arrival time both go on for the wheels): timed out."""
+    drive = Drive.random(43)
+    rng = np.random.default_rng(44)
+    ti = stamps(drive, 200.0, rng)
+    samples = merged(wheel_samples(drive, stamps(drive, 50.0, rng)), imu_samples(drive, ti[ti < 7.0]))
+    pi = PeriodIntegrator(T, sensor_timeout_s=0.5, reorder_window_s=0.0)
+    events = []
+    for x in samples:
+        events.extend((pi.add_wheels if x.topic == WHEEL_TOPIC else pi.add_imu)(*x.args, arrival_s=x.stamp).events)
+    assert [e.topic for e in events if e.kind == "sensor_timeout"] == [IMU_TOPIC]
+
+
 def test_a_gap_shorter_than_the_timeout_is_bridged_across_periods() -> None:
     """A sample describes its whole interval (R2), even one spanning two boundaries: the drive
     is held constant over (a_3, a_5] and neither stream has a sample strictly inside. The period
