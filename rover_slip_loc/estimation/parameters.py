@@ -23,6 +23,7 @@ A new parameter is one new row here (and a line in the YAML). Pure Python: no rc
 """
 from __future__ import annotations
 
+import array
 import math
 import os
 import re
@@ -55,7 +56,9 @@ class ParameterWarning(UserWarning):
 class ParameterSpec:
     """One parameter: ``type`` is ``bool``, ``int``, ``float`` or ``str``; ``low``/``high``
     bound a number (closed interval); ``choices`` lists the allowed strings (empty: any,
-    ``nonempty`` refuses ``""``); ``read_only``: read once at start-up (``param set`` refused)."""
+    ``nonempty`` refuses ``""``); ``read_only``: read once at start-up (``param set`` refused).
+    ``length`` > 0: an array of exactly that many values of ``type`` (ROS's ``string_array``,
+    ``double_array``, ...; held as a tuple), each checked as one value, ``distinct``: no two equal."""
 
     name: str
     type: type
@@ -66,10 +69,18 @@ class ParameterSpec:
     choices: tuple[str, ...] = ()
     nonempty: bool = False
     read_only: bool = True
+    length: int = 0
+    distinct: bool = False
 
     @property
     def allowed(self) -> str:
         """What is allowed, in words (for error messages and descriptors)."""
+        if not self.length:
+            return self._allowed_one
+        return f"a list of {self.length} values, each {self._allowed_one}" + (", all distinct" if self.distinct else "")
+
+    @property
+    def _allowed_one(self) -> str:
         if self.type is bool:
             return "true or false"
         if self.type is str:
@@ -88,8 +99,22 @@ class ParameterSpec:
         rclpy refuses an integer for a float parameter (``soil_error: 0`` in a params file,
         ``-p soil_error:=0``: an easy slip, meaning 0.0); here it is that float, which the node
         then declares. A float is never an integer (``2.0`` for ``input_depth``), a bool never
-        a number, a string never anything else (``'8.2e5'``), as for ROS."""
-        given = value
+        a number, a string never anything else (``'8.2e5'``), as for ROS. An array (a list, tuple
+        or ``array.array``, as rclpy holds one) comes back as a tuple."""
+        if not self.length:
+            checked = self._one(value)
+        elif isinstance(value, (list, tuple, array.array)) and len(value) == self.length:
+            items = tuple(self._one(item) for item in value)
+            refused = any(item is _REFUSED for item in items) or (self.distinct and len(set(items)) < len(items))
+            checked = _REFUSED if refused else items
+        else:
+            checked = _REFUSED
+        if checked is _REFUSED:
+            raise ConfigError(f"{self.name} = {_shown(value)}: allowed is {self.allowed}")
+        return checked
+
+    def _one(self, value: Any) -> Any:
+        """One value as the parameter holds it (an integer for a float: that float), or _REFUSED."""
         value = _as_float(value) if self.type is float else value
         ok = _is_type(value, self.type)
         if ok and self.type is float:
@@ -98,9 +123,16 @@ class ParameterSpec:
             ok = (self.low is None or value >= self.low) and (self.high is None or value <= self.high)
         if ok and self.type is str:
             ok = (not self.choices or value in self.choices) and not (self.nonempty and not value)
-        if not ok:
-            raise ConfigError(f"{self.name} = {given!r}: allowed is {self.allowed}")
-        return value
+        return value if ok else _REFUSED
+
+
+_REFUSED = object()
+"""What :meth:`ParameterSpec._one` returns for a value not allowed."""
+
+
+def _shown(value: Any) -> str:
+    """``value`` for an error message: its repr, an array as a list (as it was written)."""
+    return repr(list(value)) if isinstance(value, (tuple, array.array)) else repr(value)
 
 
 def _g(x: float | None) -> str:

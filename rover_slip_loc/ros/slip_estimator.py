@@ -89,12 +89,18 @@ DIAGNOSTICS_PERIOD_S = 1.0  # [s] of wall time between /diagnostics without news
 RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 _ROS_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
               float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+_ROS_ARRAY_TYPES = {bool: ParameterType.PARAMETER_BOOL_ARRAY, int: ParameterType.PARAMETER_INTEGER_ARRAY,
+                    float: ParameterType.PARAMETER_DOUBLE_ARRAY, str: ParameterType.PARAMETER_STRING_ARRAY}
 
 
 def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
-    """The ROS parameter descriptor of a schema row: type, description, range, read-only."""
-    d = ParameterDescriptor(name=spec.name, type=_ROS_TYPES[spec.type], description=spec.description,
+    """The ROS parameter descriptor of a schema row: type, description, range, read-only (an
+    array's range, which ROS applies to single numbers only, is in ``additional_constraints``)."""
+    ros_type = (_ROS_ARRAY_TYPES if spec.length else _ROS_TYPES)[spec.type]
+    d = ParameterDescriptor(name=spec.name, type=ros_type, description=spec.description,
                             additional_constraints=f"allowed: {spec.allowed}", read_only=spec.read_only)
+    if spec.length:
+        return d
     if spec.type is float and spec.low is not None:
         d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
     elif spec.type is int and spec.low is not None:
@@ -387,7 +393,8 @@ def help_text() -> str:
         "Parameters (all read-only; config/slip_estimator.yaml documents each):",
     ]
     for spec in SCHEMA:
-        lines.append(f"  {spec.name:<26} default {spec.default!r}; {spec.allowed}")
+        default = list(spec.default) if spec.length else spec.default
+        lines.append(f"  {spec.name:<26} default {default!r}; {spec.allowed}")
     return "\n".join(lines) + "\n"
 
 

@@ -38,8 +38,28 @@ def test_every_row_is_complete_and_its_default_allowed():
     for spec in SCHEMA:
         assert spec.type in (bool, int, float, str) and spec.description and spec.read_only
         assert spec.check(spec.default) == spec.default
+        values = spec.default if spec.length else (spec.default,)
+        assert isinstance(values, tuple) and len(values) == max(spec.length, 1), spec.name
         if spec.type in (int, float):
-            assert spec.low is not None and spec.high is not None and spec.low <= spec.default <= spec.high, spec.name
+            assert spec.low is not None and spec.high is not None, spec.name
+            assert all(spec.low <= v <= spec.high for v in values), spec.name
+
+
+def test_an_array_row_checks_its_length_and_each_value():
+    """``length``: a list (tuple, array.array: as rclpy holds one) of that many values, each
+    checked as one (an integer for a float: that float), back as a tuple; one line otherwise."""
+    import array
+
+    angles = schema.ParameterSpec("angles", float, (0.0, 0.0), "two angles [deg]", -10.0, 10.0, length=2)
+    assert angles.check([1, -2.5]) == (1.0, -2.5) and angles.check(array.array("d", [3.0, 4.0])) == (3.0, 4.0)
+    assert angles.allowed == "a list of 2 values, each a finite float in [-10, 10]"
+    names = schema.ParameterSpec("names", str, ("a", "b"), "two names", nonempty=True, length=2, distinct=True)
+    assert names.check(("x", "y")) == ("x", "y")
+    for spec, bad in ((angles, [1.0]), (angles, [1.0, 11.0]), (angles, 1.0), (names, ["x", "x"]), (names, ["x", ""]),
+                      (names, ["x", 1])):
+        with pytest.raises(ConfigError) as info:
+            spec.check(bad)
+        assert str(info.value) == f"{spec.name} = {list(bad) if isinstance(bad, list) else bad!r}: allowed is {spec.allowed}"
 
 
 def test_soil_by_value_defaults_are_drift():

@@ -35,6 +35,7 @@ EXECUTABLES = ("slip_estimator", "simulator", "bag_recorder", "bag_player", "dem
                "localization_study", "model_demo", "wheel_forces", "orbital_map", "localization_sweep")
 TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+ARRAY_TYPES = {float: ParameterType.PARAMETER_DOUBLE_ARRAY, str: ParameterType.PARAMETER_STRING_ARRAY}
 
 
 def call(executor, client, request, spin_until):
@@ -46,7 +47,9 @@ def call(executor, client, request, spin_until):
 
 def value_of(v: ParameterValue):
     return {ParameterType.PARAMETER_BOOL: v.bool_value, ParameterType.PARAMETER_INTEGER: v.integer_value,
-            ParameterType.PARAMETER_DOUBLE: v.double_value, ParameterType.PARAMETER_STRING: v.string_value}[v.type]
+            ParameterType.PARAMETER_DOUBLE: v.double_value, ParameterType.PARAMETER_STRING: v.string_value,
+            ParameterType.PARAMETER_DOUBLE_ARRAY: list(v.double_array_value),
+            ParameterType.PARAMETER_STRING_ARRAY: list(v.string_array_value)}[v.type]
 
 
 def dump(executor, peer, node_name, spin_until) -> dict:
@@ -70,10 +73,14 @@ def test_param_describe_set_dump_and_restart(ros_context, spin_until, tmp_path):
         described = call(executor, peer.create_client(DescribeParameters, "/slip_estimator/describe_parameters"),
                          DescribeParameters.Request(names=[s.name for s in SCHEMA]), spin_until).descriptors
         for spec, d in zip(SCHEMA, described):
-            assert (d.name, d.type, d.description, d.read_only) == (spec.name, TYPES[spec.type], spec.description, True)
-            if spec.type is float:
+            ros_type = (ARRAY_TYPES if spec.length else TYPES)[spec.type]
+            assert (d.name, d.type, d.description, d.read_only) == (spec.name, ros_type, spec.description, True)
+            assert d.additional_constraints == f"allowed: {spec.allowed}"
+            if spec.length:
+                assert not d.floating_point_range and not d.integer_range  # ROS ranges bound single numbers
+            elif spec.type is float:
                 assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (spec.low, spec.high)
-            if spec.type is int:
+            elif spec.type is int:
                 assert (d.integer_range[0].from_value, d.integer_range[0].to_value) == (spec.low, spec.high)
         # set: refused, and the value stays
         request = SetParameters.Request(parameters=[ParameterMsg(
