@@ -49,6 +49,13 @@ slip_estimator:
     imu_qos: best_effort
     # History depth per input: the whole traverse (661 epochs) fits in one burst.
     input_depth: 2000
+    # The robot's joint names in joint_states (ros2_control's joint_state_broadcaster publishes the
+    # URDF's): the six drive joints, then the six steering joints, each in the wheel order 1L, 1R,
+    # 2L, 2R, 3L, 3R (front to rear, left before right). A message may list them in any order and
+    # hold other joints (a mast, a passive bogie), which are ignored; a message without one of these
+    # is rejected (missing_joint in /diagnostics). Six non-empty names each, all twelve distinct.
+    drive_joints: [wheel_1L_drive, wheel_1R_drive, wheel_2L_drive, wheel_2R_drive, wheel_3L_drive, wheel_3R_drive]
+    steer_joints: [wheel_1L_steer, wheel_1R_steer, wheel_2L_steer, wheel_2R_steer, wheel_3L_steer, wheel_3R_steer]
     # The estimator's period [s] (METHOD 7; not the sensors' message rate): joint_states and
     # imu/data of any rate are integrated over periods ending at multiples of it (message time);
     # periods more than 1.5 of it apart count as lost epochs (WARN in /diagnostics, with the count).

@@ -3,12 +3,15 @@ doubles all work, and nothing here imports rclpy or a message package.
 
 Topic contract (all SI, ENU, REP 103):
 
-* ``JointState`` on ``joint_states``: twelve joints, in any order, each exactly once:
+* ``JointState`` on ``joint_states``: the twelve configured joints (the node's
+  ``drive_joints`` and ``steer_joints``, default :data:`DRIVE_JOINTS`, :data:`STEER_JOINTS`),
+  in any order, each exactly once; other joints (a mast, a passive bogie: what ros2_control's
+  joint_state_broadcaster publishes besides) are not read:
 
-  - drive joints ``wheel_1L_drive`` ... ``wheel_3R_drive``: ``position`` = wheel angle [rad],
-    ``velocity`` = the mean rate over the sample period that the stamp closes [rad/s];
-  - steering joints ``wheel_1L_steer`` ... ``wheel_3R_steer``: ``position`` = steering angle
-    over the period [rad], ``velocity`` = 0.
+  - drive joints (default ``wheel_1L_drive`` ... ``wheel_3R_drive``): ``position`` = wheel
+    angle [rad], ``velocity`` = the mean rate over the sample period that the stamp closes [rad/s];
+  - steering joints (default ``wheel_1L_steer`` ... ``wheel_3R_steer``): ``position`` =
+    steering angle over the period [rad], ``velocity`` = 0.
 
   ``position`` and ``velocity`` must have one entry per name; ``effort`` is empty (no torque
   sensor) or has one entry per name: then the drive joints' entries are the wheels' drive
@@ -60,7 +63,6 @@ REASONS = (
     "non_finite",
     "unequal_lengths",
     "missing_joint",
-    "unknown_joint",
     "duplicate_joint",
     "bad_orientation",
     "covariance_not_provided",
@@ -111,56 +113,60 @@ def _finite(where: str, values: Sequence[float]) -> None:
         raise InputError(f"{where} holds non-finite values at index {bad}: {array.tolist()}", "non_finite")
 
 
-def wheel_sample_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+def wheel_sample_from_joint_state(
+    msg: Any, drive_joints: Sequence[str] = DRIVE_JOINTS, steer_joints: Sequence[str] = STEER_JOINTS,
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """``(stamp [s], drive positions (6,) [rad], drive velocities (6,) [rad/s], steer (6,) [rad],
     wheel_torques (6,) [N m] or None)`` in :data:`WHEEL_NAMES` order, as ros2_control's
     joint_state_broadcaster publishes them: ``position``, ``velocity`` and ``effort`` each either
     empty (that interface is not provided: NaN for the drive joints) or one entry per name.
 
-    Raises :class:`InputError` for other lengths, duplicate, unknown or missing joint names, a
-    non-finite value of a joint used, steering joints without positions, and a drive joint with
-    neither a position nor a velocity (``missing_value``)."""
+    ``drive_joints``, ``steer_joints``: the six names of each, in :data:`WHEEL_NAMES` order (the
+    node's parameters). The message may hold them in any order and other joints besides, which
+    are not read (nor checked).
+
+    Raises :class:`InputError` for other lengths, a configured joint missing or named more than
+    once, a non-finite value of a joint used, steering joints without positions, and a drive
+    joint with neither a position nor a velocity (``missing_value``)."""
     names = list(msg.name)
     n = len(names)
     for field in ("position", "velocity", "effort"):
         if len(getattr(msg, field)) not in (0, n):
             raise InputError(f"joint_states: {len(getattr(msg, field))} {field} values for {n} names (must be 0 or {n})",
                              "unequal_lengths")
-    duplicates = sorted(name for name, k in Counter(names).items() if k > 1)
+    configured = (*drive_joints, *steer_joints)
+    counted = Counter(names)
+    duplicates = [name for name in configured if counted[name] > 1]
     if duplicates:
         raise InputError(f"joint_states: joint(s) named more than once: {', '.join(duplicates)}", "duplicate_joint")
-    unknown = [name for name in names if name not in ALL_JOINTS]
-    if unknown:
-        raise InputError(
-            f"joint_states: unknown joint(s) {', '.join(repr(u) for u in unknown)}; expected exactly {', '.join(ALL_JOINTS)}",
-            "unknown_joint",
-        )
-    missing = [name for name in ALL_JOINTS if name not in names]
+    missing = [name for name in configured if name not in counted]
     if missing:
-        raise InputError(f"joint_states: missing joint(s) {', '.join(missing)}", "missing_joint")
+        raise InputError(f"joint_states: missing joint(s) {', '.join(missing)} (the drive_joints and steer_joints parameters); "
+                         f"the message names {', '.join(names) or 'none'}", "missing_joint")
     if not len(msg.position):
         raise InputError("joint_states: no position values: the steering joints' angles are needed", "missing_value")
     index = {name: i for i, name in enumerate(names)}
+    drive_names = ", ".join(drive_joints)
 
     def drive(field: str) -> np.ndarray:
         values = getattr(msg, field)
-        return np.array([values[index[j]] for j in DRIVE_JOINTS], dtype=float) if len(values) else np.full(6, np.nan)
+        return np.array([values[index[j]] for j in drive_joints], dtype=float) if len(values) else np.full(6, np.nan)
 
     positions, rates = drive("position"), drive("velocity")
-    steer = np.array([msg.position[index[j]] for j in STEER_JOINTS], dtype=float)
+    steer = np.array([msg.position[index[j]] for j in steer_joints], dtype=float)
     stamp = seconds_from_time(msg.header.stamp)
     for what, values in (("position", positions), ("velocity", rates)):
         if np.any(np.isinf(values)):  # NaN: that joint does not provide it (ros2_control's habit)
-            _finite(f"joint_states drive {what} (" + ", ".join(DRIVE_JOINTS) + ")", values)
-    neither = [j for j, p, r in zip(DRIVE_JOINTS, positions, rates) if math.isnan(p) and math.isnan(r)]
+            _finite(f"joint_states drive {what} ({drive_names})", values)
+    neither = [j for j, p, r in zip(drive_joints, positions, rates) if math.isnan(p) and math.isnan(r)]
     if neither:
         raise InputError(f"joint_states: drive joint(s) {', '.join(neither)} with neither a position nor a velocity "
                          "(NaN or not provided): their wheel rate is unknown", "missing_value")
-    _finite("joint_states steer position (" + ", ".join(STEER_JOINTS) + ")", steer)
+    _finite("joint_states steer position (" + ", ".join(steer_joints) + ")", steer)
     torques = None
     if len(msg.effort):
         torques = drive("effort")
-        _finite("joint_states drive effort (" + ", ".join(DRIVE_JOINTS) + "; each wheel's torque [N m] must be finite, "
+        _finite(f"joint_states drive effort ({drive_names}; each wheel's torque [N m] must be finite, "
                 "or effort empty for no torque sensor)", torques)
     return stamp, positions, rates, steer, torques
 

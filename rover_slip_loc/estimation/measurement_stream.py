@@ -46,7 +46,7 @@ used (it went into a period), rejected and counted by reason, or pending.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -73,7 +73,8 @@ STREAM_REASONS = ("bad_stamp", "implausible_value", "filter_step_refused", "esti
 ALL_REASONS = REASONS + STREAM_REASONS + tuple(r for r in PERIOD_REASONS_ALL if r != "used")
 """Every reason a message is counted under (one count per message)."""
 
-STREAM_PARAMETERS = ("sample_period_s", "max_bridged_gap_periods", "sensor_timeout_s", "reorder_window_s")
+STREAM_PARAMETERS = ("sample_period_s", "max_bridged_gap_periods", "sensor_timeout_s", "reorder_window_s",
+                     "drive_joints", "steer_joints")
 """The node parameters that set up the stream (besides the soil, the pose and the filters')."""
 
 
@@ -135,6 +136,8 @@ class MeasurementStream:
         max_bridged_gap_periods: float = DEFAULTS["max_bridged_gap_periods"],
         sensor_timeout_s: float = DEFAULTS["sensor_timeout_s"],
         reorder_window_s: float = DEFAULTS["reorder_window_s"],
+        drive_joints: Sequence[str] = DEFAULTS["drive_joints"],
+        steer_joints: Sequence[str] = DEFAULTS["steer_joints"],
         on_event: Callable[[Event], None] | None = None,
         filter_parameters: Mapping[str, Any] | None = None,
         soil_prior: SoilPrior | None = None,
@@ -147,8 +150,10 @@ class MeasurementStream:
         other soil of config/soils.yaml, which with ``{soil.name: 1}`` equals the single-soil filter.
         ``sensor_timeout_s``, ``reorder_window_s``: the period integration's (R6-R8 of
         :mod:`~rover_slip_loc.estimation.periods`); its jumps and own gaps are bridged up to
-        ``max_bridged_gap_periods`` periods."""
+        ``max_bridged_gap_periods`` periods. ``drive_joints``, ``steer_joints``: the joint_states
+        names read, six each in wheel order (others are ignored)."""
         self.soil = soil
+        self.joints = (tuple(drive_joints), tuple(steer_joints))
         self.initial_pose = tuple(float(p) for p in initial_pose)
         self.limits = limits if limits is not None else InputLimits.load()
         self.sample_period_s = float(sample_period_s)
@@ -258,7 +263,7 @@ class MeasurementStream:
     def _receive(self, topic: str, msg: Any) -> None:
         is_joint = topic == JOINT_TOPIC
         try:
-            sample = wheel_sample_from_joint_state(msg) if is_joint else imu_inputs_from_imu(msg)
+            sample = wheel_sample_from_joint_state(msg, *self.joints) if is_joint else imu_inputs_from_imu(msg)
         except InputError as exc:
             self.reject(exc.reason, str(exc))
             return

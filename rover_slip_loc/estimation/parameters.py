@@ -37,6 +37,7 @@ import yaml
 
 from rover_slip_loc.errors import ConfigError, UnknownNameError
 from rover_slip_loc.estimation.estimators import FILTER_PARAMETERS
+from rover_slip_loc.estimation.inputs import DRIVE_JOINTS, STEER_JOINTS
 from rover_slip_loc.physics.config import Soil, load_rover, load_soil, load_soils
 
 NODE_NAME = "slip_estimator"
@@ -194,6 +195,9 @@ SCHEMA: tuple[ParameterSpec, ...] = (
     ParameterSpec("joint_states_qos", str, "reliable", "reliability of the joint_states subscription: reliable (ros2_control's joint_state_broadcaster), or best_effort (takes either)", choices=("reliable", "best_effort")),
     ParameterSpec("imu_qos", str, "best_effort", "reliability of the imu/data subscription: best_effort (SensorDataQoS, as IMU drivers publish; takes a reliable publisher too), or reliable", choices=("reliable", "best_effort")),
     ParameterSpec("input_depth", int, 2000, "history depth of each input subscription: large enough for a whole traverse published in one burst", 1, 1_000_000),
+    # The robot's own joint names (issue 19): joint_states as ros2_control's joint_state_broadcaster publishes it.
+    ParameterSpec("drive_joints", str, DRIVE_JOINTS, "joint_states names of the six drive joints, wheels 1L, 1R, 2L, 2R, 3L, 3R (front to rear, left first); other joints in a message are ignored", nonempty=True, length=6, distinct=True),
+    ParameterSpec("steer_joints", str, STEER_JOINTS, "joint_states names of the six steering joints, same wheel order; none of them a drive joint", nonempty=True, length=6, distinct=True),
     ParameterSpec("sample_period_s", float, 60.0, "the estimator's period [s] (METHOD 7): the inputs are integrated over periods ending at its multiples of message time; periods further apart than 1.5 of it count as lost", 1e-3, 1e6),
     ParameterSpec("max_bridged_gap_periods", float, 5.0, "a gap between periods of more than this many periods is not bridged with the stale rates: the pose is held and its covariance grown; a message this far behind or ahead of its topic is a jump (dropped unless the next one follows it)", 1.0, 1e6),
     ParameterSpec("sensor_timeout_s", float, 150.0, "a topic silent for longer (message time, while the other goes on) is timed out and the periods it misses are skipped; must exceed its message interval (60 s in the simulator's 60 s contract; a few intervals on a sensor-rate stack, e.g. 1.0)", 1e-3, 1e6),
@@ -225,7 +229,16 @@ def validate(values: Mapping[str, Any]) -> tuple[dict[str, Any], list[str]]:
         if key in SPECS:
             params[key] = SPECS[key].check(value)
     soil_from_parameters(params)  # the soil must exist and be usable
+    _check_joints_distinct(params)
     return params, warnings
+
+
+def _check_joints_distinct(params: Mapping[str, Any]) -> None:
+    """ConfigError (one line) if a steering joint is also a drive joint: all twelve must differ."""
+    shared = [name for name in params["steer_joints"] if name in params["drive_joints"]]
+    if shared:
+        raise ConfigError(f"steer_joints = {_shown(params['steer_joints'])}: allowed is 6 names none of which is in drive_joints "
+                          f"(all 12 joints distinct; also in drive_joints: {', '.join(shared)})")
 
 
 def soil_from_parameters(params: Mapping[str, Any]) -> Soil:

@@ -86,13 +86,13 @@ def odometry_from_estimate(
     return msg
 
 
-def slip_message(estimate: Estimate, stamp: Time | None = None) -> JointState:
-    """Per-wheel slip on ``wheel_slip``: a ``sensor_msgs/JointState`` with the drive joint names,
-    ``effort`` = estimated longitudinal slip [-] (1 = spinning in place), position and velocity
-    empty."""
+def slip_message(estimate: Estimate, stamp: Time | None = None, drive_joints: Sequence[str] = DRIVE_JOINTS) -> JointState:
+    """Per-wheel slip on ``wheel_slip``: a ``sensor_msgs/JointState`` with the drive joint names
+    ``drive_joints`` (the node's, wheel order), ``effort`` = estimated longitudinal slip [-] (1 =
+    spinning in place), position and velocity empty."""
     msg = JointState()
     msg.header.stamp = stamp if stamp is not None else time_from_seconds(estimate.stamp)
-    msg.name = list(DRIVE_JOINTS)
+    msg.name = list(drive_joints)
     msg.effort = [float(s) for s in np.asarray(estimate.slip, dtype=float)]
     return msg
 

@@ -9,7 +9,7 @@ every measurement (no timer) it publishes:
 
 * ``odometry/slip_corrected`` and ``odometry/wheel_imu`` (nav_msgs/Odometry, ``odom_frame`` ->
   ``base_frame``, stamped with the measurement's stamp);
-* ``wheel_slip`` (sensor_msgs/JointState): drive joint names, ``effort`` = estimated slip [-];
+* ``wheel_slip`` (sensor_msgs/JointState): the ``drive_joints``, ``effort`` = estimated slip [-];
 * ``odom_frame -> base_frame`` on TF (``publish_tf``, from the slip-corrected estimate) where
   ``tf2_ros`` is importable (every ROS install; the PyPI wheels have none: then one log line);
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), at start-up, on every output or
@@ -26,6 +26,9 @@ map published before the node started still arrives) replaces it, read with the 
 cover the initial pose is a one-line warning and a count, and the node keeps its previous map
 or, without one, the single assumed soil. :attr:`SlipEstimatorNode.soil_map` is the active map,
 :meth:`SlipEstimatorNode.soil_probabilities` the soil prior at a position.
+
+The robot's own joint names (``drive_joints``, ``steer_joints``: other joints in
+``joint_states`` are ignored, a configured one missing rejects the message) are parameters.
 
 The input handling -- content and plausibility checks, stamps, pairing, loss detection,
 gaps, loops -- is :class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStream`,
@@ -322,7 +325,7 @@ class SlipEstimatorNode(Node):
         self._check_soil_map_coverage(slip)
         for pub, estimate in ((self.slip_odom_pub, slip), (self.dr_odom_pub, dr)):
             pub.publish(odometry_from_estimate(estimate, None, self.odom_frame, self.base_frame))
-        self.slip_pub.publish(slip_message(slip))
+        self.slip_pub.publish(slip_message(slip, drive_joints=self.params["drive_joints"]))
         if self.tf_broadcaster is not None:
             self.tf_broadcaster.sendTransform(self.transform(slip))
         self._publish_diagnostics()

@@ -239,9 +239,9 @@ def _corruptions(rng: np.random.Generator, m: Measurement, stamps: dict):
     if kind == 2:
         js.velocity = list(js.velocity) + [0.0]
         return "js", js, "unequal_lengths"
-    if kind == 3:
+    if kind == 3:  # another joint in a configured one's place: not read, the configured one missing
         js.name = ["wheel_4L_drive"] + list(js.name[1:])
-        return "js", js, "unknown_joint"
+        return "js", js, "missing_joint"
     if kind == 4:
         js.name, js.position, js.velocity = list(js.name[:-1]), list(js.position[:-1]), list(js.velocity[:-1])
         return "js", js, "missing_joint"

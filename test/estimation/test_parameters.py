@@ -84,12 +84,27 @@ def test_soil_by_value_defaults_are_drift():
     ("imu_qos", "fast", "one of reliable, best_effort"),
     ("odom_frame", "", "a non-empty string"),
     ("soil", "mud", "one of cloddy"),
+    ("drive_joints", ["a", "b", "c", "d", "e"], "a list of 6 values, each a non-empty string, all distinct"),
+    ("drive_joints", ["a", "b", "c", "d", "e", ""], "a list of 6 values, each a non-empty string"),
+    ("drive_joints", ["a", "b", "c", "d", "e", "a"], "all distinct"),
+    ("drive_joints", [1, 2, 3, 4, 5, 6], "each a non-empty string"),  # unquoted numbers are numbers, as for ROS
+    ("drive_joints", "wheel_1L_drive", "a list of 6 values"),
+    ("steer_joints", ["a", "b", "c", "d", "e", "f", "g"], "a list of 6 values"),
 ])
 def test_a_bad_value_is_one_line_naming_key_value_and_rule(key, value, allowed):
     with pytest.raises(ConfigError) as info:
         validate({key: value})
     text = str(info.value)
     assert "\n" not in text and text.startswith(f"{key} = {value!r}: allowed is ") and allowed in text
+
+
+def test_a_steering_joint_that_is_also_a_drive_joint_is_refused():
+    steer = ["wheel_1L_steer", "wheel_1R_steer", "wheel_2L_steer", "wheel_2R_steer", "wheel_3L_steer", "wheel_1L_drive"]
+    with pytest.raises(ConfigError) as info:
+        validate({"steer_joints": steer})
+    text = str(info.value)
+    assert "\n" not in text and text.startswith(f"steer_joints = {steer!r}: allowed is 6 names none of which is in drive_joints")
+    assert text.endswith("(all 12 joints distinct; also in drive_joints: wheel_1L_drive)")
 
 
 def test_a_soil_that_cannot_bear_the_wheel_is_refused():

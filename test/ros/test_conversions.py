@@ -95,7 +95,8 @@ BAD_CASES = {
         "missing_joint", "wheel_3R_steer",
         lambda js, imu: (setattr(js, "name", list(js.name[:11])), setattr(js, "position", list(js.position[:11])), setattr(js, "velocity", list(js.velocity[:11]))),
     ),
-    "unknown_joint": ("unknown_joint", "'wheel_4L_drive'", lambda js, imu: setattr(js, "name", list(js.name[:5]) + ["wheel_4L_drive"] + list(js.name[6:]))),
+    # another joint in a configured one's place: that one is missing (the other is not read)
+    "renamed_joint": ("missing_joint", "missing joint(s) wheel_3R_drive", lambda js, imu: setattr(js, "name", list(js.name[:5]) + ["wheel_4L_drive"] + list(js.name[6:]))),
     "duplicate_joint": ("duplicate_joint", "wheel_1L_drive", lambda js, imu: setattr(js, "name", ["wheel_1L_drive"] + list(js.name[1:5]) + ["wheel_1L_drive"] + list(js.name[6:]))),
     "non_unit_quaternion": ("bad_orientation", "norm", lambda js, imu: setattr(imu.orientation, "w", 3.0)),
     "yaw_rate_not_provided": ("covariance_not_provided", "angular_velocity_covariance", lambda js, imu: setattr(imu, "angular_velocity_covariance", [-1.0] + [0.0] * 8)),

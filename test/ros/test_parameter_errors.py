@@ -102,6 +102,10 @@ ARGS = {  # --ros-args ... -> what the line says
     # our schema, after rclpy.init
     "bad-value": (["-p", "soil_error:=0.95"], "soil_error = 0.95: allowed is a finite float in [-0.9, 0.9]"),
     "string-for-a-float": (["-p", "soil_kphi:='8.2e5'"], "soil_kphi = '8.2e5': allowed is a finite float"),
+    "five-joint-names": (["-p", "drive_joints:=[a, b, c, d, e]"],
+                         "drive_joints = ['a', 'b', 'c', 'd', 'e']: allowed is a list of 6 values, each a non-empty string, all distinct"),
+    "a-joint-twice": (["-p", "steer_joints:=[a, b, c, d, e, wheel_1L_drive]"],
+                      "steer_joints = ['a', 'b', 'c', 'd', 'e', 'wheel_1L_drive']: allowed is 6 names none of which is in drive_joints"),
 }
 
 

@@ -173,7 +173,7 @@ def test_bad_inputs_skipped_and_counted(harness):
         ("unequal_lengths", lambda js: setattr(js, "velocity", list(js.velocity[:11]))),
         ("missing_joint", lambda js: (setattr(js, "name", list(js.name[:11])), setattr(js, "position", list(js.position[:11])),
                                       setattr(js, "velocity", list(js.velocity[:11])))),
-        ("unknown_joint", lambda js: setattr(js, "name", ["wheel_9L_drive"] + list(js.name[1:]))),
+        ("duplicate_joint", lambda js: setattr(js, "name", ["wheel_3R_steer"] + list(js.name[1:]))),
     ]
     for reason, corrupt in cases:
         harness.send(_bad_js(m2, corrupt), expect_odom=False)
