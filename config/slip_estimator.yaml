@@ -56,6 +56,18 @@ slip_estimator:
     # is rejected (missing_joint in /diagnostics). Six non-empty names each, all twelve distinct.
     drive_joints: [wheel_1L_drive, wheel_1R_drive, wheel_2L_drive, wheel_2R_drive, wheel_3L_drive, wheel_3R_drive]
     steer_joints: [wheel_1L_steer, wheel_1R_steer, wheel_2L_steer, wheel_2R_steer, wheel_3L_steer, wheel_3R_steer]
+    # The frame_id imu/data must carry: a message in another frame is rejected (wrong_frame in
+    # /diagnostics, the warning naming both frames). base_link is what the simulator publishes;
+    # '' accepts any frame (then imu_rotation_rpy_deg is assumed right for whatever arrives).
+    imu_frame: base_link
+    # The IMU's fixed mounting: the rotation from imu_frame to base_link as [roll, pitch, yaw] [deg],
+    # each in [-360, 360], applied about the fixed axes X, then Y, then Z (the rpy of the URDF joint
+    # with parent base_link and child imu_frame). The gyro (its yaw rate is the z component of the
+    # rotated angular velocity), the accelerometer and the orientation (heading of base_link) are
+    # rotated into base_link. E.g. [180.0, 0.0, 0.0]: mounted upside down; [0.0, 0.0, 90.0]: its x
+    # axis points to base_link's left. [0.0, 0.0, 0.0]: aligned with base_link. Write the three
+    # alike ([0, 0, 90] or [0.0, 0.0, 90.0]): ROS refuses a list mixing integers and floats.
+    imu_rotation_rpy_deg: [0.0, 0.0, 0.0]
     # The estimator's period [s] (METHOD 7; not the sensors' message rate): joint_states and
     # imu/data of any rate are integrated over periods ending at multiples of it (message time);
     # periods more than 1.5 of it apart count as lost epochs (WARN in /diagnostics, with the count).

@@ -18,10 +18,14 @@ Topic contract (all SI, ENU, REP 103):
   torques [N m], positive in the joint's positive rotation (the sign of the velocity when
   driving forwards), and must be finite; the steering joints' entries are ignored (NaN there,
   as ros2_control publishes a joint without that interface, is fine).
-* ``Imu`` on ``imu/data``: ``orientation`` (its ZYX yaw is the heading from +X/east,
+* ``Imu`` on ``imu/data``, ``header.frame_id`` the node's ``imu_frame`` (any if that is
+  empty; else ``wrong_frame``): ``orientation`` (its ZYX yaw is the heading from +X/east,
   counter-clockwise; must be a unit quaternion), ``angular_velocity.z`` = yaw rate averaged
   over the period [rad/s], ``linear_acceleration`` = specific force in the body frame at the
-  stamp [m/s^2] (at rest: +g along body z). A covariance whose first element is -1 (REP 145:
+  stamp [m/s^2] (at rest: +g along body z). An IMU mounted rotated (``imu_rotation_rpy_deg``,
+  :func:`imu_rotation`) gives these in its own frame: they are rotated into base_link first
+  (the yaw rate is then the z component of the rotated angular velocity, all of whose
+  components that rotation mixes in must be finite). A covariance whose first element is -1 (REP 145:
   "not provided"): for the orientation, the message carries no heading (the paper's rover has
   no heading sensor; the yaw rate and specific force are still used); for the yaw rate or the
   specific force, the message is unusable.
@@ -69,6 +73,7 @@ REASONS = (
     "stamp_mismatch",
     "invalid_measurement",
     "missing_value",
+    "wrong_frame",
 )
 """The ``reason`` keys of :class:`InputError` raised here (the stream of
 :mod:`rover_slip_loc.estimation.measurement_stream` adds its own)."""
@@ -180,27 +185,96 @@ def wheel_inputs_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarr
     return stamp, rates, steer, torques
 
 
-def imu_inputs_from_imu(msg: Any) -> tuple[float, float, float | None, np.ndarray]:
-    """``(stamp [s], yaw_rate [rad/s], heading [rad] or None, specific_force (3,))`` of an IMU message.
+def imu_rotation(rpy_deg: Sequence[float]) -> np.ndarray | None:
+    """(3, 3): the rotation ``R`` from an IMU's frame to base_link of its mounting ``rpy_deg`` =
+    (roll, pitch, yaw) [deg], ``v_base = R @ v_imu``: ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (fixed
+    axes X, then Y, then Z: the ``rpy`` of a URDF joint's origin with parent base_link and the
+    IMU frame as child). Multiples of 90 deg are exact, so an axis-aligned mounting mixes no
+    axis into another. None for (0, 0, 0): the IMU's axes are base_link's, read as they stand."""
+    if all(float(a) == 0.0 for a in rpy_deg):
+        return None
+    (cr, sr), (cp, sp), (cy, sy) = (_cos_sin_deg(float(a)) for a in rpy_deg)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def _cos_sin_deg(angle: float) -> tuple[float, float]:
+    """``(cos, sin)`` of ``angle`` [deg]; exact at multiples of 90 deg (no 6e-17 for 0)."""
+    quarters = angle / 90.0
+    if quarters == round(quarters):
+        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[round(quarters) % 4]
+    return math.cos(math.radians(angle)), math.sin(math.radians(angle))
+
+
+def _matrix_from_quaternion(q: Any) -> np.ndarray:
+    """(3, 3) rotation matrix of a unit quaternion (x, y, z, w attributes)."""
+    x, y, z, w = q.x, q.y, q.z, q.w
+    return np.array([
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ])
+
+
+def _body_yaw_rate(w: Any, rotation: np.ndarray | None) -> float:
+    """The yaw rate [rad/s] about base_link's z of a gyro reading ``w`` (x, y, z attributes,
+    IMU frame): ``(R @ w)_z``, from the components ``R`` mixes in only (which must be finite;
+    without a rotation, ``w.z``)."""
+    if rotation is None:
+        _finite("imu/data angular_velocity.z", [w.z])
+        return float(w.z)
+    used = [(axis, c, float(getattr(w, axis))) for axis, c in zip("xyz", rotation[2]) if c != 0.0]
+    _finite("imu/data angular_velocity (" + ", ".join(a for a, _, _ in used) + ": imu_rotation_rpy_deg turns them into the yaw rate)",
+            [v for _, _, v in used])
+    return float(sum(c * v for _, c, v in used))
+
+
+def _body_heading(q: Any, rotation: np.ndarray | None) -> float:
+    """The ZYX yaw [rad] of base_link whose IMU, mounted with ``rotation`` (IMU -> base_link),
+    has the unit orientation ``q``: base_link's orientation is ``R(q) @ rotation.T``
+    (``q`` composed with the mounting's inverse)."""
+    if rotation is None:
+        return yaw_from_quaternion(q)
+    m = _matrix_from_quaternion(q) @ rotation.T
+    return math.atan2(m[1, 0], m[0, 0])
+
+
+def imu_inputs_from_imu(msg: Any, frame: str = "", rotation: np.ndarray | None = None) -> tuple[float, float, float | None, np.ndarray]:
+    """``(stamp [s], yaw_rate [rad/s], heading [rad] or None, specific_force (3,))`` of an IMU
+    message, in base_link.
+
+    ``frame``: the ``header.frame_id`` required (``""``: any); ``rotation``: the IMU's mounting,
+    IMU frame -> base_link (:func:`imu_rotation`; None: aligned): the yaw rate is the z component
+    of the rotated angular velocity, the specific force the rotated linear acceleration, the
+    heading base_link's (:func:`_body_heading`).
 
     ``orientation_covariance[0] = -1`` (REP 145: orientation not provided, what an IMU without
     an absolute heading sends) gives ``heading = None`` and the orientation is not read.
-    Raises :class:`InputError` for non-finite values, a non-unit orientation, and a yaw rate or
-    specific force whose covariance says "not provided" (the estimators need both)."""
+    Raises :class:`InputError` for another frame (``wrong_frame``), non-finite values, a
+    non-unit orientation, and a yaw rate or specific force whose covariance says "not provided"
+    (the estimators need both)."""
+    if frame and msg.header.frame_id != frame:
+        raise InputError(f"imu/data in frame {msg.header.frame_id!r}, but imu_frame is {frame!r}: set imu_frame to the IMU's "
+                         "frame (and imu_rotation_rpy_deg to its mounting), or to '' to accept any frame", "wrong_frame")
     for field, cov in (
         ("angular_velocity", msg.angular_velocity_covariance),
         ("linear_acceleration", msg.linear_acceleration_covariance),
     ):
         if len(cov) and cov[0] == -1.0:
             raise InputError(f"imu/data: {field}_covariance[0] = -1: the {field} is not provided", "covariance_not_provided")
-    _finite("imu/data angular_velocity.z", [msg.angular_velocity.z])
+    yaw_rate = _body_yaw_rate(msg.angular_velocity, rotation)
     a = msg.linear_acceleration
     force = np.array([a.x, a.y, a.z], dtype=float)
     _finite("imu/data linear_acceleration", force)
+    if rotation is not None:
+        force = rotation @ force
     stamp = seconds_from_time(msg.header.stamp)
     cov = msg.orientation_covariance
     if len(cov) and cov[0] == -1.0:
-        return stamp, float(msg.angular_velocity.z), None, force
+        return stamp, yaw_rate, None, force
     q = msg.orientation
     quat = (q.x, q.y, q.z, q.w)
     _finite("imu/data orientation (x, y, z, w)", quat)
@@ -211,7 +285,7 @@ def imu_inputs_from_imu(msg: Any) -> tuple[float, float, float | None, np.ndarra
             "bad_orientation",
         )
     unit = SimpleNamespace(x=q.x / norm, y=q.y / norm, z=q.z / norm, w=q.w / norm)
-    return stamp, float(msg.angular_velocity.z), yaw_from_quaternion(unit), force
+    return stamp, yaw_rate, _body_heading(unit, rotation), force
 
 
 def contract_wheel_angles(measurements: Sequence[Measurement]) -> np.ndarray:

@@ -54,7 +54,7 @@ import numpy as np
 
 from rover_slip_loc.errors import InputError, RoverSlipLocError, StaleMeasurementError
 from rover_slip_loc.estimation.estimators import FILTER_PARAMETERS, DeadReckoning, Estimate, Measurement, SlipCorrectedOdometry, filter_options
-from rover_slip_loc.estimation.inputs import REASONS, imu_inputs_from_imu, stamp_key, wheel_sample_from_joint_state
+from rover_slip_loc.estimation.inputs import REASONS, imu_inputs_from_imu, imu_rotation, stamp_key, wheel_sample_from_joint_state
 from rover_slip_loc.estimation.limits import InputLimits
 from rover_slip_loc.estimation.periods import REASONS as PERIOD_REASONS_ALL
 from rover_slip_loc.estimation.periods import Event as PeriodEvent
@@ -74,7 +74,7 @@ ALL_REASONS = REASONS + STREAM_REASONS + tuple(r for r in PERIOD_REASONS_ALL if 
 """Every reason a message is counted under (one count per message)."""
 
 STREAM_PARAMETERS = ("sample_period_s", "max_bridged_gap_periods", "sensor_timeout_s", "reorder_window_s",
-                     "drive_joints", "steer_joints")
+                     "drive_joints", "steer_joints", "imu_frame", "imu_rotation_rpy_deg")
 """The node parameters that set up the stream (besides the soil, the pose and the filters')."""
 
 
@@ -138,6 +138,8 @@ class MeasurementStream:
         reorder_window_s: float = DEFAULTS["reorder_window_s"],
         drive_joints: Sequence[str] = DEFAULTS["drive_joints"],
         steer_joints: Sequence[str] = DEFAULTS["steer_joints"],
+        imu_frame: str = DEFAULTS["imu_frame"],
+        imu_rotation_rpy_deg: Sequence[float] = DEFAULTS["imu_rotation_rpy_deg"],
         on_event: Callable[[Event], None] | None = None,
         filter_parameters: Mapping[str, Any] | None = None,
         soil_prior: SoilPrior | None = None,
@@ -151,9 +153,13 @@ class MeasurementStream:
         ``sensor_timeout_s``, ``reorder_window_s``: the period integration's (R6-R8 of
         :mod:`~rover_slip_loc.estimation.periods`); its jumps and own gaps are bridged up to
         ``max_bridged_gap_periods`` periods. ``drive_joints``, ``steer_joints``: the joint_states
-        names read, six each in wheel order (others are ignored)."""
+        names read, six each in wheel order (others are ignored); ``imu_frame``: the frame_id
+        imu/data must carry (``""``: any); ``imu_rotation_rpy_deg``: the IMU's mounting, imu_frame
+        -> base_link (:func:`~rover_slip_loc.estimation.inputs.imu_rotation`)."""
         self.soil = soil
         self.joints = (tuple(drive_joints), tuple(steer_joints))
+        self.imu_frame = str(imu_frame)
+        self.imu_rotation = imu_rotation(imu_rotation_rpy_deg)  # None: aligned, read as it stands
         self.initial_pose = tuple(float(p) for p in initial_pose)
         self.limits = limits if limits is not None else InputLimits.load()
         self.sample_period_s = float(sample_period_s)
@@ -263,7 +269,8 @@ class MeasurementStream:
     def _receive(self, topic: str, msg: Any) -> None:
         is_joint = topic == JOINT_TOPIC
         try:
-            sample = wheel_sample_from_joint_state(msg, *self.joints) if is_joint else imu_inputs_from_imu(msg)
+            sample = (wheel_sample_from_joint_state(msg, *self.joints) if is_joint
+                      else imu_inputs_from_imu(msg, self.imu_frame, self.imu_rotation))
         except InputError as exc:
             self.reject(exc.reason, str(exc))
             return

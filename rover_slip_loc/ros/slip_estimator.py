@@ -28,7 +28,9 @@ or, without one, the single assumed soil. :attr:`SlipEstimatorNode.soil_map` is 
 :meth:`SlipEstimatorNode.soil_probabilities` the soil prior at a position.
 
 The robot's own joint names (``drive_joints``, ``steer_joints``: other joints in
-``joint_states`` are ignored, a configured one missing rejects the message) are parameters.
+``joint_states`` are ignored, a configured one missing rejects the message) and its IMU's frame
+and mounting (``imu_frame``, ``imu_rotation_rpy_deg``: readings rotated into base_link) are
+parameters.
 
 The input handling -- content and plausibility checks, stamps, pairing, loss detection,
 gaps, loops -- is :class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStream`,
@@ -194,7 +196,8 @@ class SlipEstimatorNode(Node):
             f"rho {self.soil.rho:.0f} kg/m^3); initial pose ({self.initial_pose[0]:g} m, {self.initial_pose[1]:g} m, "
             f"{math.degrees(self.initial_pose[2]):g} deg); frames {self.odom_frame} -> {self.base_frame}; "
             f"inputs {JOINT_TOPIC} {p['joint_states_qos']}, {IMU_TOPIC} {p['imu_qos']}, depth {p['input_depth']}; "
-            f"period {p['sample_period_s']:g} s")
+            f"period {p['sample_period_s']:g} s; imu/data frame {p['imu_frame'] or '(any)'}, "
+            f"mounting rpy {list(p['imu_rotation_rpy_deg'])} deg")
         # /diagnostics from start-up, before any input, and at least every second of wall time
         # (diagnostic_updater's habit), whatever the inputs do or the clock (sim time) says.
         self._rate_mark, self._rates = (time.monotonic(), (0, 0)), (0.0, 0.0)

@@ -8,6 +8,7 @@ import yaml
 
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimation import parameters as schema
+from rover_slip_loc.estimation.inputs import DRIVE_JOINTS, STEER_JOINTS
 from rover_slip_loc.estimation.parameters import (
     BY_VALUE,
     DEFAULTS,
@@ -90,6 +91,12 @@ def test_soil_by_value_defaults_are_drift():
     ("drive_joints", [1, 2, 3, 4, 5, 6], "each a non-empty string"),  # unquoted numbers are numbers, as for ROS
     ("drive_joints", "wheel_1L_drive", "a list of 6 values"),
     ("steer_joints", ["a", "b", "c", "d", "e", "f", "g"], "a list of 6 values"),
+    ("imu_frame", 5, "a string"),
+    ("imu_rotation_rpy_deg", [0.0, 90.0], "a list of 3 values, each a finite float in [-360, 360]"),
+    ("imu_rotation_rpy_deg", [0.0, 0.0, 400.0], "a list of 3 values, each a finite float in [-360, 360]"),
+    ("imu_rotation_rpy_deg", [0.0, 0.0, math.nan], "each a finite float"),
+    ("imu_rotation_rpy_deg", ["0", "0", "90"], "each a finite float"),
+    ("imu_rotation_rpy_deg", 90.0, "a list of 3 values"),
 ])
 def test_a_bad_value_is_one_line_naming_key_value_and_rule(key, value, allowed):
     with pytest.raises(ConfigError) as info:
@@ -105,6 +112,23 @@ def test_a_steering_joint_that_is_also_a_drive_joint_is_refused():
     text = str(info.value)
     assert "\n" not in text and text.startswith(f"steer_joints = {steer!r}: allowed is 6 names none of which is in drive_joints")
     assert text.endswith("(all 12 joints distinct; also in drive_joints: wheel_1L_drive)")
+
+
+def test_arrays_from_a_file_and_from_p_are_the_same_tuples(tmp_path):
+    """A list in a params file and ``-p NAME:=[a, b]`` alike; integers for the float array are
+    those floats (the node hands rclpy the floats)."""
+    names = "[fl_drive, fr_drive, ml_drive, mr_drive, rl_drive, rr_drive]"
+    path = tmp_path / "p.yaml"
+    path.write_text(f"slip_estimator:\n  ros__parameters:\n    drive_joints: {names}\n    imu_rotation_rpy_deg: [180, 0, -90]\n")
+    from_file = validate(read_params_file(path))[0]
+    from_p = validate({key: parse_parameter_rule(f"{key}:={text}")[2]
+                       for key, text in (("drive_joints", names), ("imu_rotation_rpy_deg", "[180, 0, -90]"))})[0]
+    for params in (from_file, from_p):
+        assert params["drive_joints"] == ("fl_drive", "fr_drive", "ml_drive", "mr_drive", "rl_drive", "rr_drive")
+        assert params["imu_rotation_rpy_deg"] == (180.0, 0.0, -90.0)
+        assert all(type(a) is float for a in params["imu_rotation_rpy_deg"])
+    assert DEFAULTS["drive_joints"] == DRIVE_JOINTS and DEFAULTS["steer_joints"] == STEER_JOINTS
+    assert DEFAULTS["imu_frame"] == "base_link" and DEFAULTS["imu_rotation_rpy_deg"] == (0.0, 0.0, 0.0)
 
 
 def test_a_soil_that_cannot_bear_the_wheel_is_refused():
