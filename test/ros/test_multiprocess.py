@@ -10,6 +10,8 @@
   0``) and at a high rate, paced (the default): outputs == inputs, equal to the rerun to 1e-9.
 * ``test_best_effort_imu``: an IMU published best-effort (SensorDataQoS) reaches an estimator
   started with its default parameters (``imu_qos`` best_effort); SIGTERM ends it with exit code 0.
+* ``test_a_rovers_own_joint_names_and_imu_mounting``: an estimator started with a rover's joint
+  names and IMU mounting (``-p`` arrays) gives the default stack's estimates.
 """
 from __future__ import annotations
 
@@ -22,7 +24,9 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -31,11 +35,15 @@ from sensor_msgs.msg import Imu, JointState
 
 from rover_slip_loc import bags
 from rover_slip_loc.estimation.inputs import seconds_from_time, yaw_from_quaternion
+from rover_slip_loc.estimation.measurement_stream import MeasurementStream
+from rover_slip_loc.estimation.parameters import validate
 from rover_slip_loc.evaluation.rerun import rerun
 from rover_slip_loc.resources import config_path
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "estimation"))
+from test_inputs_imu_mounting import IMU_FRAME, mounted_imu  # noqa: E402 - an IMU mounted rotated
+from test_inputs_joint_names import ROBOT_DRIVE, ROBOT_STEER, robot_message  # noqa: E402 - a rover's own joint names
 from test_measurement_stream import measurements  # noqa: E402 - the stream tests' deterministic drive
 
 REPO = Path(__file__).resolve().parents[2]
@@ -255,3 +263,49 @@ def test_best_effort_imu(ros_context):
             estimator.kill()
             estimator.communicate()
     assert [seconds_from_time(o.header.stamp) for o in listener.got] == [m.stamp for m in ms]
+
+
+def test_a_rovers_own_joint_names_and_imu_mounting(ros_context):
+    """An estimator process started with a rover's joint names and IMU mounting (``-p`` arrays):
+    joint_states renamed, with extra joints, shuffled; the IMU upside down and yawed in its own
+    frame; one IMU message in another frame. The outputs are the default stack's (the stream
+    in-process on the default messages), the stray is counted wrong_frame in /diagnostics."""
+    rpy = [180.0, 0.0, 90.0]
+    ms = measurements(6, start=60.0)
+    expected = []
+    reference = MeasurementStream.from_parameters(validate({})[0])
+    for m in ms:
+        reference.add_joint_state(joint_state_from_measurement(m))
+        expected.extend(slip for slip, _ in reference.add_imu(imu_from_measurement(m)).outputs)
+    listener = Listener(ros_context)
+    diagnostics: list[DiagnosticArray] = []
+    listener.node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, QoSProfile(
+        depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    js_pub = listener.node.create_publisher(JointState, "joint_states", reliable)
+    imu_pub = listener.node.create_publisher(Imu, "imu/data", reliable)
+    estimator = start("rover_slip_loc.ros.slip_estimator", {"drive_joints": list(ROBOT_DRIVE), "steer_joints": list(ROBOT_STEER),
+                                                            "imu_frame": IMU_FRAME, "imu_rotation_rpy_deg": rpy,
+                                                            "imu_qos": "reliable"})  # nothing lost while discovery completes
+    rng = np.random.default_rng(4)
+    try:
+        listener.spin_until(lambda: imu_pub.get_subscription_count() > 0 and js_pub.get_subscription_count() > 0,
+                            30.0, "the estimator's subscriptions", [estimator])
+        imu_pub.publish(imu_from_measurement(ms[0]))  # in base_link, not the IMU's frame: counted, skipped
+        for k, m in enumerate(ms):
+            js_pub.publish(robot_message(joint_state_from_measurement(m), rng))
+            imu_pub.publish(mounted_imu(m, rpy))
+            listener.spin_until(lambda: len(listener.got) > k, 10.0, f"output {k}", [estimator])
+
+        def counted() -> dict[str, str]:
+            values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values} if diagnostics else {}
+            return values if values.get("measurements_used") == str(len(ms)) else {}
+        listener.spin_until(lambda: bool(counted()), 10.0, "the last diagnostics", [estimator])
+        stop(estimator)
+    finally:
+        listener.close()
+        if estimator.poll() is None:
+            estimator.kill()
+            estimator.communicate()
+    assert counted()["rejected_wrong_frame"] == "1" and counted()["rejected_total"] == "1"
+    assert max_diff(expected, rows(listener.got)) < 1e-9

@@ -61,8 +61,14 @@ def dump(executor, peer, node_name, spin_until) -> dict:
     return {f"/{node_name}": {"ros__parameters": {n: value_of(v) for n, v in zip(names, values)}}}
 
 
+GIVEN = {"soil_error": 0.1, "imu_rotation_rpy_deg": (180.0, 0.0, 90.0),
+         "drive_joints": ("fl_drive", "fr_drive", "ml_drive", "mr_drive", "rl_drive", "rr_drive")}
+"""Values given to the node whose dump is restarted from (arrays too)."""
+
+
 def test_param_describe_set_dump_and_restart(ros_context, spin_until, tmp_path):
-    node = SlipEstimatorNode(context=ros_context, parameter_overrides=[Parameter("soil_error", value=0.1)])
+    node = SlipEstimatorNode(context=ros_context, parameter_overrides=[Parameter(k, value=list(v) if isinstance(v, tuple) else v)
+                                                                       for k, v in GIVEN.items()])
     peer = Node("param_peer", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
@@ -100,7 +106,7 @@ def test_param_describe_set_dump_and_restart(ros_context, spin_until, tmp_path):
         node = None
         restarted = SlipEstimatorNode(context=ros_context, cli_args=["--ros-args", "--params-file", str(path)])
         assert restarted.startup_warnings == []  # the dump's use_sim_time etc. are known keys
-        assert restarted.params == before == {**DEFAULTS, "soil_error": 0.1}
+        assert restarted.params == before == {**DEFAULTS, **GIVEN}
         assert restarted.soil == soil and soil.name == "drift+10%"
     finally:
         executor.shutdown()

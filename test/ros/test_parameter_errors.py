@@ -106,6 +106,9 @@ ARGS = {  # --ros-args ... -> what the line says
                          "drive_joints = ['a', 'b', 'c', 'd', 'e']: allowed is a list of 6 values, each a non-empty string, all distinct"),
     "a-joint-twice": (["-p", "steer_joints:=[a, b, c, d, e, wheel_1L_drive]"],
                       "steer_joints = ['a', 'b', 'c', 'd', 'e', 'wheel_1L_drive']: allowed is 6 names none of which is in drive_joints"),
+    "rotation-of-two": (["-p", "imu_rotation_rpy_deg:=[0.0, 90.0]"],
+                        "imu_rotation_rpy_deg = [0.0, 90.0]: allowed is a list of 3 values, each a finite float in [-360, 360]"),
+    "rotation-mixed-kinds": (["-p", "imu_rotation_rpy_deg:=[180.0, 0, 0]"], "the list [180.0, 0, 0] mixes kinds"),
 }
 
 
@@ -210,6 +213,26 @@ def test_every_ros_float_form_is_accepted_and_declared_as_that_float(tmp_path, r
         process.send_signal(signal.SIGINT)
         _, err = process.communicate(timeout=30)
     assert value.type == ParameterType.PARAMETER_DOUBLE and value.double_value == float(text), (value, seen)
+    assert process.returncode == 0 and "Traceback" not in err and "FATAL" not in seen + err, seen + err
+
+
+def test_arrays_from_p_and_a_params_file_are_declared_as_ros_arrays(tmp_path, ros_context, spin_until):
+    """``-p imu_rotation_rpy_deg:=[180, 0, -90]`` (integers, as rcl reads them) is that double
+    array; joint names from a params file a string array: read back from the running process."""
+    names = ["fl_drive", "fr_drive", "ml_drive", "mr_drive", "rl_drive", "rr_drive"]
+    path = write(tmp_path / "joints.yaml", f"slip_estimator:\n  ros__parameters:\n    drive_joints: [{', '.join(names)}]\n")
+    process = subprocess.Popen([str(BIN / "slip_estimator"), "--ros-args", "--params-file", str(path),
+                                "-p", "imu_rotation_rpy_deg:=[180, 0, -90]"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=node_env())
+    try:
+        seen = _wait_for_line(process, UP)
+        rotation, joints = (_read_back(key, ros_context, spin_until) for key in ("imu_rotation_rpy_deg", "drive_joints"))
+    finally:
+        process.send_signal(signal.SIGINT)
+        _, err = process.communicate(timeout=30)
+    assert rotation.type == ParameterType.PARAMETER_DOUBLE_ARRAY and list(rotation.double_array_value) == [180.0, 0.0, -90.0]
+    assert joints.type == ParameterType.PARAMETER_STRING_ARRAY and list(joints.string_array_value) == names
+    assert "mounting rpy [180.0, 0.0, -90.0] deg" in seen
     assert process.returncode == 0 and "Traceback" not in err and "FATAL" not in seen + err, seen + err
 
 

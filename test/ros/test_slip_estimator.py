@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +20,10 @@ from rover_slip_loc.estimation.estimators import DeadReckoning, Measurement, Sli
 from rover_slip_loc.ros.slip_estimator import SlipEstimatorNode
 from rover_slip_loc.estimation.inputs import DRIVE_JOINTS, seconds_from_time, yaw_from_quaternion
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "estimation"))
+from test_inputs_imu_mounting import IMU_FRAME, mounted_imu  # noqa: E402 - an IMU mounted rotated
+from test_inputs_joint_names import ROBOT_DRIVE, ROBOT_STEER, robot_message  # noqa: E402 - a rover's own joint names
 
 QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 INITIAL = (5.0, -3.0, 30.0)  # x [m], y [m], heading [deg]
@@ -225,3 +231,36 @@ def test_backward_jump_resets(harness):
     harness.send_measurement(ms[2])
     assert harness.got["diag"][-1].status[0].level == DiagnosticStatus.OK
     assert_all_finite(harness)
+
+
+def test_the_robots_joint_names_and_imu_mounting(ros_context, spin_until):
+    """Parameters for a real rover's streams: its own joint names (published with extra joints,
+    shuffled) and an IMU upside down and yawed in its own frame give the library's numbers; an
+    IMU message in another frame is skipped, counted wrong_frame, its warning naming both frames."""
+    rpy = (180.0, 0.0, 90.0)
+    h = Harness(ros_context, spin_until, overrides=[
+        Parameter("drive_joints", value=list(ROBOT_DRIVE)), Parameter("steer_joints", value=list(ROBOT_STEER)),
+        Parameter("imu_frame", value=IMU_FRAME), Parameter("imu_rotation_rpy_deg", value=list(rpy))])
+    try:
+        assert h.node.get_parameter("imu_rotation_rpy_deg").type_ == Parameter.Type.DOUBLE_ARRAY
+        assert h.node.get_parameter("drive_joints").type_ == Parameter.Type.STRING_ARRAY
+        ms = measurements(4)
+        rng = np.random.default_rng(3)
+        h.send(robot_message(joint_state_from_measurement(ms[0]), rng), mounted_imu(ms[0], rpy))
+        h.send(imu=imu_from_measurement(ms[1]), expect_odom=False)  # in base_link: not the IMU's frame
+        d = h.diagnostics()
+        assert d["rejected_wrong_frame"] == "1" and d["rejected_total"] == "1"
+        status = h.got["diag"][-1].status[0]
+        assert status.level == DiagnosticStatus.WARN and "'base_link', but imu_frame is 'imu_link'" in status.message
+        for m in ms[1:]:
+            h.send(robot_message(joint_state_from_measurement(m), rng), mounted_imu(m, rpy))
+        pose = (INITIAL[0], INITIAL[1], math.radians(INITIAL[2]))
+        library = SlipCorrectedOdometry(load_rover(), load_soil("drift"), pose)
+        for m, odom in zip(ms, h.got["slip"], strict=True):
+            est = library.step(m)
+            assert (odom.pose.pose.position.x, odom.pose.pose.position.y) == pytest.approx((est.x, est.y), abs=1e-9)
+            assert odom.twist.twist.angular.z == pytest.approx(est.yaw_rate, abs=1e-12)
+        assert h.diagnostics()["rejected_total"] == "1" and h.got["diag"][-1].status[0].level == DiagnosticStatus.OK
+        assert list(h.got["wheel_slip"][-1].name) == list(ROBOT_DRIVE)  # the slip per wheel under the robot's names
+    finally:
+        h.close()
