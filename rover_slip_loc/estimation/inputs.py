@@ -3,22 +3,29 @@ doubles all work, and nothing here imports rclpy or a message package.
 
 Topic contract (all SI, ENU, REP 103):
 
-* ``JointState`` on ``joint_states``: twelve joints, in any order, each exactly once:
+* ``JointState`` on ``joint_states``: the twelve configured joints (the node's
+  ``drive_joints`` and ``steer_joints``, default :data:`DRIVE_JOINTS`, :data:`STEER_JOINTS`),
+  in any order, each exactly once; other joints (a mast, a passive bogie: what ros2_control's
+  joint_state_broadcaster publishes besides) are not read:
 
-  - drive joints ``wheel_1L_drive`` ... ``wheel_3R_drive``: ``position`` = wheel angle [rad],
-    ``velocity`` = the mean rate over the sample period that the stamp closes [rad/s];
-  - steering joints ``wheel_1L_steer`` ... ``wheel_3R_steer``: ``position`` = steering angle
-    over the period [rad], ``velocity`` = 0.
+  - drive joints (default ``wheel_1L_drive`` ... ``wheel_3R_drive``): ``position`` = wheel
+    angle [rad], ``velocity`` = the mean rate over the sample period that the stamp closes [rad/s];
+  - steering joints (default ``wheel_1L_steer`` ... ``wheel_3R_steer``): ``position`` =
+    steering angle over the period [rad], ``velocity`` = 0.
 
   ``position`` and ``velocity`` must have one entry per name; ``effort`` is empty (no torque
   sensor) or has one entry per name: then the drive joints' entries are the wheels' drive
   torques [N m], positive in the joint's positive rotation (the sign of the velocity when
   driving forwards), and must be finite; the steering joints' entries are ignored (NaN there,
   as ros2_control publishes a joint without that interface, is fine).
-* ``Imu`` on ``imu/data``: ``orientation`` (its ZYX yaw is the heading from +X/east,
+* ``Imu`` on ``imu/data``, ``header.frame_id`` the node's ``imu_frame`` (any if that is
+  empty; else ``wrong_frame``): ``orientation`` (its ZYX yaw is the heading from +X/east,
   counter-clockwise; must be a unit quaternion), ``angular_velocity.z`` = yaw rate averaged
   over the period [rad/s], ``linear_acceleration`` = specific force in the body frame at the
-  stamp [m/s^2] (at rest: +g along body z). A covariance whose first element is -1 (REP 145:
+  stamp [m/s^2] (at rest: +g along body z). An IMU mounted rotated (``imu_rotation_rpy_deg``,
+  :func:`imu_rotation`) gives these in its own frame: they are rotated into base_link first
+  (the yaw rate is then the z component of the rotated angular velocity, all of whose
+  components that rotation mixes in must be finite). A covariance whose first element is -1 (REP 145:
   "not provided"): for the orientation, the message carries no heading (the paper's rover has
   no heading sensor; the yaw rate and specific force are still used); for the yaw rate or the
   specific force, the message is unusable.
@@ -60,13 +67,13 @@ REASONS = (
     "non_finite",
     "unequal_lengths",
     "missing_joint",
-    "unknown_joint",
     "duplicate_joint",
     "bad_orientation",
     "covariance_not_provided",
     "stamp_mismatch",
     "invalid_measurement",
     "missing_value",
+    "wrong_frame",
 )
 """The ``reason`` keys of :class:`InputError` raised here (the stream of
 :mod:`rover_slip_loc.estimation.measurement_stream` adds its own)."""
@@ -111,56 +118,60 @@ def _finite(where: str, values: Sequence[float]) -> None:
         raise InputError(f"{where} holds non-finite values at index {bad}: {array.tolist()}", "non_finite")
 
 
-def wheel_sample_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+def wheel_sample_from_joint_state(
+    msg: Any, drive_joints: Sequence[str] = DRIVE_JOINTS, steer_joints: Sequence[str] = STEER_JOINTS,
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """``(stamp [s], drive positions (6,) [rad], drive velocities (6,) [rad/s], steer (6,) [rad],
     wheel_torques (6,) [N m] or None)`` in :data:`WHEEL_NAMES` order, as ros2_control's
     joint_state_broadcaster publishes them: ``position``, ``velocity`` and ``effort`` each either
     empty (that interface is not provided: NaN for the drive joints) or one entry per name.
 
-    Raises :class:`InputError` for other lengths, duplicate, unknown or missing joint names, a
-    non-finite value of a joint used, steering joints without positions, and a drive joint with
-    neither a position nor a velocity (``missing_value``)."""
+    ``drive_joints``, ``steer_joints``: the six names of each, in :data:`WHEEL_NAMES` order (the
+    node's parameters). The message may hold them in any order and other joints besides, which
+    are not read (nor checked).
+
+    Raises :class:`InputError` for other lengths, a configured joint missing or named more than
+    once, a non-finite value of a joint used, steering joints without positions, and a drive
+    joint with neither a position nor a velocity (``missing_value``)."""
     names = list(msg.name)
     n = len(names)
     for field in ("position", "velocity", "effort"):
         if len(getattr(msg, field)) not in (0, n):
             raise InputError(f"joint_states: {len(getattr(msg, field))} {field} values for {n} names (must be 0 or {n})",
                              "unequal_lengths")
-    duplicates = sorted(name for name, k in Counter(names).items() if k > 1)
+    configured = (*drive_joints, *steer_joints)
+    counted = Counter(names)
+    duplicates = [name for name in configured if counted[name] > 1]
     if duplicates:
         raise InputError(f"joint_states: joint(s) named more than once: {', '.join(duplicates)}", "duplicate_joint")
-    unknown = [name for name in names if name not in ALL_JOINTS]
-    if unknown:
-        raise InputError(
-            f"joint_states: unknown joint(s) {', '.join(repr(u) for u in unknown)}; expected exactly {', '.join(ALL_JOINTS)}",
-            "unknown_joint",
-        )
-    missing = [name for name in ALL_JOINTS if name not in names]
+    missing = [name for name in configured if name not in counted]
     if missing:
-        raise InputError(f"joint_states: missing joint(s) {', '.join(missing)}", "missing_joint")
+        raise InputError(f"joint_states: missing joint(s) {', '.join(missing)} (the drive_joints and steer_joints parameters); "
+                         f"the message names {', '.join(names) or 'none'}", "missing_joint")
     if not len(msg.position):
         raise InputError("joint_states: no position values: the steering joints' angles are needed", "missing_value")
     index = {name: i for i, name in enumerate(names)}
+    drive_names = ", ".join(drive_joints)
 
     def drive(field: str) -> np.ndarray:
         values = getattr(msg, field)
-        return np.array([values[index[j]] for j in DRIVE_JOINTS], dtype=float) if len(values) else np.full(6, np.nan)
+        return np.array([values[index[j]] for j in drive_joints], dtype=float) if len(values) else np.full(6, np.nan)
 
     positions, rates = drive("position"), drive("velocity")
-    steer = np.array([msg.position[index[j]] for j in STEER_JOINTS], dtype=float)
+    steer = np.array([msg.position[index[j]] for j in steer_joints], dtype=float)
     stamp = seconds_from_time(msg.header.stamp)
     for what, values in (("position", positions), ("velocity", rates)):
         if np.any(np.isinf(values)):  # NaN: that joint does not provide it (ros2_control's habit)
-            _finite(f"joint_states drive {what} (" + ", ".join(DRIVE_JOINTS) + ")", values)
-    neither = [j for j, p, r in zip(DRIVE_JOINTS, positions, rates) if math.isnan(p) and math.isnan(r)]
+            _finite(f"joint_states drive {what} ({drive_names})", values)
+    neither = [j for j, p, r in zip(drive_joints, positions, rates) if math.isnan(p) and math.isnan(r)]
     if neither:
         raise InputError(f"joint_states: drive joint(s) {', '.join(neither)} with neither a position nor a velocity "
                          "(NaN or not provided): their wheel rate is unknown", "missing_value")
-    _finite("joint_states steer position (" + ", ".join(STEER_JOINTS) + ")", steer)
+    _finite("joint_states steer position (" + ", ".join(steer_joints) + ")", steer)
     torques = None
     if len(msg.effort):
         torques = drive("effort")
-        _finite("joint_states drive effort (" + ", ".join(DRIVE_JOINTS) + "; each wheel's torque [N m] must be finite, "
+        _finite(f"joint_states drive effort ({drive_names}; each wheel's torque [N m] must be finite, "
                 "or effort empty for no torque sensor)", torques)
     return stamp, positions, rates, steer, torques
 
@@ -174,27 +185,96 @@ def wheel_inputs_from_joint_state(msg: Any) -> tuple[float, np.ndarray, np.ndarr
     return stamp, rates, steer, torques
 
 
-def imu_inputs_from_imu(msg: Any) -> tuple[float, float, float | None, np.ndarray]:
-    """``(stamp [s], yaw_rate [rad/s], heading [rad] or None, specific_force (3,))`` of an IMU message.
+def imu_rotation(rpy_deg: Sequence[float]) -> np.ndarray | None:
+    """(3, 3): the rotation ``R`` from an IMU's frame to base_link of its mounting ``rpy_deg`` =
+    (roll, pitch, yaw) [deg], ``v_base = R @ v_imu``: ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (fixed
+    axes X, then Y, then Z: the ``rpy`` of a URDF joint's origin with parent base_link and the
+    IMU frame as child). Multiples of 90 deg are exact, so an axis-aligned mounting mixes no
+    axis into another. None for (0, 0, 0): the IMU's axes are base_link's, read as they stand."""
+    if all(float(a) == 0.0 for a in rpy_deg):
+        return None
+    (cr, sr), (cp, sp), (cy, sy) = (_cos_sin_deg(float(a)) for a in rpy_deg)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def _cos_sin_deg(angle: float) -> tuple[float, float]:
+    """``(cos, sin)`` of ``angle`` [deg]; exact at multiples of 90 deg (no 6e-17 for 0)."""
+    quarters = angle / 90.0
+    if quarters == round(quarters):
+        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[round(quarters) % 4]
+    return math.cos(math.radians(angle)), math.sin(math.radians(angle))
+
+
+def _matrix_from_quaternion(q: Any) -> np.ndarray:
+    """(3, 3) rotation matrix of a unit quaternion (x, y, z, w attributes)."""
+    x, y, z, w = q.x, q.y, q.z, q.w
+    return np.array([
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ])
+
+
+def _body_yaw_rate(w: Any, rotation: np.ndarray | None) -> float:
+    """The yaw rate [rad/s] about base_link's z of a gyro reading ``w`` (x, y, z attributes,
+    IMU frame): ``(R @ w)_z``, from the components ``R`` mixes in only (which must be finite;
+    without a rotation, ``w.z``)."""
+    if rotation is None:
+        _finite("imu/data angular_velocity.z", [w.z])
+        return float(w.z)
+    used = [(axis, c, float(getattr(w, axis))) for axis, c in zip("xyz", rotation[2]) if c != 0.0]
+    _finite("imu/data angular_velocity (" + ", ".join(a for a, _, _ in used) + ": imu_rotation_rpy_deg turns them into the yaw rate)",
+            [v for _, _, v in used])
+    return float(sum(c * v for _, c, v in used))
+
+
+def _body_heading(q: Any, rotation: np.ndarray | None) -> float:
+    """The ZYX yaw [rad] of base_link whose IMU, mounted with ``rotation`` (IMU -> base_link),
+    has the unit orientation ``q``: base_link's orientation is ``R(q) @ rotation.T``
+    (``q`` composed with the mounting's inverse)."""
+    if rotation is None:
+        return yaw_from_quaternion(q)
+    m = _matrix_from_quaternion(q) @ rotation.T
+    return math.atan2(m[1, 0], m[0, 0])
+
+
+def imu_inputs_from_imu(msg: Any, frame: str = "", rotation: np.ndarray | None = None) -> tuple[float, float, float | None, np.ndarray]:
+    """``(stamp [s], yaw_rate [rad/s], heading [rad] or None, specific_force (3,))`` of an IMU
+    message, in base_link.
+
+    ``frame``: the ``header.frame_id`` required (``""``: any); ``rotation``: the IMU's mounting,
+    IMU frame -> base_link (:func:`imu_rotation`; None: aligned): the yaw rate is the z component
+    of the rotated angular velocity, the specific force the rotated linear acceleration, the
+    heading base_link's (:func:`_body_heading`).
 
     ``orientation_covariance[0] = -1`` (REP 145: orientation not provided, what an IMU without
     an absolute heading sends) gives ``heading = None`` and the orientation is not read.
-    Raises :class:`InputError` for non-finite values, a non-unit orientation, and a yaw rate or
-    specific force whose covariance says "not provided" (the estimators need both)."""
+    Raises :class:`InputError` for another frame (``wrong_frame``), non-finite values, a
+    non-unit orientation, and a yaw rate or specific force whose covariance says "not provided"
+    (the estimators need both)."""
+    if frame and msg.header.frame_id != frame:
+        raise InputError(f"imu/data in frame {msg.header.frame_id!r}, but imu_frame is {frame!r}: set imu_frame to the IMU's "
+                         "frame (and imu_rotation_rpy_deg to its mounting), or to '' to accept any frame", "wrong_frame")
     for field, cov in (
         ("angular_velocity", msg.angular_velocity_covariance),
         ("linear_acceleration", msg.linear_acceleration_covariance),
     ):
         if len(cov) and cov[0] == -1.0:
             raise InputError(f"imu/data: {field}_covariance[0] = -1: the {field} is not provided", "covariance_not_provided")
-    _finite("imu/data angular_velocity.z", [msg.angular_velocity.z])
+    yaw_rate = _body_yaw_rate(msg.angular_velocity, rotation)
     a = msg.linear_acceleration
     force = np.array([a.x, a.y, a.z], dtype=float)
     _finite("imu/data linear_acceleration", force)
+    if rotation is not None:
+        force = rotation @ force
     stamp = seconds_from_time(msg.header.stamp)
     cov = msg.orientation_covariance
     if len(cov) and cov[0] == -1.0:
-        return stamp, float(msg.angular_velocity.z), None, force
+        return stamp, yaw_rate, None, force
     q = msg.orientation
     quat = (q.x, q.y, q.z, q.w)
     _finite("imu/data orientation (x, y, z, w)", quat)
@@ -205,7 +285,7 @@ def imu_inputs_from_imu(msg: Any) -> tuple[float, float, float | None, np.ndarra
             "bad_orientation",
         )
     unit = SimpleNamespace(x=q.x / norm, y=q.y / norm, z=q.z / norm, w=q.w / norm)
-    return stamp, float(msg.angular_velocity.z), yaw_from_quaternion(unit), force
+    return stamp, yaw_rate, _body_heading(unit, rotation), force
 
 
 def contract_wheel_angles(measurements: Sequence[Measurement]) -> np.ndarray:

@@ -23,6 +23,7 @@ A new parameter is one new row here (and a line in the YAML). Pure Python: no rc
 """
 from __future__ import annotations
 
+import array
 import math
 import os
 import re
@@ -36,6 +37,7 @@ import yaml
 
 from rover_slip_loc.errors import ConfigError, UnknownNameError
 from rover_slip_loc.estimation.estimators import FILTER_PARAMETERS
+from rover_slip_loc.estimation.inputs import DRIVE_JOINTS, STEER_JOINTS
 from rover_slip_loc.physics.config import Soil, load_rover, load_soil, load_soils
 
 NODE_NAME = "slip_estimator"
@@ -55,7 +57,9 @@ class ParameterWarning(UserWarning):
 class ParameterSpec:
     """One parameter: ``type`` is ``bool``, ``int``, ``float`` or ``str``; ``low``/``high``
     bound a number (closed interval); ``choices`` lists the allowed strings (empty: any,
-    ``nonempty`` refuses ``""``); ``read_only``: read once at start-up (``param set`` refused)."""
+    ``nonempty`` refuses ``""``); ``read_only``: read once at start-up (``param set`` refused).
+    ``length`` > 0: an array of exactly that many values of ``type`` (ROS's ``string_array``,
+    ``double_array``, ...; held as a tuple), each checked as one value, ``distinct``: no two equal."""
 
     name: str
     type: type
@@ -66,10 +70,18 @@ class ParameterSpec:
     choices: tuple[str, ...] = ()
     nonempty: bool = False
     read_only: bool = True
+    length: int = 0
+    distinct: bool = False
 
     @property
     def allowed(self) -> str:
         """What is allowed, in words (for error messages and descriptors)."""
+        if not self.length:
+            return self._allowed_one
+        return f"a list of {self.length} values, each {self._allowed_one}" + (", all distinct" if self.distinct else "")
+
+    @property
+    def _allowed_one(self) -> str:
         if self.type is bool:
             return "true or false"
         if self.type is str:
@@ -88,8 +100,22 @@ class ParameterSpec:
         rclpy refuses an integer for a float parameter (``soil_error: 0`` in a params file,
         ``-p soil_error:=0``: an easy slip, meaning 0.0); here it is that float, which the node
         then declares. A float is never an integer (``2.0`` for ``input_depth``), a bool never
-        a number, a string never anything else (``'8.2e5'``), as for ROS."""
-        given = value
+        a number, a string never anything else (``'8.2e5'``), as for ROS. An array (a list, tuple
+        or ``array.array``, as rclpy holds one) comes back as a tuple."""
+        if not self.length:
+            checked = self._one(value)
+        elif isinstance(value, (list, tuple, array.array)) and len(value) == self.length:
+            items = tuple(self._one(item) for item in value)
+            refused = any(item is _REFUSED for item in items) or (self.distinct and len(set(items)) < len(items))
+            checked = _REFUSED if refused else items
+        else:
+            checked = _REFUSED
+        if checked is _REFUSED:
+            raise ConfigError(f"{self.name} = {_shown(value)}: allowed is {self.allowed}")
+        return checked
+
+    def _one(self, value: Any) -> Any:
+        """One value as the parameter holds it (an integer for a float: that float), or _REFUSED."""
         value = _as_float(value) if self.type is float else value
         ok = _is_type(value, self.type)
         if ok and self.type is float:
@@ -98,9 +124,16 @@ class ParameterSpec:
             ok = (self.low is None or value >= self.low) and (self.high is None or value <= self.high)
         if ok and self.type is str:
             ok = (not self.choices or value in self.choices) and not (self.nonempty and not value)
-        if not ok:
-            raise ConfigError(f"{self.name} = {given!r}: allowed is {self.allowed}")
-        return value
+        return value if ok else _REFUSED
+
+
+_REFUSED = object()
+"""What :meth:`ParameterSpec._one` returns for a value not allowed."""
+
+
+def _shown(value: Any) -> str:
+    """``value`` for an error message: its repr, an array as a list (as it was written)."""
+    return repr(list(value)) if isinstance(value, (tuple, array.array)) else repr(value)
 
 
 def _g(x: float | None) -> str:
@@ -162,6 +195,11 @@ SCHEMA: tuple[ParameterSpec, ...] = (
     ParameterSpec("joint_states_qos", str, "reliable", "reliability of the joint_states subscription: reliable (ros2_control's joint_state_broadcaster), or best_effort (takes either)", choices=("reliable", "best_effort")),
     ParameterSpec("imu_qos", str, "best_effort", "reliability of the imu/data subscription: best_effort (SensorDataQoS, as IMU drivers publish; takes a reliable publisher too), or reliable", choices=("reliable", "best_effort")),
     ParameterSpec("input_depth", int, 2000, "history depth of each input subscription: large enough for a whole traverse published in one burst", 1, 1_000_000),
+    # The robot's own names and mounting (issue 19): joint_states as ros2_control publishes it, imu/data as mounted.
+    ParameterSpec("drive_joints", str, DRIVE_JOINTS, "joint_states names of the six drive joints, wheels 1L, 1R, 2L, 2R, 3L, 3R (front to rear, left first); other joints in a message are ignored", nonempty=True, length=6, distinct=True),
+    ParameterSpec("steer_joints", str, STEER_JOINTS, "joint_states names of the six steering joints, same wheel order; none of them a drive joint", nonempty=True, length=6, distinct=True),
+    ParameterSpec("imu_frame", str, "base_link", "header.frame_id imu/data must carry (another: rejected, counted wrong_frame); empty: any frame"),
+    ParameterSpec("imu_rotation_rpy_deg", float, (0.0, 0.0, 0.0), "the IMU's fixed mounting: rotation from imu_frame to base_link as [roll, pitch, yaw] [deg] (fixed axes X, Y, Z: a URDF joint origin's rpy, parent base_link); [0, 0, 0]: aligned", -360.0, 360.0, length=3),
     ParameterSpec("sample_period_s", float, 60.0, "the estimator's period [s] (METHOD 7): the inputs are integrated over periods ending at its multiples of message time; periods further apart than 1.5 of it count as lost", 1e-3, 1e6),
     ParameterSpec("max_bridged_gap_periods", float, 5.0, "a gap between periods of more than this many periods is not bridged with the stale rates: the pose is held and its covariance grown; a message this far behind or ahead of its topic is a jump (dropped unless the next one follows it)", 1.0, 1e6),
     ParameterSpec("sensor_timeout_s", float, 150.0, "a topic silent for longer (message time, while the other goes on) is timed out and the periods it misses are skipped; must exceed its message interval (60 s in the simulator's 60 s contract; a few intervals on a sensor-rate stack, e.g. 1.0)", 1e-3, 1e6),
@@ -194,7 +232,16 @@ def validate(values: Mapping[str, Any]) -> tuple[dict[str, Any], list[str]]:
         if key in SPECS:
             params[key] = SPECS[key].check(value)
     soil_from_parameters(params)  # the soil must exist and be usable
+    _check_joints_distinct(params)
     return params, warnings
+
+
+def _check_joints_distinct(params: Mapping[str, Any]) -> None:
+    """ConfigError (one line) if a steering joint is also a drive joint: all twelve must differ."""
+    shared = [name for name in params["steer_joints"] if name in params["drive_joints"]]
+    if shared:
+        raise ConfigError(f"steer_joints = {_shown(params['steer_joints'])}: allowed is 6 names none of which is in drive_joints "
+                          f"(all 12 joints distinct; also in drive_joints: {', '.join(shared)})")
 
 
 def soil_from_parameters(params: Mapping[str, Any]) -> Soil:

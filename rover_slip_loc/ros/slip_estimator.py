@@ -9,7 +9,7 @@ every measurement (no timer) it publishes:
 
 * ``odometry/slip_corrected`` and ``odometry/wheel_imu`` (nav_msgs/Odometry, ``odom_frame`` ->
   ``base_frame``, stamped with the measurement's stamp);
-* ``wheel_slip`` (sensor_msgs/JointState): drive joint names, ``effort`` = estimated slip [-];
+* ``wheel_slip`` (sensor_msgs/JointState): the ``drive_joints``, ``effort`` = estimated slip [-];
 * ``odom_frame -> base_frame`` on TF (``publish_tf``, from the slip-corrected estimate) where
   ``tf2_ros`` is importable (every ROS install; the PyPI wheels have none: then one log line);
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), at start-up, on every output or
@@ -26,6 +26,11 @@ map published before the node started still arrives) replaces it, read with the 
 cover the initial pose is a one-line warning and a count, and the node keeps its previous map
 or, without one, the single assumed soil. :attr:`SlipEstimatorNode.soil_map` is the active map,
 :meth:`SlipEstimatorNode.soil_probabilities` the soil prior at a position.
+
+The robot's own joint names (``drive_joints``, ``steer_joints``: other joints in
+``joint_states`` are ignored, a configured one missing rejects the message) and its IMU's frame
+and mounting (``imu_frame``, ``imu_rotation_rpy_deg``: readings rotated into base_link) are
+parameters.
 
 The input handling -- content and plausibility checks, stamps, pairing, loss detection,
 gaps, loops -- is :class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStream`,
@@ -89,12 +94,18 @@ DIAGNOSTICS_PERIOD_S = 1.0  # [s] of wall time between /diagnostics without news
 RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 _ROS_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
               float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+_ROS_ARRAY_TYPES = {bool: ParameterType.PARAMETER_BOOL_ARRAY, int: ParameterType.PARAMETER_INTEGER_ARRAY,
+                    float: ParameterType.PARAMETER_DOUBLE_ARRAY, str: ParameterType.PARAMETER_STRING_ARRAY}
 
 
 def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
-    """The ROS parameter descriptor of a schema row: type, description, range, read-only."""
-    d = ParameterDescriptor(name=spec.name, type=_ROS_TYPES[spec.type], description=spec.description,
+    """The ROS parameter descriptor of a schema row: type, description, range, read-only (an
+    array's range, which ROS applies to single numbers only, is in ``additional_constraints``)."""
+    ros_type = (_ROS_ARRAY_TYPES if spec.length else _ROS_TYPES)[spec.type]
+    d = ParameterDescriptor(name=spec.name, type=ros_type, description=spec.description,
                             additional_constraints=f"allowed: {spec.allowed}", read_only=spec.read_only)
+    if spec.length:
+        return d
     if spec.type is float and spec.low is not None:
         d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
     elif spec.type is int and spec.low is not None:
@@ -187,7 +198,8 @@ class SlipEstimatorNode(Node):
             f"rho {self.soil.rho:.0f} kg/m^3); initial pose ({self.initial_pose[0]:g} m, {self.initial_pose[1]:g} m, "
             f"{math.degrees(self.initial_pose[2]):g} deg); frames {self.odom_frame} -> {self.base_frame}; "
             f"inputs {JOINT_TOPIC} {p['joint_states_qos']}, {IMU_TOPIC} {p['imu_qos']}, depth {p['input_depth']}; "
-            f"period {p['sample_period_s']:g} s")
+            f"period {p['sample_period_s']:g} s; imu/data frame {p['imu_frame'] or '(any)'}, "
+            f"mounting rpy {list(p['imu_rotation_rpy_deg'])} deg")
         # /diagnostics from start-up, before any input, and at least every second of wall time
         # (diagnostic_updater's habit), whatever the inputs do or the clock (sim time) says.
         self._rate_mark, self._rates = (time.monotonic(), (0, 0)), (0.0, 0.0)
@@ -341,7 +353,7 @@ class SlipEstimatorNode(Node):
         self._check_soil_map_coverage(slip)
         for pub, estimate in ((self.slip_odom_pub, slip), (self.dr_odom_pub, dr)):
             pub.publish(odometry_from_estimate(estimate, None, self.odom_frame, self.base_frame))
-        self.slip_pub.publish(slip_message(slip))
+        self.slip_pub.publish(slip_message(slip, drive_joints=self.params["drive_joints"]))
         if self.tf_broadcaster is not None:
             self.tf_broadcaster.sendTransform(self.transform(slip))
         self._publish_diagnostics()
@@ -413,7 +425,8 @@ def help_text() -> str:
         "Parameters (all read-only; config/slip_estimator.yaml documents each):",
     ]
     for spec in SCHEMA:
-        lines.append(f"  {spec.name:<26} default {spec.default!r}; {spec.allowed}")
+        default = list(spec.default) if spec.length else spec.default
+        lines.append(f"  {spec.name:<26} default {default!r}; {spec.allowed}")
     return "\n".join(lines) + "\n"
 
 

@@ -8,6 +8,7 @@ import yaml
 
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimation import parameters as schema
+from rover_slip_loc.estimation.inputs import DRIVE_JOINTS, STEER_JOINTS
 from rover_slip_loc.estimation.parameters import (
     BY_VALUE,
     DEFAULTS,
@@ -38,8 +39,28 @@ def test_every_row_is_complete_and_its_default_allowed():
     for spec in SCHEMA:
         assert spec.type in (bool, int, float, str) and spec.description and spec.read_only
         assert spec.check(spec.default) == spec.default
+        values = spec.default if spec.length else (spec.default,)
+        assert isinstance(values, tuple) and len(values) == max(spec.length, 1), spec.name
         if spec.type in (int, float):
-            assert spec.low is not None and spec.high is not None and spec.low <= spec.default <= spec.high, spec.name
+            assert spec.low is not None and spec.high is not None, spec.name
+            assert all(spec.low <= v <= spec.high for v in values), spec.name
+
+
+def test_an_array_row_checks_its_length_and_each_value():
+    """``length``: a list (tuple, array.array: as rclpy holds one) of that many values, each
+    checked as one (an integer for a float: that float), back as a tuple; one line otherwise."""
+    import array
+
+    angles = schema.ParameterSpec("angles", float, (0.0, 0.0), "two angles [deg]", -10.0, 10.0, length=2)
+    assert angles.check([1, -2.5]) == (1.0, -2.5) and angles.check(array.array("d", [3.0, 4.0])) == (3.0, 4.0)
+    assert angles.allowed == "a list of 2 values, each a finite float in [-10, 10]"
+    names = schema.ParameterSpec("names", str, ("a", "b"), "two names", nonempty=True, length=2, distinct=True)
+    assert names.check(("x", "y")) == ("x", "y")
+    for spec, bad in ((angles, [1.0]), (angles, [1.0, 11.0]), (angles, 1.0), (names, ["x", "x"]), (names, ["x", ""]),
+                      (names, ["x", 1])):
+        with pytest.raises(ConfigError) as info:
+            spec.check(bad)
+        assert str(info.value) == f"{spec.name} = {list(bad) if isinstance(bad, list) else bad!r}: allowed is {spec.allowed}"
 
 
 def test_soil_by_value_defaults_are_drift():
@@ -64,12 +85,50 @@ def test_soil_by_value_defaults_are_drift():
     ("imu_qos", "fast", "one of reliable, best_effort"),
     ("odom_frame", "", "a non-empty string"),
     ("soil", "mud", "one of cloddy"),
+    ("drive_joints", ["a", "b", "c", "d", "e"], "a list of 6 values, each a non-empty string, all distinct"),
+    ("drive_joints", ["a", "b", "c", "d", "e", ""], "a list of 6 values, each a non-empty string"),
+    ("drive_joints", ["a", "b", "c", "d", "e", "a"], "all distinct"),
+    ("drive_joints", [1, 2, 3, 4, 5, 6], "each a non-empty string"),  # unquoted numbers are numbers, as for ROS
+    ("drive_joints", "wheel_1L_drive", "a list of 6 values"),
+    ("steer_joints", ["a", "b", "c", "d", "e", "f", "g"], "a list of 6 values"),
+    ("imu_frame", 5, "a string"),
+    ("imu_rotation_rpy_deg", [0.0, 90.0], "a list of 3 values, each a finite float in [-360, 360]"),
+    ("imu_rotation_rpy_deg", [0.0, 0.0, 400.0], "a list of 3 values, each a finite float in [-360, 360]"),
+    ("imu_rotation_rpy_deg", [0.0, 0.0, math.nan], "each a finite float"),
+    ("imu_rotation_rpy_deg", ["0", "0", "90"], "each a finite float"),
+    ("imu_rotation_rpy_deg", 90.0, "a list of 3 values"),
 ])
 def test_a_bad_value_is_one_line_naming_key_value_and_rule(key, value, allowed):
     with pytest.raises(ConfigError) as info:
         validate({key: value})
     text = str(info.value)
     assert "\n" not in text and text.startswith(f"{key} = {value!r}: allowed is ") and allowed in text
+
+
+def test_a_steering_joint_that_is_also_a_drive_joint_is_refused():
+    steer = ["wheel_1L_steer", "wheel_1R_steer", "wheel_2L_steer", "wheel_2R_steer", "wheel_3L_steer", "wheel_1L_drive"]
+    with pytest.raises(ConfigError) as info:
+        validate({"steer_joints": steer})
+    text = str(info.value)
+    assert "\n" not in text and text.startswith(f"steer_joints = {steer!r}: allowed is 6 names none of which is in drive_joints")
+    assert text.endswith("(all 12 joints distinct; also in drive_joints: wheel_1L_drive)")
+
+
+def test_arrays_from_a_file_and_from_p_are_the_same_tuples(tmp_path):
+    """A list in a params file and ``-p NAME:=[a, b]`` alike; integers for the float array are
+    those floats (the node hands rclpy the floats)."""
+    names = "[fl_drive, fr_drive, ml_drive, mr_drive, rl_drive, rr_drive]"
+    path = tmp_path / "p.yaml"
+    path.write_text(f"slip_estimator:\n  ros__parameters:\n    drive_joints: {names}\n    imu_rotation_rpy_deg: [180, 0, -90]\n")
+    from_file = validate(read_params_file(path))[0]
+    from_p = validate({key: parse_parameter_rule(f"{key}:={text}")[2]
+                       for key, text in (("drive_joints", names), ("imu_rotation_rpy_deg", "[180, 0, -90]"))})[0]
+    for params in (from_file, from_p):
+        assert params["drive_joints"] == ("fl_drive", "fr_drive", "ml_drive", "mr_drive", "rl_drive", "rr_drive")
+        assert params["imu_rotation_rpy_deg"] == (180.0, 0.0, -90.0)
+        assert all(type(a) is float for a in params["imu_rotation_rpy_deg"])
+    assert DEFAULTS["drive_joints"] == DRIVE_JOINTS and DEFAULTS["steer_joints"] == STEER_JOINTS
+    assert DEFAULTS["imu_frame"] == "base_link" and DEFAULTS["imu_rotation_rpy_deg"] == (0.0, 0.0, 0.0)
 
 
 def test_a_soil_that_cannot_bear_the_wheel_is_refused():
