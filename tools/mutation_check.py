@@ -232,8 +232,8 @@ MUTATIONS: list[Mutation] = [
     ),
     Mutation(
         "effort-reads-velocity", "the reader takes the drive joints' velocity for their torque", "rover_slip_loc/estimation/inputs.py",
-        "torques = np.array([msg.effort[index[j]] for j in DRIVE_JOINTS], dtype=float)",
-        "torques = np.array([msg.velocity[index[j]] for j in DRIVE_JOINTS], dtype=float)",
+        '        torques = drive("effort")\n',
+        '        torques = drive("velocity")\n',
         ("test/ros/test_conversions_torque.py::test_torques_ride_in_the_drive_joints_effort_and_come_back_exactly",),
     ),
     # --- soil bank (issue 13) ------------------------------------------------------------------
@@ -349,6 +349,64 @@ MUTATIONS: list[Mutation] = [
         "False",
         ("test/estimation/test_periods.py::test_a_stray_sample_or_pair_is_dropped_and_the_periods_are_untouched",
          "test/estimation/test_periods.py::test_a_jump_back_of_both_streams_that_persists_starts_afresh"),
+    ),
+    Mutation(
+        "force-held-one-period", "a merged period's mean specific force divided by one period, not its length (R5)",
+        "rover_slip_loc/estimation/periods.py",
+        "        return yaw / T, (fx / T, fy / T, fz / T), self.heading\n",
+        "        return yaw / T, (fx / self.T, fy / self.T, fz / self.T), self.heading\n",
+        ("test/estimation/test_periods.py::test_a_gap_shorter_than_the_timeout_is_bridged_across_periods",),
+    ),
+    Mutation(
+        "timeout-ignores-arrivals", "a topic timed out on message time alone, while its messages still arrive (R8)",
+        "rover_slip_loc/estimation/periods.py",
+        "        if self._now is None:\n            return True\n",
+        "        if True:\n            return True\n",
+        ("test/estimation/test_periods.py::test_a_backlog_delivering_one_topic_ahead_is_no_silence_where_arrivals_are_known",),
+    ),
+    Mutation(
+        "refused-period-uncounted", "the messages of a refused period are neither used nor counted",
+        "rover_slip_loc/estimation/measurement_stream.py",
+        "        self._rejected[reason] += samples\n",
+        "",
+        ("test/estimation/test_measurement_stream.py::test_a_period_of_absurd_wheel_rates_is_refused_and_its_messages_counted",),
+    ),
+    # --- a rover's own IMU frame and mounting (issue 19) ---------------------------------------
+    Mutation(
+        "imu-force-unrotated", "the specific force read in the IMU's frame, not rotated into base_link",
+        "rover_slip_loc/estimation/inputs.py",
+        "        force = rotation @ force\n",
+        "        force = force\n",
+        ("test/estimation/test_inputs_imu_mounting.py::test_a_rotated_imu_gives_the_aligned_imus_period_measurements",),
+    ),
+    Mutation(
+        "imu-frame-unchecked", "an IMU in another frame than configured is read as if mounted as configured",
+        "rover_slip_loc/estimation/inputs.py",
+        "    if frame and msg.header.frame_id != frame:\n",
+        "    if False:\n",
+        ("test/estimation/test_inputs_imu_mounting.py::test_an_imu_in_another_frame_is_counted_wrong_frame_with_one_clear_line",),
+    ),
+    # --- odometry between period closes (issue 19) ---------------------------------------------
+    Mutation(
+        "propagation-velocity-certain", "the propagated covariance leaves out the velocity's uncertainty",
+        "rover_slip_loc/estimation/propagation.py",
+        "    cov = f @ estimate.covariance @ f.T + g @ velocity_cov @ g.T\n",
+        "    cov = f @ estimate.covariance @ f.T\n",
+        ("test/estimation/test_propagation.py::test_the_covariance_is_the_spread_of_propagated_samples",),
+    ),
+    Mutation(
+        "propagation-no-shrink", "the noisy wheel increments taken at face value (the drive ratio not shrunk by its noise)",
+        "rover_slip_loc/estimation/propagation.py",
+        "        gain = DRIVE_CHANGE_SIGMA**2 / (DRIVE_CHANGE_SIGMA**2 + rho_variance)\n",
+        "        gain = 1.0\n",
+        ("test/estimation/test_propagation.py::test_noisy_encoders_shrink_the_ratio_to_one_by_its_variance",),
+    ),
+    Mutation(
+        "propagation-heading-frozen", "the propagated pose moves along the last heading, not the arc",
+        "rover_slip_loc/estimation/propagation.py",
+        "    psi0, psi1 = estimate.psi, estimate.psi + r * tau\n",
+        "    psi0, psi1 = estimate.psi, estimate.psi\n",
+        ("test/estimation/test_propagation.py::test_an_unchanged_drive_carries_the_last_twist_along_an_arc",),
     ),
 ]
 
