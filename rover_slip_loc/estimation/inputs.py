@@ -8,21 +8,22 @@ Topic contract (all SI, ENU, REP 103):
   in any order, each exactly once; other joints (a mast, a passive bogie: what ros2_control's
   joint_state_broadcaster publishes besides) are not read:
 
-  - drive joints (default ``wheel_1L_drive`` ... ``wheel_3R_drive``): ``position`` = wheel
-    angle [rad], ``velocity`` = the mean rate over the sample period that the stamp closes [rad/s];
+  - drive joints (default ``wheel_1L_drive`` ... ``wheel_3R_drive``): ``position`` = the
+    wheel's cumulative (unwrapped) angle [rad], ``velocity`` = its rate [rad/s] (read only for
+    a joint without a position: NaN or an empty ``position``, as joint_state_broadcaster
+    publishes a joint without that interface);
   - steering joints (default ``wheel_1L_steer`` ... ``wheel_3R_steer``): ``position`` =
-    steering angle over the period [rad], ``velocity`` = 0.
+    steering angle [rad].
 
-  ``position`` and ``velocity`` must have one entry per name; ``effort`` is empty (no torque
+  ``position``, ``velocity`` and ``effort`` are each empty or one entry per name; ``effort`` is empty (no torque
   sensor) or has one entry per name: then the drive joints' entries are the wheels' drive
   torques [N m], positive in the joint's positive rotation (the sign of the velocity when
   driving forwards), and must be finite; the steering joints' entries are ignored (NaN there,
   as ros2_control publishes a joint without that interface, is fine).
 * ``Imu`` on ``imu/data``, ``header.frame_id`` the node's ``imu_frame`` (any if that is
   empty; else ``wrong_frame``): ``orientation`` (its ZYX yaw is the heading from +X/east,
-  counter-clockwise; must be a unit quaternion), ``angular_velocity.z`` = yaw rate averaged
-  over the period [rad/s], ``linear_acceleration`` = specific force in the body frame at the
-  stamp [m/s^2] (at rest: +g along body z). An IMU mounted rotated (``imu_rotation_rpy_deg``,
+  counter-clockwise; must be a unit quaternion), ``angular_velocity.z`` = yaw rate [rad/s],
+  ``linear_acceleration`` = specific force [m/s^2] (at rest: +g along body z). An IMU mounted rotated (``imu_rotation_rpy_deg``,
   :func:`imu_rotation`) gives these in its own frame: they are rotated into base_link first
   (the yaw rate is then the z component of the rotated angular velocity, all of whose
   components that rotation mixes in must be finite). A covariance whose first element is -1 (REP 145:
@@ -30,8 +31,11 @@ Topic contract (all SI, ENU, REP 103):
   no heading sensor; the yaw rate and specific force are still used); for the yaw rate or the
   specific force, the message is unusable.
 
-The stamps of the two messages of one sample are equal: sample ``k`` stamped ``t_k`` closes the
-period ``(t_{k-1}, t_k]`` (see :mod:`rover_slip_loc.estimation.estimators`).
+Each message is one sample of its topic at its stamp, at any rate, with its own stamps:
+:mod:`rover_slip_loc.estimation.periods` integrates them into the estimator's periods. The
+simulator's 60 s contract is the case of one message of each topic per period, both stamped at
+its end ``t_k``, carrying its means: the velocities are the period's mean rates, the positions
+their integral (:func:`contract_wheel_angles`).
 
 Every rejection raises :class:`InputError` (a :class:`MeasurementError`) whose message names
 the field and whose ``reason`` is a short key for counting (see :data:`REASONS`).

@@ -1,15 +1,23 @@
 """``slip_estimator``: wheel odometry + IMU localization with model-based slip correction.
 
-Subscribes ``joint_states`` (sensor_msgs/JointState) and ``imu/data`` (sensor_msgs/Imu) -- the
-contract is in :mod:`rover_slip_loc.estimation.inputs` -- pairs them by exact stamp and feeds
-each pair to the slip correction -- :class:`~rover_slip_loc.estimation.soil_bank.SoilBankOdometry`
-over the soils of config/soils.yaml on the node's soil map, which without a map is the
-single-soil :class:`SlipCorrectedOdometry` on the assumed soil -- and to :class:`DeadReckoning`. On
-every measurement (no timer) it publishes:
+Subscribes ``joint_states`` (sensor_msgs/JointState, reliable by default, as ros2_control's
+joint_state_broadcaster publishes) and ``imu/data`` (sensor_msgs/Imu, best effort by default:
+SensorDataQoS, as IMU drivers publish) -- the contract is in
+:mod:`rover_slip_loc.estimation.inputs` and docs/pipeline.md -- at any rates, with independent
+stamps; integrates them into the estimator's periods of ``sample_period_s`` (60 s, METHOD §7;
+:mod:`rover_slip_loc.estimation.periods`) and steps on each period the slip correction --
+:class:`~rover_slip_loc.estimation.soil_bank.SoilBankOdometry` over the soils of
+config/soils.yaml on the node's soil map, which without a map is the single-soil
+:class:`SlipCorrectedOdometry` on the assumed soil -- and :class:`DeadReckoning`. At each
+period close it publishes:
 
 * ``odometry/slip_corrected`` and ``odometry/wheel_imu`` (nav_msgs/Odometry, ``odom_frame`` ->
   ``base_frame``, stamped with the measurement's stamp);
 * ``wheel_slip`` (sensor_msgs/JointState): the ``drive_joints``, ``effort`` = estimated slip [-];
+* between the closes, on incoming ``joint_states`` and at most ``publish_rate_hz`` in message
+  time (default 20; 0: once per period), ``odometry/slip_corrected`` again: the last estimate
+  carried over the open period's wheel increments with a growing covariance
+  (:mod:`rover_slip_loc.estimation.propagation`), and its TF;
 * ``odom_frame -> base_frame`` on TF (``publish_tf``, from the slip-corrected estimate) where
   ``tf2_ros`` is importable (every ROS install; the PyPI wheels have none: then one log line);
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), at start-up, on every output or
@@ -32,8 +40,9 @@ The robot's own joint names (``drive_joints``, ``steer_joints``: other joints in
 and mounting (``imu_frame``, ``imu_rotation_rpy_deg``: readings rotated into base_link) are
 parameters.
 
-The input handling -- content and plausibility checks, stamps, pairing, loss detection,
-gaps, loops -- is :class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStream`,
+The input handling -- content and plausibility checks, stamps, period integration, timeouts
+(message time, and the node's monotonic clock: a backlog is no silence), loss detection, gaps,
+loops -- is :class:`~rover_slip_loc.estimation.measurement_stream.MeasurementStream`,
 shared with the offline rerun (``evaluate --rerun``). Bad input never stops the node and is
 never silent: skipped with a throttled warning and counted in ``/diagnostics``.
 
@@ -43,8 +52,8 @@ declared with its value, type, description, range; all read-only: read once at s
 Values are read as ROS reads them (``8.2e5``, ``1e-3`` floats; an integer for a float parameter,
 ``soil_error:=0``, is that float: the node hands rclpy the checked values). A bad value, params
 file or ``-p`` gives one line naming the key or file, what was wrong and what is allowed (exit
-2, no traceback; :mod:`rover_slip_loc.ros.run`); an unknown key a warning naming it. Inputs: ``input_qos`` ``reliable``
-(default) or ``best_effort`` (for a SensorDataQoS driver), ``input_depth`` messages each.
+2, no traceback; :mod:`rover_slip_loc.ros.run`); an unknown key a warning naming it. Inputs: ``joint_states_qos`` and ``imu_qos``,
+``reliable`` or ``best_effort`` each, ``input_depth`` messages each.
 """
 from __future__ import annotations
 
