@@ -116,6 +116,8 @@ def tilt_from_specific_force(specific_force: Sequence[float]) -> tuple[float, fl
 
 
 def _finite(where: str, values: Sequence[float]) -> None:
+    if all(map(math.isfinite, values)):  # the common case, without a numpy array for a few numbers
+        return
     array = np.asarray(values, dtype=float)
     if not np.all(np.isfinite(array)):
         bad = [i for i, v in enumerate(array) if not math.isfinite(v)]

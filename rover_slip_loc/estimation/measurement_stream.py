@@ -324,7 +324,7 @@ class MeasurementStream:
                 warning = self.last_event
         for m, n in zip(result.measurements, result.samples, strict=True):
             self._use(m, n)
-        self.counts["samples_used"] = self.integrator.counts["used"] - self._samples_refused
+        self.counts["samples_used"] = self.integrator.used - self._samples_refused
         if warning is not None and result.measurements and self.ok:  # a reset, timeout or skip stays reported (WARN)
             self.ok, self.last_event = False, warning
 

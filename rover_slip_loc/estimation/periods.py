@@ -545,6 +545,11 @@ class PeriodIntegrator:
     # -- accounting ---------------------------------------------------------------------------
 
     @property
+    def used(self) -> int:
+        """Samples of both topics used (``counts["used"]``, without building the dict)."""
+        return self._wheels.counts["used"] + self._imu.counts["used"]
+
+    @property
     def counts(self) -> dict[str, int]:
         """Samples of both topics by :data:`REASONS` (``used`` included)."""
         return {r: self._wheels.counts[r] + self._imu.counts[r] for r in REASONS}

@@ -85,6 +85,7 @@ from rover_slip_loc.estimation.measurement_stream import (
     Event,
     MeasurementStream,
 )
+from rover_slip_loc.estimation.inputs import seconds_from_time
 from rover_slip_loc.estimation.parameters import NODE_NAME, SCHEMA, ParameterSpec, soil_from_parameters, validate
 from rover_slip_loc.maps.soil_map import ClassTable, SoilMap, load_class_table, load_soil_map, soil_prior
 from rover_slip_loc.ros.conversions import (
@@ -322,12 +323,15 @@ class SlipEstimatorNode(Node):
     def _on_joint_state(self, msg: JointState) -> None:
         outputs = self.stream.add_joint_state(msg, arrival_s=time.monotonic()).outputs
         self._publish(outputs)
-        if not outputs and self.params["publish_rate_hz"] > 0.0:
+        rate = self.params["publish_rate_hz"]
+        # At most one output per 1 / publish_rate_hz slot of message time: the slot checked on the
+        # message's stamp first (the propagated estimate is stamped with the newest wheel sample).
+        if not outputs and rate > 0.0 and math.floor(seconds_from_time(msg.header.stamp) * rate) > self._last_slot:
             self._publish_propagated()
 
     def _publish_propagated(self) -> None:
-        """Between period closes: the propagated estimate, at most one per ``1 / publish_rate_hz``
-        slot of message time (REP 105: odom -> base_link continuous at control rate)."""
+        """Between period closes: the propagated estimate (REP 105: odom -> base_link continuous
+        at control rate)."""
         estimate = self.stream.propagated()
         if estimate is None:
             return
