@@ -1,0 +1,58 @@
+"""Issue 19's exactness of the period integration on the whole reference traverse: sensor-rate
+streams that reproduce the 60 s contract's period means (rover_sim.contract_streams) against the
+contract itself, through the same slip-corrected filter.
+
+    .venv/bin/python benchmarks/exactness_sensor_rate.py [--joint-hz 50] [--imu-hz 200] [--epochs 0]
+
+Prints the samples, the wall time and the largest and final position difference of the
+estimates (the acceptance: within 5 cm over the whole run). Seed 1 for the sensor noise of the
+epochs (the demo's), seed 3 for the stream stamps.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from rover_slip_loc.estimation.estimators import SlipCorrectedOdometry  # noqa: E402
+from rover_slip_loc.physics.config import load_rover, load_soil  # noqa: E402
+from rover_sim.contract_streams import contract_streams, integrate_streams  # noqa: E402
+from rover_sim.sensors import load_sensor_set, sample_measurements  # noqa: E402
+from rover_sim.traverse import TraverseConfig, run_traverse  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--joint-hz", type=float, default=50.0)
+    ap.add_argument("--imu-hz", type=float, default=200.0)
+    ap.add_argument("--epochs", type=int, default=0, help="the first N epochs only (0: the whole traverse)")
+    args = ap.parse_args(argv)
+    rover = load_rover()
+    trajectory = run_traverse(rover, TraverseConfig.load(None)).trajectory
+    epochs = sample_measurements(trajectory, load_sensor_set(), 1, rover.wheel_radius, rover.gravity)
+    epochs = epochs[:args.epochs] if args.epochs else epochs
+    started = time.perf_counter()
+    wheels, imu = contract_streams(epochs, args.joint_hz, args.imu_hz, seed=3)
+    periods = integrate_streams(wheels, imu, 60.0)
+    wall = time.perf_counter() - started
+    soil = load_soil("drift")
+    contract, streams = (SlipCorrectedOdometry(rover, soil, (0.0, 0.0, 0.0)) for _ in range(2))
+    a = [contract.step(m) for m in epochs]
+    b = [streams.step(m) for m in periods]
+    if [e.stamp for e in a] != [e.stamp for e in b]:
+        print(f"periods differ: {len(b)} from the streams, {len(a)} epochs")
+        return 1
+    diff = np.array([np.hypot(x.x - y.x, x.y - y.y) for x, y in zip(a, b)])
+    print(f"{len(wheels[0]) + len(imu[0])} samples ({args.joint_hz:g} Hz joint_states, {args.imu_hz:g} Hz imu/data) into "
+          f"{len(periods)} periods in {wall:.0f} s; slip-corrected estimates vs the 60 s contract: largest difference "
+          f"{diff.max() * 100:.2f} cm, final {diff[-1] * 100:.2f} cm")
+    return 0 if diff.max() < 0.05 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
