@@ -177,8 +177,11 @@ def wheel_sample_from_joint_state(
     torques = None
     if len(msg.effort):
         torques = drive("effort")
-        _finite(f"joint_states drive effort ({drive_names}; each wheel's torque [N m] must be finite, "
-                "or effort empty for no torque sensor)", torques)
+        if np.any(np.isinf(torques)):
+            _finite(f"joint_states drive effort ({drive_names}; each wheel's torque [N m] must be finite, NaN where "
+                    "not provided, or effort empty for no torque sensor)", torques)
+        if np.all(np.isnan(torques)):  # no drive joint has an effort interface (another joint has)
+            torques = None
     return stamp, positions, rates, steer, torques
 
 
@@ -248,7 +251,8 @@ def _body_heading(q: Any, rotation: np.ndarray | None) -> float:
     return math.atan2(m[1, 0], m[0, 0])
 
 
-def imu_inputs_from_imu(msg: Any, frame: str = "", rotation: np.ndarray | None = None) -> tuple[float, float, float | None, np.ndarray]:
+def imu_inputs_from_imu(msg: Any, frame: str = "", rotation: np.ndarray | None = None, *,
+                        orientation: bool = True) -> tuple[float, float, float | None, np.ndarray]:
     """``(stamp [s], yaw_rate [rad/s], heading [rad] or None, specific_force (3,))`` of an IMU
     message, in base_link.
 
@@ -258,7 +262,9 @@ def imu_inputs_from_imu(msg: Any, frame: str = "", rotation: np.ndarray | None =
     heading base_link's (:func:`_body_heading`).
 
     ``orientation_covariance[0] = -1`` (REP 145: orientation not provided, what an IMU without
-    an absolute heading sends) gives ``heading = None`` and the orientation is not read.
+    an absolute heading sends), or ``orientation`` False (the estimators fuse no heading), gives
+    ``heading = None`` and the orientation is not read (an IMU may then publish any quaternion,
+    a zero one too).
     Raises :class:`InputError` for another frame (``wrong_frame``), non-finite values, a
     non-unit orientation, and a yaw rate or specific force whose covariance says "not provided"
     (the estimators need both)."""
@@ -279,7 +285,7 @@ def imu_inputs_from_imu(msg: Any, frame: str = "", rotation: np.ndarray | None =
         force = rotation @ force
     stamp = seconds_from_time(msg.header.stamp)
     cov = msg.orientation_covariance
-    if len(cov) and cov[0] == -1.0:
+    if not orientation or (len(cov) and cov[0] == -1.0):
         return stamp, yaw_rate, None, force
     q = msg.orientation
     quat = (q.x, q.y, q.z, q.w)

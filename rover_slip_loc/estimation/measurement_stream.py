@@ -178,6 +178,8 @@ class MeasurementStream:
             # No torque noise among the node's parameters: FilterNoise's None, so the bank fuses no torque.
             self.slip_corrected = SoilBankOdometry(rover, candidates, self.initial_pose, soil_prior, fuse_gyro=fuse_gyro, **options)
         self.dead_reckoning = DeadReckoning(rover, self.initial_pose, **options)
+        # The orientation is read only where a heading is fused (else an IMU may send any quaternion).
+        self._fuses_heading = self.slip_corrected.noise.heading_sigma is not None or self.dead_reckoning.noise.heading_sigma is not None
         self.counts = {"joint_states_received": 0, "imu_received": 0, "samples_used": 0, "measurements_used": 0,
                        "periods_refused": 0, "resets": 0, "lost_epochs": 0, "gaps_held": 0}
         self._rejected = dict.fromkeys(ALL_REASONS, 0)  # the stream's own (content, stamps, plausibility)
@@ -290,7 +292,8 @@ class MeasurementStream:
         is_joint = topic == JOINT_TOPIC
         try:
             sample = (wheel_sample_from_joint_state(msg, *self.joints) if is_joint
-                      else imu_inputs_from_imu(msg, self.imu_frame, self.imu_rotation))
+                      else imu_inputs_from_imu(msg, self.imu_frame, self.imu_rotation,
+                                                                       orientation=self._fuses_heading))
         except InputError as exc:
             self.reject(exc.reason, str(exc))
             return

@@ -19,7 +19,13 @@ from rover_slip_loc.estimation.parameters import validate
 from rover_slip_loc.ros.conversions import imu_from_measurement, quaternion_from_euler
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_measurement_stream import as_rows, feed, measurements, new_stream, pairs  # noqa: E402 - the stream tests' drive
+from test_measurement_stream import as_rows, feed, measurements, pairs  # noqa: E402 - the stream tests' drive
+from test_measurement_stream import new_stream as _new_stream  # noqa: E402
+
+
+def new_stream(**options) -> MeasurementStream:
+    """The stream tests' stream, fusing the orientation (else the heading is not read at all)."""
+    return _new_stream(filter_parameters={"fuse_imu_orientation": True}, **options)
 
 ROCKING = (0.011, -0.007)  # [rad/s] the chassis' roll and pitch rates (the rocker-bogie on rough ground)
 IMU_FRAME = "imu_link"
@@ -139,7 +145,8 @@ def test_a_rotated_imu_gives_the_aligned_imus_period_measurements(rpy_deg):
     rotated, rotated_rows = period_measurements(stream, with_imus(ms, lambda m: mounted_imu(m, rpy_deg)))
     assert sum(stream.rejected.values()) == 0 and len(rotated) == len(aligned) == 10
     assert largest_difference(rotated, aligned) < 1e-12
-    np.testing.assert_allclose(rotated_rows, aligned_rows, rtol=0, atol=1e-9)
+    # the headings agree to 1e-12; fused at heading_sigma 0.1 deg, such differences reach 1e-8 in the estimates
+    np.testing.assert_allclose(rotated_rows, aligned_rows, rtol=0, atol=1e-8)
 
 
 @pytest.mark.parametrize("mounted, configured", [

@@ -255,8 +255,8 @@ def _corruptions(rng: np.random.Generator, m: Measurement, stamps: dict):
         imu.angular_velocity.z = float(rng.choice([1e300, -1.0]))
         return "imu", imu, "implausible_value"
     if kind == 8:
-        imu.orientation.w = 2.0
-        return "imu", imu, "bad_orientation"
+        imu.header.frame_id = "imu_link"  # not the configured imu_frame (base_link)
+        return "imu", imu, "wrong_frame"
     if kind == 9:
         imu.angular_velocity_covariance[0] = -1.0
         return "imu", imu, "covariance_not_provided"

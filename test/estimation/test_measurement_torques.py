@@ -35,10 +35,12 @@ def test_bad_torques_are_named(torques, match):
         _measurement(torques).validate()
 
 
-def test_the_stream_skips_and_counts_a_sample_with_a_non_finite_torque():
-    """A joint_states message whose drive effort holds NaN is the existing bad-input path: one
-    rejection counted as non_finite, with a message naming the field; no reset, nothing
-    non-finite published, and the other samples (torques and all) are used."""
+@pytest.mark.parametrize("value", [math.inf, math.nan])
+def test_the_stream_counts_an_infinite_torque_and_reads_nan_as_not_provided(value):
+    """A joint_states message whose drive effort holds inf is the bad-input path: one rejection
+    counted as non_finite, with a message naming the field; no reset, nothing non-finite
+    published. NaN is ros2_control's "no such interface" for that joint: the message is used and
+    its period has no torques (periods R4)."""
     from rover_slip_loc.estimation.inputs import contract_wheel_angles, estimate_is_finite
     from rover_slip_loc.estimation.measurement_stream import MeasurementStream
     from rover_slip_loc.physics.config import load_rover, load_soil
@@ -50,15 +52,18 @@ def test_the_stream_skips_and_counts_a_sample_with_a_non_finite_torque():
     for k, (m, angles) in enumerate(zip(ms, contract_wheel_angles(ms))):
         js = joint_state_from_measurement(m, angles)
         if k == 4:
-            js.effort = [math.nan] + list(js.effort[1:])
+            js.effort = [value] + list(js.effort[1:])
         step = stream.add_joint_state(js)
-        if k == 4:
+        if k == 4 and math.isinf(value):
             assert "joint_states drive effort" in stream.last_event and "wheel_1L_drive" in stream.last_event
         for step in (step, stream.add_imu(imu_from_measurement(m))):
             if step.estimates is not None:
                 used.append(step.estimates)
-    # Its IMU partner's period then has no wheel data: skipped (unpaired); the next period spans both.
-    assert {reason: n for reason, n in stream.rejected.items() if n} == {"non_finite": 1, "unpaired": 1}
     assert stream.counts["resets"] == 0
     assert all(estimate_is_finite(e) for pair in used for e in pair)
-    assert len(used) == len(ms) - 1  # the first initialises; the bad one is lost; the rest are used
+    if math.isinf(value):
+        # Its IMU partner's period then has no wheel data: skipped (unpaired); the next period spans both.
+        assert {reason: n for reason, n in stream.rejected.items() if n} == {"non_finite": 1, "unpaired": 1}
+        assert len(used) == len(ms) - 1  # the first initialises; the bad one is lost; the rest are used
+    else:
+        assert sum(stream.rejected.values()) == 0 and len(used) == len(ms)

@@ -195,3 +195,22 @@ def test_a_clock_jump_backwards_resets_once_and_warns():
     assert not stream.ok or stream.last_event
     np.testing.assert_array_equal([(a.x, a.y, a.psi) for a, _ in second], [(a.x, a.y, a.psi) for a, _ in first])
 
+
+
+@pytest.mark.parametrize("fused", [False, True])
+def test_an_imu_without_orientation_is_read_unless_a_heading_is_fused(fused):
+    """Some IMU drivers send a zero quaternion with a covariance that is not REP 145's -1: the
+    orientation is read only where a heading is fused (fuse_imu_orientation), else ignored."""
+    drive = Drive.random(4, PERIOD, seed=47)
+    msgs = messages(drive, seed=48)
+    for topic, msg in msgs:
+        if topic == "imu":
+            msg.orientation.x = msg.orientation.y = msg.orientation.z = msg.orientation.w = 0.0
+            msg.orientation_covariance = [0.0] * 9
+    stream = new_stream(filter_parameters={"fuse_imu_orientation": fused})
+    out = feed(stream, msgs)
+    n_imu = sum(t == "imu" for t, _ in msgs)
+    if fused:
+        assert stream.rejected["bad_orientation"] == n_imu and not out
+    else:
+        assert sum(stream.rejected.values()) == 0 and len(out) == len(drive.yaw) - 1
