@@ -472,12 +472,13 @@ def tilted_many(vectors: np.ndarray, roll: np.ndarray, pitch: np.ndarray) -> np.
 
 
 class _Stamps:
-    """The stamps of one stream: ``i / f + phase + jitter_i`` (i = 0, 1, ...), the phase uniform in
-    ``[0, 1/f)`` (or 0), the jitter Gaussian of sigma ``jitter`` clipped to ``+-JITTER_CLIP / f``,
-    rounded to the nanosecond, kept within ``[0, end]``; drawn in index order, block by block."""
+    """The stamps of one stream: ``start + i / f + phase + jitter_i`` (i = 0, 1, ...), the phase
+    uniform in ``[0, 1/f)`` (or 0), the jitter Gaussian of sigma ``jitter`` clipped to
+    ``+-JITTER_CLIP / f``, rounded to the nanosecond, kept within ``[start, end]``; drawn in index
+    order, block by block. ``start`` [s]: the trajectory's first row (0 for the simulator's)."""
 
-    def __init__(self, rate: float, jitter: float, rng: np.random.Generator, random_phase: bool, end: float) -> None:
-        self.f, self.jitter, self.rng, self.end = rate, jitter, rng, end
+    def __init__(self, rate: float, jitter: float, rng: np.random.Generator, random_phase: bool, end: float, start: float = 0.0) -> None:
+        self.f, self.jitter, self.rng, self.end, self.start = rate, jitter, rng, end, start
         self.phase = float(rng.uniform(0.0, 1.0 / rate)) if random_phase else 0.0
         self.i = 0
         self.buffer = np.empty(0)
@@ -486,15 +487,15 @@ class _Stamps:
     def take(self, until: float) -> np.ndarray:
         until = min(until, self.end)
         while not self.done and (len(self.buffer) == 0 or self.buffer[-1] <= until):
-            n = max(64, int(math.ceil((until - self.i / self.f - self.phase) * self.f)) + 2)
+            n = max(64, int(math.ceil((until - self.start - self.i / self.f - self.phase) * self.f)) + 2)
             idx = np.arange(self.i, self.i + n)
             self.i += n
             bound = JITTER_CLIP / self.f
             jitter = np.clip(self.jitter * self.rng.standard_normal(n), -bound, bound) if self.jitter > 0.0 else 0.0
-            s = np.round((idx / self.f + self.phase + jitter) * 1e9) / 1e9
+            s = np.round((self.start + idx / self.f + self.phase + jitter) * 1e9) / 1e9
             if s[-1] > self.end:
                 self.done = True
-            self.buffer = np.concatenate([self.buffer, s[(s >= 0.0) & (s <= self.end)]])
+            self.buffer = np.concatenate([self.buffer, s[(s >= self.start) & (s <= self.end)]])
         m = int(np.searchsorted(self.buffer, until, side="right"))
         out, self.buffer = self.buffer[:m], self.buffer[m:]
         return out
@@ -550,7 +551,8 @@ class SensorStreamSampler:
             rates = np.array([m.wheel_rates for m in self._contract])
             self._contract_angles = np.cumsum(rates * np.concatenate([[0.0], np.diff(tr.t)])[:, None], axis=0)
         jitter = float(stamp_jitter_s)
-        stamps = lambda rate, name: _Stamps(rate, jitter, self.rngs[name], random_phase, self.end) if rate else None  # noqa: E731
+        start = float(tr.t[0])
+        stamps = lambda rate, name: _Stamps(rate, jitter, self.rngs[name], random_phase, self.end, start) if rate else None  # noqa: E731
         self._wheel_stamps = stamps(self.joint_rate, "joint_states_stamps")
         self._imu_stamps = stamps(self.imu_rate, "imu_stamps")
         r = self.rngs
@@ -560,7 +562,7 @@ class SensorStreamSampler:
         self._torque_error = np.empty((0, 6))  # one per period, drawn as the periods come
         self._bias = 0.0
         self._bias_t = math.nan
-        self._heading_slot = -1
+        self._heading_slot = math.floor(start / noise.heading_period_s) - 1  # the first sample is a fix
         self.meta = {
             "seed": self.seed,
             "stream_seeds": {name: [self.seed, i] for name, i in STREAM_IDS.items()},
@@ -685,7 +687,8 @@ def sample_sensor_streams(trajectory: Trajectory, noise: SensorNoise, seed: int,
     :func:`sample_measurements` (same seed; wheel angles the integrated sampled rates, as the
     simulator node publishes them), and the options below do not apply to it.
 
-    Stamps (per stream, independent): ``i / f + phase + jitter``, the phase uniform in ``[0, 1/f)``
+    Stamps (per stream, independent): ``t_0 + i / f + phase + jitter`` (``t_0`` the trajectory's
+    first row, 0 for the simulator's), the phase uniform in ``[0, 1/f)``
     (``random_phase=False``: 0, samples on the 60 s nodes), the jitter Gaussian of sigma
     ``stamp_jitter_s`` clipped to +-0.45/f (strictly increasing), rounded to the nanosecond. A stamp
     is the sample's true time: the truth is evaluated there.
