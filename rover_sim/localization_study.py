@@ -16,6 +16,14 @@ estimators run over it, the slip-corrected one with the single soil a rover with
 assumes (the world's prevailing class, unless ``--assumed-soil`` names another): the
 "assumed single soil" baseline. results.json then carries a ``world`` section and the p95 of the
 final error in % of distance.
+
+``--sensor-rates J,I`` (issue 19 item 5) draws each seed's sensors as a rover stack publishes them,
+``joint_states`` at J Hz and ``imu/data`` at I Hz with independent random phases and jittered
+stamps, and integrates them into the estimators' 60 s periods with the estimator's own
+:class:`~rover_slip_loc.estimation.periods.PeriodIntegrator`
+(:func:`rover_sim.sensor_rate_periods.sensor_rate_measurements`); without it the measurements
+are the 60 s epochs of :func:`~rover_sim.sensors.sample_measurements` (METHOD §7's contract).
+results.json then carries a ``sensor_rates`` section, study_config.json each seed's streams.
 """
 from __future__ import annotations
 
@@ -39,7 +47,8 @@ from rover_slip_loc.maps.soil_map import SoilMap
 from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.physics.rover_model import PAPER, VEHICLE_MODELS, wrap_angle
 from rover_sim.orbital_map import OrbitalErrors, derive_orbital_map, truth_soil_map
-from rover_sim.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set, sample_measurements
+from rover_sim.sensor_rate_periods import sensor_rate_measurements
+from rover_sim.sensors import DEFAULT_SENSOR_SET, MAX_RATE_HZ, SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.traverse import TraverseRun, run_traverse
 from rover_sim.world_traverse import SEGMENT_TYPES, WorldRun, run_world, segment_shares, segment_types
 from rover_sim.worlds import World, list_worlds, load_world
@@ -47,6 +56,17 @@ from rover_sim.worlds import World, list_worlds, load_world
 METHODS = ("dead_reckoning", "steering_odometry", "slip_corrected")
 NEES_POINTS = (0.25, 0.5, 0.75, 1.0)  # fractions of the traverse (by sample) where NEES is reported
 PAPER_SIGNS = (1.0, -1.0, -1.0)  # METHOD §7's mismodel: c up, phi and rho down
+SENSOR_RATE_STAMP_JITTER_S = 1e-3  # --sensor-rates: sigma of each stamp's jitter [s] (a driver's stamping, as test/sim/test_sensor_rate.py)
+MIN_SENSOR_RATE_HZ = 1.0  # --sensor-rates: the lowest rate [Hz]; every 60 s period then holds many samples of each stream
+
+
+@dataclass(frozen=True)
+class SensorRates:
+    """``--sensor-rates``: the ``joint_states`` and ``imu/data`` rates [Hz] and the stamps' jitter [s]."""
+
+    joint_states_hz: float
+    imu_hz: float
+    stamp_jitter_s: float = SENSOR_RATE_STAMP_JITTER_S
 
 
 @dataclass(frozen=True)
@@ -88,6 +108,7 @@ class SeedRun:
     wheel_speed: np.ndarray
     soil_signs: tuple[float, float, float]
     soil_map: dict | None = None  # the map the soil bank read (MapSetup.soil_map's record), if any
+    streams: dict | None = None  # --sensor-rates: the streams' record (sensor_rate_measurements), else None
 
 
 def make_estimators(rover: Rover, pose, noise: SensorNoise, assumed_soil: Soil, uncertainty: ModelUncertainty | None = None) -> dict:
@@ -149,12 +170,20 @@ class MapSetup:
 
 
 def run_seed(truth: TraverseRun | WorldRun, rover: Rover, seed: int, noise: SensorNoise, mismodel: Mismodel,
-             soil_map: MapSetup | None = None, uncertainty: ModelUncertainty | None = None) -> SeedRun:
-    """Sample the sensors with ``seed`` and run every estimator one measurement at a time (with
-    ``soil_map``, also the soil bank reading it, as ``soil_map``), every estimator with
-    ``uncertainty`` (default :class:`ModelUncertainty`'s)."""
+             soil_map: MapSetup | None = None, uncertainty: ModelUncertainty | None = None,
+             sensor_rates: SensorRates | None = None) -> SeedRun:
+    """Sample the sensors with ``seed`` (the 60 s epochs, or at ``sensor_rates`` integrated into
+    the periods) and run every estimator one measurement at a time (with ``soil_map``, also the
+    soil bank reading it, as ``soil_map``), every estimator with ``uncertainty`` (default
+    :class:`ModelUncertainty`'s)."""
     trajectory = truth.trajectory
-    measurements = sample_measurements(trajectory, noise, seed, rover.wheel_radius, rover.gravity)
+    streams = None
+    if sensor_rates is None:
+        measurements = sample_measurements(trajectory, noise, seed, rover.wheel_radius, rover.gravity)
+    else:
+        measurements, streams = sensor_rate_measurements(
+            trajectory, noise, seed, rover.wheel_radius, rover.gravity, joint_rate_hz=sensor_rates.joint_states_hz,
+            imu_rate_hz=sensor_rates.imu_hz, stamp_jitter_s=sensor_rates.stamp_jitter_s)
     pose = (float(trajectory.x[0]), float(trajectory.y[0]), float(trajectory.psi[0]))
     tracks, yaw_rates, covariances = {}, {}, {}
     estimators = make_estimators(rover, pose, noise, mismodel.soil(seed), uncertainty)
@@ -168,7 +197,7 @@ def run_seed(truth: TraverseRun | WorldRun, rover: Rover, seed: int, noise: Sens
         covariances[name] = np.array([e.covariance for e in rows])
     gyro = np.array([m.yaw_rate for m in measurements])
     wheel_speed = np.array([rover.wheel_radius * float(np.mean(m.wheel_rates)) for m in measurements])
-    return SeedRun(seed, tracks, yaw_rates, covariances, gyro, wheel_speed, mismodel.signs(seed), map_record)
+    return SeedRun(seed, tracks, yaw_rates, covariances, gyro, wheel_speed, mismodel.signs(seed), map_record, streams)
 
 
 def errors(truth: TraverseRun, track: np.ndarray) -> dict[str, float]:
@@ -256,9 +285,10 @@ def _map_summary(runs: list[SeedRun]) -> dict | None:
 
 
 def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set: str = DEFAULT_SENSOR_SET, truth_model: str = PAPER,
-              mismodel: Mismodel | None = None) -> dict:
+              mismodel: Mismodel | None = None, sensor_rates: SensorRates | None = None) -> dict:
     """The ``results.json`` structure (see the module's CLI help and docs/localization.md); the
-    methods are those of the runs (:data:`METHODS` by default)."""
+    methods are those of the runs (:data:`METHODS` by default); a ``sensor_rates`` section only
+    with ``sensor_rates``."""
     distance = truth.trajectory.distance
     methods = tuple(runs[0].tracks)
     on_world = isinstance(truth, WorldRun)
@@ -296,6 +326,7 @@ def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set:
     return {
         **({"world": world_section(truth, runs)} if on_world else {}),
         "sensor_set": sensor_set,
+        **({"sensor_rates": asdict(sensor_rates)} if sensor_rates is not None else {}),
         "truth_model": truth_model,
         "mismodel": {"assumed_soil": mismodel.assumed_soil, "soil_error": mismodel.soil_error, "soil_error_draw": mismodel.draw},
         "traverse": {
@@ -311,17 +342,19 @@ def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set:
 
 def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, executor: Executor | None = None, rover: Rover | None = None,
               truth_model: str = PAPER, world: World | None = None, soil_map: MapSetup | None = None,
-              uncertainty: ModelUncertainty | None = None) -> tuple[TraverseRun | WorldRun, list[SeedRun]]:
+              uncertainty: ModelUncertainty | None = None,
+              sensor_rates: SensorRates | None = None) -> tuple[TraverseRun | WorldRun, list[SeedRun]]:
     """The truth once (the reference traverse, or ``world``'s; simulated with the vehicle model
     ``truth_model``; the slip-corrected estimator keeps the ``paper`` model), then every seed (in
     ``executor``, default a process pool of the CPUs), with the soil bank on ``soil_map`` if given,
-    every estimator with ``uncertainty`` (default :class:`ModelUncertainty`'s)."""
+    every estimator with ``uncertainty`` (default :class:`ModelUncertainty`'s), the sensors at
+    ``sensor_rates`` if given (else the 60 s epochs)."""
     rover = rover or load_rover()
     truth = run_traverse(rover, vehicle_model=truth_model) if world is None else run_world(world, rover, vehicle_model=truth_model)
     own = executor is None
     executor = executor or ProcessPoolExecutor()
     try:
-        futures = [executor.submit(run_seed, truth, rover, seed, noise, mismodel, soil_map, uncertainty) for seed in seeds]
+        futures = [executor.submit(run_seed, truth, rover, seed, noise, mismodel, soil_map, uncertainty, sensor_rates) for seed in seeds]
         runs = [f.result() for f in futures]
     finally:
         if own:
@@ -334,6 +367,18 @@ class _OneLineParser(argparse.ArgumentParser):
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def parse_sensor_rates(text: str) -> SensorRates | None:
+    """``"J,I"`` as :class:`SensorRates` (joint_states J Hz, imu/data I Hz, each in
+    [:data:`MIN_SENSOR_RATE_HZ`, ``MAX_RATE_HZ``]); None when it is not that."""
+    try:
+        rates = [float(x) for x in text.split(",")]
+    except ValueError:
+        return None
+    if len(rates) != 2 or not all(MIN_SENSOR_RATE_HZ <= f <= MAX_RATE_HZ for f in rates):  # NaN fails too
+        return None
+    return SensorRates(*rates)
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -371,6 +416,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                              f"held / changing set point; default {ModelUncertainty.set_point_change_probability:g})")
     parser.add_argument("--no-rim-speed-state", action="store_true",
                         help="no rim-speed state: every period's encoder rates are used as measured (the estimators before it)")
+    parser.add_argument("--sensor-rates", default=None, metavar="J,I",
+                        help="draw the sensors at J Hz (joint_states) and I Hz (imu/data), each in "
+                             f"[{MIN_SENSOR_RATE_HZ:g}, {MAX_RATE_HZ:g}], with random phases and {1e3 * SENSOR_RATE_STAMP_JITTER_S:g} ms stamp jitter, "
+                             "and integrate them into the 60 s periods (PeriodIntegrator); default: the 60 s epochs (METHOD 7)")
     parser.add_argument("--workers", type=int, default=None, help="processes in the pool (default: the CPU count)")
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     args = parser.parse_args(argv)
@@ -414,6 +463,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         args.sensor_set = load_sensor_set(args.sensors)
     except ConfigError as exc:
         parser.error(f"--sensors: {exc}")
+    args.rates = None
+    if args.sensor_rates is not None:
+        args.rates = parse_sensor_rates(args.sensor_rates)
+        if args.rates is None:
+            parser.error(f"--sensor-rates {args.sensor_rates!r}: allowed is two rates in Hz, joint_states,imu, "
+                         f"each in [{MIN_SENSOR_RATE_HZ:g}, {MAX_RATE_HZ:g}] (e.g. 50,200); omit it for the 60 s epochs")
+        if args.sensor_set.commanded_rate_sigma_rel is not None:
+            parser.error(f"--sensor-rates with --sensors {args.sensors}: the sensor-rate streams carry no commanded wheel rate")
     p = args.set_point_change_probability
     if p is not None and not 0.0 < p < 1.0:
         parser.error(f"--set-point-change-probability {p}: allowed range is (0, 1)")
@@ -436,9 +493,9 @@ def main(argv: list[str] | None = None) -> int:
         change = None if args.no_rim_speed_state else args.set_point_change_probability
         uncertainty = ModelUncertainty(soil_error_tolerance=args.soil_tolerance, set_point_change_probability=change)
         truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model, world=args.world_config,
-                                soil_map=args.map_setup, uncertainty=uncertainty)
+                                soil_map=args.map_setup, uncertainty=uncertainty, sensor_rates=args.rates)
     truth_model = args.truth_model
-    results = summarise(truth, runs, sensor_set=noise.name, truth_model=truth_model, mismodel=mismodel)
+    results = summarise(truth, runs, sensor_set=noise.name, truth_model=truth_model, mismodel=mismodel, sensor_rates=args.rates)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     (args.out / "study_config.json").write_text(json.dumps({
@@ -447,6 +504,7 @@ def main(argv: list[str] | None = None) -> int:
             "map_stream": MAP_STREAM, "torque_evidence": not args.no_torque_evidence,
             "evidence_length_m": args.evidence_length} if args.soil_map else {}),
         "seeds": seeds, "hazard_seed": truth.hazards.seed, "sensor_set": noise.name, "sensor_noise": asdict(noise),
+        **({"sensor_rates": asdict(args.rates), "sensor_streams": {str(r.seed): r.streams for r in runs}} if args.rates else {}),
         "truth_model": truth_model, "assumed_soil": args.assumed_soil, "soil_error": args.soil_error,
         "soil_error_draw": args.soil_error_draw, "soil_tolerance": args.soil_tolerance, "set_point_change_probability": None if args.no_rim_speed_state else args.set_point_change_probability, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
     }, indent=2) + "\n")
@@ -465,7 +523,10 @@ def main(argv: list[str] | None = None) -> int:
               + ("" if w["soil_map"] is None else f"; soil_map: the soil bank on the {w['soil_map']['kind']} map"
                  + (f" ({100 * w['soil_map']['misclassified_fraction_mean']:.1f} % misclassified, mean over the seeds)" if "misclassified_fraction_mean" in w["soil_map"] else "")))
     print(f"traverse: {distance:.1f} m in {results['traverse']['duration_h']:.2f} h, target reached: {results['traverse']['target_reached']}; "
-          f"sensors {noise.name}, truth model {truth_model}, soil error {'drawn' if args.soil_error_draw else 'fixed'} {args.soil_error:g}")
+          f"sensors {noise.name}"
+          + (f" at {args.rates.joint_states_hz:g} Hz (joint_states) / {args.rates.imu_hz:g} Hz (imu/data) integrated into the periods"
+             if args.rates else "")
+          + f", truth model {truth_model}, soil error {'drawn' if args.soil_error_draw else 'fixed'} {args.soil_error:g}")
     lo, hi = s["nees_band_95"]["position_2dof"]
     hlo, hhi = s["nees_band_95"]["heading_1dof"]
     print(f"{'method':<18} {'median final [m]':>16} {'p95 [m]':>8} {'% dist':>7} {'heading med/p95 [deg]':>22}   NEES pos at 25/50/75/100 % [{lo:.2f}, {hi:.2f}]   heading [{hlo:.2f}, {hhi:.2f}]")

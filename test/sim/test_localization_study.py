@@ -7,7 +7,15 @@ import math
 
 import pytest
 
+from dataclasses import fields, replace
+
+import numpy as np
+
+from rover_slip_loc.physics.config import load_rover
 from rover_sim.localization_study import METHODS, main, nees_band
+from rover_sim.sensor_rate_periods import sensor_rate_measurements
+from rover_sim.sensors import JITTER_CLIP, SensorNoise, sample_measurements
+from rover_sim.traverse import TraverseConfig, run_traverse
 
 FIGURES = ["fig10_traverse.png", "fig11_speed.png", "fig12_steering_1R.png", "fig13_trajectories.png",
            "fig14_errors.png", "fig15_assumed_slope.png", "fig16_speed_yaw_rate.png", "fig17_nees.png"]
@@ -85,7 +93,11 @@ def test_bad_arguments_exit_2(capsys):
     for argv, word in ((["--seeds", "0"], "--seeds"), (["--assumed-soil", "mud"], "known soils"), (["--soil-error", "5"], "allowed range"),
                        (["--sensors", "gps"], "allowed values are paper"), (["--truth-model", "bicycle"], "invalid choice"),
                        (["--world", "moon"], "known worlds: patches_flat"),
-                       (["--set-point-change-probability", "1.5"], "allowed range is (0, 1)")):
+                       (["--set-point-change-probability", "1.5"], "allowed range is (0, 1)"),
+                       (["--sensor-rates", "50"], "allowed is two rates in Hz"), (["--sensor-rates", "50,0"], "each in [1, 1000]"),
+                       (["--sensor-rates", "50,x"], "joint_states,imu"), (["--sensor-rates", "nan,200"], "allowed is two rates"),
+                       (["--sensor-rates", "50,2000"], "each in [1, 1000]"), (["--sensor-rates", "50,200,10"], "allowed is two rates"),
+                       (["--sensor-rates", "50,200", "--sensors", "paper_commanded_rate"], "carry no commanded wheel rate")):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2
@@ -146,3 +158,59 @@ def test_soil_map_arguments_exit_2(capsys):
         assert exc.value.code == 2
         err = capsys.readouterr().err
         assert word in err and err.count("\n") == 1, err
+
+
+def _rows_from(trajectory, first: int):
+    """``trajectory`` from row ``first`` on (every per-row array sliced)."""
+    n = len(trajectory.t)
+    return replace(trajectory, **{f.name: getattr(trajectory, f.name)[first:] for f in fields(trajectory)
+                                  if isinstance(getattr(trajectory, f.name), np.ndarray) and len(getattr(trajectory, f.name)) == n})
+
+
+def test_sensor_rate_path_without_noise_is_the_60s_contract():
+    """Perfect sensors at 10 Hz (joint_states) / 50 Hz (imu/data), 1 ms jitter, random phases,
+    over rows 25-39 of the reference traverse (t_0 = 1500 s; the turn's steer starts at row 34):
+    the integrated periods are the 60 s epochs (row k-1's rates and steering, the period's mean
+    yaw rate, the specific force; the first epoch row 0's), each within the straddle bound
+    ``(|c_k - c_(k-1)| + |c_(k+1) - c_k|) ds / T`` (ds the longest sample interval, 1.9 / f: the
+    sample after a node describes the interval before it, and the boundary angle is
+    interpolated across it), at most 6e-5 of the steer's 0.0177 rad step: a period off by one fails."""
+    rover = load_rover()
+    truth = run_traverse(rover, replace(TraverseConfig.load(), max_duration=39 * 60.0)).trajectory
+    tr = _rows_from(truth, 25)
+    assert len(tr.t) == 15 and tr.t[0] == 1500.0
+    rates = {"joint_rate_hz": 10.0, "imu_rate_hz": 50.0}
+    got, record = sensor_rate_measurements(tr, SensorNoise.perfect(), 3, rover.wheel_radius, rover.gravity, stamp_jitter_s=1e-3, **rates)
+    want = sample_measurements(tr, SensorNoise.perfect(), 3, rover.wheel_radius, rover.gravity)
+    assert [m.stamp for m in got] == [m.stamp for m in want] == list(tr.t)
+    T = 60.0
+    for name, rate in (("wheel_rates", "joint_rate_hz"), ("steer", "joint_rate_hz"), ("yaw_rate", "imu_rate_hz"),
+                       ("specific_force", "imu_rate_hz")):
+        c = np.array([np.atleast_1d(getattr(m, name)) for m in want])
+        g = np.array([np.atleast_1d(getattr(m, name)) for m in got])
+        step = np.abs(np.diff(c, axis=0))
+        bound = (np.vstack([0 * c[:1], step]) + np.vstack([step, 0 * c[:1]])) * (1.0 + 2.0 * JITTER_CLIP) / (rates[rate] * T) + 1e-9
+        assert np.all(np.abs(g - c) <= bound), name
+    steer = np.array([m.steer for m in want])
+    assert np.max(np.abs(np.diff(steer, axis=0))) == pytest.approx(0.0177, abs=1e-4)
+    assert np.max(np.abs(np.array([m.steer for m in got]) - steer)) < 6e-5
+    assert record["seed"] == 3 and record["stream_seeds"]["gyro"] == [3, 106]
+    samples = record["samples"]
+    assert samples["joint_states"]["used"] == pytest.approx(10.0 * 15 * T, abs=1) and samples["imu/data"]["used"] == pytest.approx(50.0 * 15 * T, abs=1)
+
+
+def test_a_sensor_rate_study(tmp_path):
+    """``--sensor-rates 1,2`` (1 seed): every row's period integrated from 1 Hz / 2 Hz samples, all
+    used; the rates and each seed's streams (phases, stream seeds) reach results.json and
+    study_config.json; the slip correction still ends within 3 % of the distance."""
+    assert main(["--sensor-rates", "1,2", "--seeds", "1", "--workers", "1", "--no-figures", "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    config = json.loads((tmp_path / "study_config.json").read_text())
+    assert results["sensor_rates"] == config["sensor_rates"] == {"joint_states_hz": 1.0, "imu_hz": 2.0, "stamp_jitter_s": 0.001}
+    streams = config["sensor_streams"]["1000"]
+    assert streams["stream_seeds"]["joint_states_stamps"] == [1000, 101] and 0.0 <= streams["phase_s"]["imu/data"] < 0.5
+    duration = results["traverse"]["duration_h"] * 3600.0 + 60.0  # the periods (t_k - T, t_k] of every row
+    assert streams["samples"]["joint_states"]["used"] == pytest.approx(duration, abs=1)
+    assert streams["samples"]["imu/data"]["used"] == pytest.approx(2.0 * duration, abs=1)
+    assert sum(streams["samples"]["imu/data"].values()) == streams["samples"]["imu/data"]["used"]
+    assert 0.0 < results["summary"]["slip_corrected"]["final_error_pct_of_distance"]["median"] < 3.0
