@@ -40,15 +40,14 @@ def held_ends(trajectory: Trajectory) -> Trajectory:
     (R6 of :mod:`~rover_slip_loc.estimation.periods`)."""
     tr = trajectory
     n = len(tr.t)
-    first, last = 0, n - 1
 
     def pose_step(k: int, dt: float) -> tuple[float, float, float]:
         c, s = math.cos(tr.psi[k]), math.sin(tr.psi[k])
         return (tr.x[k] + dt * (tr.u[k] * c - tr.v[k] * s), tr.y[k] + dt * (tr.u[k] * s + tr.v[k] * c), tr.psi[k] + dt * tr.r[k])
 
     T = float(tr.t[1] - tr.t[0])
-    before, after = pose_step(first, -T), pose_step(last, T)
-    rows = np.concatenate([[first], np.arange(n), [last]])
+    before, after = pose_step(0, -T), pose_step(n - 1, T)
+    rows = np.concatenate([[0], np.arange(n), [n - 1]])
     extended = {f.name: getattr(tr, f.name)[rows] for f in fields(tr)
                 if isinstance(getattr(tr, f.name), np.ndarray) and len(getattr(tr, f.name)) == n}
     extended["t"] = np.concatenate([[tr.t[0] - T], tr.t, [tr.t[-1] + T]])
