@@ -34,7 +34,7 @@ message); ``ground_truth/odom`` at every joint_states stamp and at every period 
 estimator's output stamps, which ``evaluate`` matches exactly), the model's state there
 (:func:`~rover_sim.sensors.model_state_at`). ``imu_qos: best_effort`` publishes imu/data with
 SensorDataQoS, as a real IMU driver (subscribers must then accept best effort, e.g. the
-estimator's ``input_qos: best_effort``; a burst can lose messages: use ``real_time_factor``).
+estimator's default ``imu_qos: best_effort``; a burst can lose messages: use ``real_time_factor``).
 An *epoch* is then a 60 s period: :meth:`publish_next` publishes the next period's messages,
 ``max_epochs`` counts periods. Pacing by period: period ``k`` counts as out (in the window)
 only once period ``k+1`` is published, since an estimator integrating the streams

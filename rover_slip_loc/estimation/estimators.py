@@ -52,7 +52,7 @@ class Measurement:
     steer: np.ndarray  # (6,) [rad] steering angles over the period
     yaw_rate: float  # [rad/s] gyro, mean over the period
     heading: float | None  # [rad] absolute heading at t_k from +X (east), CCW; None: no heading sensor
-    specific_force: np.ndarray  # (3,) [m/s^2] accelerometer at t_k, body frame (at rest: -gravity)
+    specific_force: np.ndarray  # (3,) [m/s^2] accelerometer over the period (its mean; the 60 s contract's value at t_k), body frame (at rest: -gravity)
     # (6,) [N m] each drive wheel's torque about its axle over the period (motor-current class
     # sensor), positive driving the wheel forwards (the sign of its rate when driving forwards);
     # None: no torque sensor (the paper's rover).

@@ -10,10 +10,11 @@ is true: before the messages of each bag timestamp, and, when ``rate > 0``, in b
 (every 0.1 s of wall time, interpolated). A recorded ``/clock`` topic is then not republished
 (the player drives its own); with ``publish_clock`` false it is republished like any topic.
 
-``rate`` is a sim-time speed factor: the recorded data has a 60 s (sim-time) sensor cadence,
-so ``rate: 1.0`` replays in real time (one epoch a minute), ``rate: 60.0`` one epoch a second.
-``rate: 0.0`` (the default) replays as fast as the estimator takes it, one bag timestamp
-(sensor epoch) per executor cycle. Pacing, so that nothing is lost by default: the player
+``rate`` is a sim-time speed factor: ``rate: 1.0`` replays in real time (for the 60 s contract
+one epoch a minute), ``rate: 60.0`` sixty times faster. ``rate: 0.0`` (the default) replays as
+fast as the estimator takes it, one bag timestamp (sensor epoch) per executor cycle: that
+pacing (below) answers one 60 s epoch at a time; a sensor-rate bag (10-400 Hz) is replayed
+with ``rate`` and ``max_in_flight: 0`` at what the estimator sustains (docs/pipeline.md). Pacing, so that nothing is lost by default: the player
 starts once every played topic has ``wait_for_subscribers`` (default 1) subscriptions, and
 an epoch goes out only while fewer than ``max_in_flight`` (default 10) are unanswered on the
 estimator's ``odometry/slip_corrected`` (:class:`~rover_slip_loc.ros.pacing.InFlightWindow`;
