@@ -386,6 +386,13 @@ MUTATIONS: list[Mutation] = [
         "    if False:\n",
         ("test/estimation/test_inputs_imu_mounting.py::test_an_imu_in_another_frame_is_counted_wrong_frame_with_one_clear_line",),
     ),
+    Mutation(
+        "start-at-first-close", "a sensor-rate run starts the filters at the first period's end, its motion lost",
+        "rover_slip_loc/estimation/measurement_stream.py",
+        "        begin = gap is None and start is not None and start < m.stamp\n",
+        "        begin = False\n",
+        ("test/estimation/test_stream_sensor_rate.py::test_sensor_rate_streams_give_the_estimates_of_their_period_means",),
+    ),
     # --- odometry between period closes (issue 19) ---------------------------------------------
     Mutation(
         "propagation-velocity-certain", "the propagated covariance leaves out the velocity's uncertainty",

@@ -375,8 +375,17 @@ class MeasurementStream:
         gap = None if self.last_used is None else m.stamp - self.last_used
         periods = 0.0 if gap is None else gap / self.sample_period_s
         hold = periods > self.max_bridged_gap_periods
+        # The first period of a run whose first sample lies inside it (a sensor-rate stream: the
+        # sample is held back to the period's start, periods R10): the initial pose holds at the
+        # period's start, and the filters step over the whole period. (The 60 s contract's first
+        # pair lies on the period's end: the filters initialise there.)
+        start = self.integrator.first_sample_s
+        begin = gap is None and start is not None and start < m.stamp
         try:
             # Each filter refuses a step it cannot take soundly and keeps its previous estimate.
+            if begin:
+                opening = replace(m, stamp=m.stamp - self.sample_period_s)
+                self.slip_corrected.step(opening), self.dead_reckoning.step(opening)
             if hold:
                 slip, dr = self.slip_corrected.hold(m), self.dead_reckoning.hold(m)
             else:
@@ -390,7 +399,7 @@ class MeasurementStream:
         self.counts["measurements_used"] += 1
         self.last_estimate = slip
         self._last_wheel_rate = float(np.mean(m.wheel_rates))
-        self._velocity_known = gap is not None and not hold
+        self._velocity_known = (gap is not None or begin) and not hold
         self.last_event = f"measurement at {m.stamp:.3f} s used"
         self.ok = True
         if periods > LOST_EPOCH_FACTOR:

@@ -69,7 +69,9 @@ R10 Start. The very first sample of a stream is held back to the start of its pe
    sample describes ``((k-1) T, t]``), so the first period a stream provides is the one its
    first sample lies in (for the contract: the first sample's own period, exactly its values),
    with velocities for its wheel rates (R3). The first Measurement emitted is for the first
-   period both streams provide; the estimator only initialises from it. Periods of one stream
+   period both streams provide (:attr:`PeriodIntegrator.first_sample_s` says when the first
+   sample came: a consumer may start the estimator there, at that period's start, where the
+   first samples lie inside it; the 60 s contract's lie on its end). Periods of one stream
    that the other does not provide (it started later, it timed out) are skipped, ``unpaired``.
 R12 Jumps. A sample more than ``max_gap_s`` behind its stream's newest stamp, or more than
    that ahead of both streams' newest (a stream resuming after a silence is not ahead of the
@@ -452,6 +454,9 @@ class PeriodIntegrator:
         self._samples: list[int] = []  # samples integrated into each of _measurements
         self._events: list[Event] = []
         self._now: float | None = None  # the arrival time of the sample being added (R8)
+        self.first_sample_s: float | None = None
+        """The stamp [s] of the first sample integrated (either stream) since the start or the last
+        jump back of both (R10, R12), None before."""
 
     # -- inputs -------------------------------------------------------------------------------
 
@@ -661,6 +666,8 @@ class PeriodIntegrator:
         """``streams`` start afresh from their jump runs, in stamp order (R12); what waited in
         them from before the jump is counted ``unpaired``."""
         runs = sorted(((t, p, st.topic) for st in streams for t, p in st.jump), key=lambda x: x[0])
+        if len(streams) == 2:
+            self.first_sample_s = None
         for st in streams:
             fresh = type(st)(st.topic, self.sample_period_s)
             fresh.received, fresh.counts = st.received, st.counts
@@ -729,6 +736,8 @@ class PeriodIntegrator:
         resumed = st.started
         st.begin(s, payload, resumed)
         st.last = s
+        if not resumed:
+            self.first_sample_s = s if self.first_sample_s is None else min(self.first_sample_s, s)
         if resumed:
             first = st.k + 1 if st.partial else st.k
             self._event("sensor_resumed", "resumed", st, s,

@@ -36,8 +36,12 @@ def feed(stream: MeasurementStream, msgs) -> list:
 
 
 def drive_measurements(drive: Drive) -> list[Measurement]:
-    """The drive's own period measurements: what the 60 s contract would carry."""
-    return [Measurement(stamp=(k + 1) * drive.period_s, wheel_rates=drive.rates[k], steer=drive.steer[k], yaw_rate=float(drive.yaw[k]),
+    """The drive's own period measurements, as the filters take them from a sensor-rate stream
+    that starts inside the first period: that period's values at its start (where the initial
+    pose holds), then each period's."""
+    first = Measurement(stamp=0.0, wheel_rates=drive.rates[0], steer=drive.steer[0], yaw_rate=float(drive.yaw[0]),
+                        heading=None, specific_force=drive.force[0])
+    return [first] + [Measurement(stamp=(k + 1) * drive.period_s, wheel_rates=drive.rates[k], steer=drive.steer[k], yaw_rate=float(drive.yaw[k]),
                         heading=None, specific_force=drive.force[k]) for k in range(len(drive.yaw))]
 
 
@@ -57,7 +61,7 @@ def test_sensor_rate_streams_give_the_estimates_of_their_period_means(js_hz, imu
     out = feed(stream, messages(drive, js_hz=js_hz, imu_hz=imu_hz, seed=22, on_boundaries=True))
     rover, soil = load_rover(), load_soil("drift")
     sc, dr = SlipCorrectedOdometry(rover, soil, (0.0, 0.0, 0.0)), DeadReckoning(rover, (0.0, 0.0, 0.0))
-    expected = [(sc.step(m), dr.step(m)) for m in drive_measurements(drive)]
+    expected = [(sc.step(m), dr.step(m)) for m in drive_measurements(drive)][1:]
     assert len(out) == len(expected)
     for (a, b), (ea, eb) in zip(out, expected):
         for got, want in ((a, ea), (b, eb)):
