@@ -56,7 +56,6 @@ def _set_effort(js, name, value):
 
 
 BAD_EFFORT = {
-    "nan_drive": ("non_finite", "drive effort", lambda js: _set_effort(js, "wheel_2L_drive", math.nan)),
     "inf_drive": ("non_finite", "index [5]", lambda js: _set_effort(js, "wheel_3R_drive", -math.inf)),
     "six_values": ("unequal_lengths", "6 effort values for 12 names (must be 0 or 12)", lambda js: setattr(js, "effort", list(TORQUES))),
     "thirteen_values": ("unequal_lengths", "13 effort values", lambda js: setattr(js, "effort", list(js.effort) + [0.0])),
@@ -73,7 +72,23 @@ def test_bad_effort_is_rejected_naming_the_field_and_what_is_allowed(case):
         measurement_from_messages(js, imu_from_measurement(m))
     assert info.value.reason == reason
     if reason == "non_finite":
-        assert "must be finite, or effort empty for no torque sensor" in str(info.value)
+        assert "must be finite, NaN where not provided, or effort empty for no torque sensor" in str(info.value)
+
+
+def test_a_nan_drive_effort_is_not_provided():
+    """ros2_control's joint_state_broadcaster publishes NaN for a joint without an effort
+    interface: such a message is read, NaN torques (all NaN: None), and the period that holds it
+    has no torques (periods R4)."""
+    from rover_slip_loc.estimation.inputs import wheel_sample_from_joint_state
+
+    m = measurement()
+    js = joint_state_from_measurement(m)
+    _set_effort(js, "wheel_2L_drive", math.nan)
+    torques = wheel_sample_from_joint_state(js)[4]
+    assert math.isnan(torques[2]) and np.all(np.isfinite(np.delete(torques, 2)))
+    for name in ("wheel_1L_drive", "wheel_1R_drive", "wheel_2R_drive", "wheel_3L_drive", "wheel_3R_drive"):
+        _set_effort(js, name, math.nan)
+    assert wheel_sample_from_joint_state(js)[4] is None
 
 
 def test_a_steering_joints_effort_is_not_read():
