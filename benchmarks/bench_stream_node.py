@@ -22,19 +22,25 @@ Baselines, measured in the same run:
 * the library: ``MeasurementStream`` in this process on the same measured messages (CPU time
   of this thread), after the run: "node / library" is what ROS adds to the estimator's work.
 
-Phases, one after another: start-up (not measured) -> warm-up (``WARMUP_PERIODS`` of input) ->
+Phases, one after another: start-up (not measured) -> warm-up (``WARMUP_PERIODS`` periods of
+input at ``WARMUP_SPEEDUP`` and the message that closes the last of them, the filters' first
+real step; in a fresh process that step loads the compiled contact kernel, ~1 s of CPU, reported
+as the first step's cost: the feeder waits for it, since input queued up behind it is drained
+one message per topic per executor wait, ``joint_states`` get more than the 1 s timeout ahead
+of ``imu/data`` and the IMU is timed out, which starts the failure described below) ->
 idle (no input for as long as the measured input is planned to take, ``--minutes`` x 60 /
 ``--speedup`` s of wall time: timers, diagnostics, DDS) -> the measured input (``--minutes`` of
 message time) until both subscribers have taken it. Reported per hour of input (message time):
 the CPU over the measured input (gross), the same minus the idle rate times its wall time
 (net: what the input costs), and the factor faster than real time (an hour of input over its
 net CPU, on one core). At real time an hour costs the net CPU plus 3600 s times the idle rate.
-The pace matters: too fast and the node falls behind, its input history (``input_depth`` 2000)
-overflows, best-effort IMU messages are lost, and the losses (timeouts, stale samples, each
-rejection a throttled warning and a /diagnostics) make it slower still; a run that lost
-messages says ``LOST``.
+The default pace is real time: a rover publishes at real time, so every message wakes the node
+on its own, as here. Faster, the node can fall behind on a loaded machine, its input history
+(``input_depth`` 2000) overflows, best-effort IMU messages are lost, and the losses (timeouts,
+stale samples: each rejection a throttled warning and a /diagnostics) make it slower still; a
+run that lost messages says ``LOST`` and shows the node's first warnings.
 
-    .venv/bin/python benchmarks/bench_stream_node.py [--minutes 4] [--speedup 2] [-p NAME:=VALUE ...]
+    .venv/bin/python benchmarks/bench_stream_node.py [--minutes 2] [--speedup 1] [-p NAME:=VALUE ...]
 
 Hook for the third measurement of issue 19, "the propagated output's cost per message"
 (odometry published at control rate between period closes, node parameter ``publish_rate_hz``,
@@ -80,19 +86,23 @@ from sensor_msgs.msg import Imu, JointState  # noqa: E402
 from rover_slip_loc.estimation.measurement_stream import MeasurementStream  # noqa: E402
 from rover_slip_loc.estimation.parameters import DEFAULTS, SCHEMA, ros_scalar, validate  # noqa: E402
 from rover_slip_loc.physics.config import load_rover  # noqa: E402
-from bench_streams import IMU, IMU_RATE_HZ, JOINT_RATE_HZ, SENSOR_TIMEOUT_S, WHEELS, sample_inputs, sensor_messages, stamp_order  # noqa: E402
+from bench_streams import (IMU, IMU_RATE_HZ, JOINT_RATE_HZ, SENSOR_TIMEOUT_S, WHEELS, sample_inputs, sensor_messages,  # noqa: E402
+                           stamp_order)
 
 NODE_MODULE = "rover_slip_loc.ros.slip_estimator"
 NODE_NAME = "slip_estimator"
 NULL_NAME = "bench_null_subscriber"
 BASE_PARAMS: dict[str, Any] = {"sensor_timeout_s": SENSOR_TIMEOUT_S}
 PERIOD_S = float(DEFAULTS["sample_period_s"])  # [s] the node's period (60 s)
-WARMUP_PERIODS = 1  # periods of input before the measurement (their close initialises the filters)
+WARMUP_PERIODS = 2  # periods of input before the measurement: the first's close initialises the filters, the second's is
+# their first real step, which in a fresh process loads the compiled contact kernel (~1 s)
+WARMUP_SPEEDUP = 2.0  # the warm-up's pace, times real time (whatever the measured pace: two periods in 60 s of wall time)
 OUTPUT_TOPICS = ("odometry/slip_corrected", "odometry/wheel_imu")  # counted: the outputs per message of the hook
 READY_TIMEOUT_S = 60.0  # [s] start-up of the processes on a loaded 2-core machine
 SETTLE_S = 2.0  # [s] after discovery, before the first message (best-effort samples sent before a reader matched are lost)
 QUIET_S = 3.0  # [s] counts unchanged this long (three diagnostics periods): a subscriber took what it will take
 DRAIN_TIMEOUT_S = 120.0  # [s] at most, for the subscribers to take the input after the last message was sent
+MAX_WARNINGS = 5  # of the node's WARN lines, reported
 PUBLISH_TICK_S = 0.002  # [s] of wall time between pacing checks
 DIAGNOSTICS_PERIOD_S = 1.0  # [s] the null subscriber's diagnostics timer (the node's period)
 SPIN_TIMEOUT_S = 0.1  # [s] the null subscriber's spin_once timeout (rover_slip_loc.ros.run.run_node's)
@@ -299,7 +309,7 @@ class ProcessCpu:
 @dataclass(frozen=True)
 class NodeCpu:
     """One measurement of :func:`node_cpu`. Times in seconds; counts of the measured input only,
-    except ``rejected`` and ``measurements_used`` (the node's totals)."""
+    except ``rejected_warmup`` and ``measurements_used`` (the node's total)."""
 
     params: dict[str, Any]
     speedup: float
@@ -309,8 +319,11 @@ class NodeCpu:
     null: ProcessCpu | None
     library_cpu_s: float  # MeasurementStream in this process on the same measured messages (thread CPU)
     outputs: int  # messages received on OUTPUT_TOPICS
-    rejected: int
+    rejected: int  # by the node, during the measured input
+    rejected_warmup: int  # by the node, before it
     measurements_used: int
+    warnings: tuple[str, ...]  # the node's first WARN log lines (of any phase)
+    first_step_cpu_s: float  # the node's CPU around the message that closes the warm-up (the filters' first real step)
     send_wall_s: float  # wall time of publishing the measured input
     wall_s: float  # from the CPU readings before the measured input to those after it was taken
     idle_wall_s: float
@@ -332,6 +345,13 @@ def build_inputs(minutes: float) -> tuple[list[tuple[int, Any]], list[float]]:
     gc.collect()
     gc.freeze()  # hundreds of thousands of live messages: out of the collector's scans
     return messages, [s for s, _, _ in order]
+
+
+def closing_index(messages: Sequence[tuple[int, Any]], stamps: Sequence[float], end: float) -> int:
+    """Index of the message that closes the period ending at ``end`` [s]: the first after which
+    both topics have a message stamped beyond it (with no reorder window, R6 of ``periods``)."""
+    firsts = [next(i for i, (s, (topic, _)) in enumerate(zip(stamps, messages)) if s > end and topic == t) for t in (WHEELS, IMU)]
+    return max(firsts)
 
 
 def library_cpu(messages: Sequence[tuple[int, Any]], n_warm: int, params: Mapping[str, Any]) -> float:
@@ -358,9 +378,8 @@ def node_cpu(params: Mapping[str, Any], minutes: float, speedup: float, inputs: 
     :func:`build_inputs` of an earlier call with the same ``minutes`` (built once for several
     runs). ``logs_dir``: where the processes' output is kept (default: a temporary directory)."""
     messages, stamps = inputs if inputs is not None else build_inputs(minutes)
-    warm_end = WARMUP_PERIODS * PERIOD_S
-    n_warm = next(i for i, s in enumerate(stamps) if s > warm_end)
-    input_s = stamps[-1] - warm_end
+    n_warm = closing_index(messages, stamps, WARMUP_PERIODS * PERIOD_S) + 1  # with the message that closes the last period
+    input_s = stamps[-1] - stamps[n_warm - 1]
     commands = {NODE_NAME: ["-m", NODE_MODULE, *ros_args(params)]}
     if null_subscriber:
         commands[NULL_NAME] = [str(Path(__file__).resolve()), "--null-subscriber", "--null-executor", null_executor]
@@ -375,13 +394,18 @@ def node_cpu(params: Mapping[str, Any], minutes: float, speedup: float, inputs: 
             for name, args in commands.items():
                 processes[name] = start_process(args, logs[name])
             feeder.wait_ready(processes, logs)
-            feeder.publish_paced(messages[:n_warm], stamps[:n_warm], speedup)
+            feeder.publish_paced(messages[:n_warm - 1], stamps[:n_warm - 1], WARMUP_SPEEDUP)
             feeder.wait_taken()
+            first0 = cpu_seconds(processes[NODE_NAME].pid)
+            feeder.publish_paced(messages[n_warm - 1:n_warm], stamps[n_warm - 1:n_warm], WARMUP_SPEEDUP)  # the first real step
+            feeder.wait_taken()
+            first_step = cpu_seconds(processes[NODE_NAME].pid) - first0
             idle_wall = input_s / speedup  # the measured input's planned wall time
             c0, t0 = {n: cpu_seconds(p.pid) for n, p in processes.items()}, time.monotonic()
             feeder.spin_for(idle_wall)
             c1, t1 = {n: cpu_seconds(p.pid) for n, p in processes.items()}, time.monotonic()
             before = {n: feeder.received(n) for n in processes}
+            rejected0 = int(feeder.diagnostics[NODE_NAME].get("rejected_total", 0))
             outputs0, published0 = feeder.outputs, list(feeder.published)
             send_wall = feeder.publish_paced(messages[n_warm:], stamps[n_warm:], speedup)
             feeder.wait_taken()
@@ -395,15 +419,17 @@ def node_cpu(params: Mapping[str, Any], minutes: float, speedup: float, inputs: 
                 stop_process(p)
             feeder.close()
             rclpy.try_shutdown(context=context)
+        warnings = tuple(line for line in logs[NODE_NAME].read_text().splitlines() if "WARN" in line)[:MAX_WARNINGS]
 
     def cpu(name: str) -> ProcessCpu:
         received = tuple(a - b for a, b in zip(after[name], before[name], strict=True))
         return ProcessCpu(received, c2[name] - c1[name], c1[name] - c0[name])
 
     published = tuple(p - p0 for p, p0 in zip(feeder.published, published0, strict=True))
+    rejected = int(d.get("rejected_total", -1)) - rejected0
     return NodeCpu(dict(params), speedup, input_s, published, cpu(NODE_NAME), cpu(NULL_NAME) if null_subscriber else None,
-                   library_cpu(messages, n_warm, params), feeder.outputs - outputs0, int(d.get("rejected_total", -1)),
-                   int(d.get("measurements_used", -1)), send_wall, t2 - t1, t1 - t0)
+                   library_cpu(messages, n_warm, params), feeder.outputs - outputs0, rejected, rejected0,
+                   int(d.get("measurements_used", -1)), warnings, first_step, send_wall, t2 - t1, t1 - t0)
 
 
 def _taken(r: NodeCpu, p: ProcessCpu) -> str:
@@ -425,17 +451,19 @@ def report(r: NodeCpu) -> None:
     print(f"slip_estimator {' '.join(ros_args(r.params)[1:])}: {r.input_s / 60.0:.1f} min of input, {r.published[WHEELS]} "
           f"joint_states + {r.published[IMU]} imu/data published at {r.speedup:g}x real time in {r.send_wall_s:.1f} s")
     print(f"  node: received {r.node.received[WHEELS]} + {r.node.received[IMU]} ({_taken(r, r.node)}); {r.outputs} outputs on "
-          f"{', '.join(OUTPUT_TOPICS)}; rejected_total {r.rejected}, measurements_used {r.measurements_used}")
+          f"{', '.join(OUTPUT_TOPICS)}; rejected {r.rejected} (warm-up {r.rejected_warmup}), measurements_used {r.measurements_used}")
     print(f"  node: {_cpu_line(r, r.node)}  (goal >= 20x)")
     node_net = r.net(r.node)
     print(f"  node at real time: {r.per_hour(node_net) + 3600.0 * r.node.idle_cpu_s / r.idle_wall_s:.1f} s per hour (net + idle); "
-          f"{1e6 * node_net / n:.0f} us net per message")
+          f"{1e6 * node_net / n:.0f} us net per message; the first real step (warm-up) {r.first_step_cpu_s:.2f} s")
     if r.null is not None:
         null_net = r.net(r.null)
         print(f"  null subscriber: received {r.null.received[WHEELS]} + {r.null.received[IMU]} ({_taken(r, r.null)}); "
               f"{_cpu_line(r, r.null)}; {1e6 * null_net / n:.0f} us net per message")
     print(f"  library (MeasurementStream, this thread): {r.library_cpu_s:.2f} s, per hour {r.per_hour(r.library_cpu_s):.1f} s "
           f"({r.input_s / r.library_cpu_s:.0f}x), {1e6 * r.library_cpu_s / n:.0f} us per message")
+    for line in r.warnings:
+        print(f"  node log: {line[:300]}")
     ratios = f"  node net / library {node_net / r.library_cpu_s:.1f}x"
     if r.null is not None:
         ratios += f"; node net / null subscriber net {node_net / r.net(r.null):.2f}x"
@@ -448,7 +476,9 @@ def propagated_output_cost(publish_rate_hz: float, minutes: float, speedup: floa
     The node run twice on the same input, ``-p publish_rate_hz:=publish_rate_hz`` and
     ``-p publish_rate_hz:=0`` (the period outputs only); the extra net CPU divided by the extra
     messages received on :data:`OUTPUT_TOPICS` (adapt that tuple if the propagated odometry goes
-    elsewhere). Raises SystemExit while the node has no ``publish_rate_hz`` parameter."""
+    elsewhere). Run it at real time (``speedup`` 1, the default): a rate timer on the node's clock
+    (wall time, no /clock is published) then publishes as often per second of input as on the
+    rover. Raises SystemExit while the node has no ``publish_rate_hz`` parameter."""
     if "publish_rate_hz" not in {spec.name for spec in SCHEMA}:
         raise SystemExit("publish_rate_hz is not a slip_estimator parameter on this branch: the propagated output's cost "
                          "is measured once it is (rover_slip_loc/estimation/parameters.py SCHEMA)")
@@ -474,8 +504,8 @@ def parse_param(text: str) -> tuple[str, str]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--minutes", type=float, default=4.0, help="minutes of measured input (whole periods; default 4)")
-    parser.add_argument("--speedup", type=float, default=2.0, help="publishing pace, times real time (default 2)")
+    parser.add_argument("--minutes", type=float, default=2.0, help="minutes of measured input (whole periods; default 2)")
+    parser.add_argument("--speedup", type=float, default=1.0, help="publishing pace, times real time (default 1)")
     parser.add_argument("-p", dest="params", type=parse_param, action="append", default=[],
                         help="another node parameter, NAME:=VALUE (repeatable)")
     parser.add_argument("--logs", type=Path, help="keep the processes' output in this directory")
