@@ -523,13 +523,13 @@ class PeriodIntegrator:
     # -- the open period ----------------------------------------------------------------------
 
     def open_period(self) -> OpenPeriod | None:
-        """What both streams have integrated of the one period they both have open, or None when
+        """What the wheels have integrated of the one period both streams have open, or None when
         they are not in the same period, a stream is not running (not started, timed out,
         resuming) or a closed period still waits for its partner.
 
         Wheel rates from the drive angles as R3 (the increment since the period's start over the
-        time since, where both angles are known), else the mean velocity (R2); the gyro's mean
-        yaw rate (R5). Samples in the reorder window are not yet integrated."""
+        time since, where both angles are known), else the mean velocity (R2). Samples in the
+        reorder window are not yet integrated."""
         w, m = self._wheels, self._imu
         if not (w.running and m.running) or w.partial or m.partial or w.records or m.records or w.k != m.k:
             return None
@@ -543,9 +543,7 @@ class PeriodIntegrator:
             rates[i] = r if r == r else w.acc[i] / tau
         if np.isnan(rates).any():
             return None
-        imu_tau = m.last - start
-        yaw = m.acc[0] / imu_tau if imu_tau > 0.0 else math.nan
-        return OpenPeriod(start, w.last, rates, max(m.last, start), yaw)
+        return OpenPeriod(start, w.last, rates)
 
     # -- accounting ---------------------------------------------------------------------------
 

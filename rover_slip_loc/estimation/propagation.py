@@ -6,19 +6,21 @@ robot_localization wants ``odom -> base_link`` at tens of Hz. Between two closes
 publishes the last estimate propagated over the part ``(t_k, t]`` of the open period that the
 sensors have reported, with the current slip model:
 
-* body velocity: the last period's ``(u_k, v_k)`` scaled by the ratio of the open period's mean
-  wheel rate so far to the last period's, ``s = mean(omega(t)) / mean(omega_k)``. The ratio
-  ``u_k / mean(omega_k)`` is the slip-corrected speed per wheel rate the filter estimated last
-  (METHOD's slip ``1 - u / (r omega)`` included), so a change of the drive shows at once and a
-  change of slip at the next close. After a period at rest (``|mean(omega_k)|`` below
-  :data:`REST_RATE_RADPS`) no such ratio exists: the rim speed ``r mean(omega(t))`` reduced by
-  the estimate's mean slip;
-* yaw rate: the gyro's mean over the open period so far (the last estimate's before the first
-  IMU sample of the period);
+* body twist: the last period's ``(u_k, v_k, r_k)`` scaled by ``s``, the ratio of the open
+  period's mean wheel rate so far to the last period's, ``rho = mean(omega(t)) / mean(omega_k)``,
+  shrunk towards 1 by its noise: ``s = 1 + K (rho - 1)``, ``K = c^2 / (c^2 + var(rho))`` with
+  ``c`` = :data:`DRIVE_CHANGE_SIGMA` and ``var(rho)`` from the filter's wheel noise (the mean of
+  six wheels over ``tau`` has the relative variance ``sigma^2 / 6 T / tau``). The twist per wheel
+  rate is the slip-corrected one the filter estimated last (METHOD's slip included), so a change
+  of the drive shows as soon as it outweighs the encoders' noise (at once with precise
+  encoders), a change of slip at the next close. After a period at rest (``|mean(omega_k)|``
+  below :data:`REST_RATE_RADPS`) no ratio exists: the rim speed ``r mean(omega(t))`` reduced by
+  the estimate's mean slip, no lateral speed or turn. (The gyro is not read between closes: with
+  METHOD's noise its mean over a part of a period is noisier than the model's yaw rate.)
 * pose: Eq. 11 over ``tau = t - t_k`` with the trapezoidal rule, as the filter's step 3;
-* covariance: ``P(tau) = F P_k F^T + G S Sigma_k S G^T`` (the Jacobians of that step; ``Sigma_k``
-  the last period's velocity covariance, ``S = diag(s, s, 1)``): it grows with ``tau`` from the
-  last estimate's and stays symmetric PSD by construction.
+* covariance: ``P(tau) = F P_k F^T + G (s^2 Sigma_k + var(s) w_k w_k^T) G^T`` (the Jacobians of
+  that step; ``Sigma_k`` the last period's velocity covariance, ``w_k`` its twist): it grows with
+  ``tau`` from the last estimate's and stays symmetric PSD by construction.
 
 At the close the filter's own estimate replaces the propagated one (its jump is measured in
 docs/pipeline.md).
@@ -44,18 +46,15 @@ docs/pipeline.md)."""
 
 @dataclass(frozen=True)
 class OpenPeriod:
-    """What the sensors have reported of the open period ``(start, ...]`` so far.
+    """What the wheels have reported of the open period ``(start, ...]`` so far.
 
     ``start`` [s]: its start (the last period's end); ``wheel_stamp`` [s]: the newest wheel
     sample integrated; ``wheel_rates`` (6,) [rad/s]: the drive wheels' mean rate over
-    ``(start, wheel_stamp]``; ``imu_stamp`` [s], ``yaw_rate`` [rad/s]: the same for the gyro
-    (``imu_stamp == start``: no IMU sample yet, ``yaw_rate`` NaN)."""
+    ``(start, wheel_stamp]``."""
 
     start: float
     wheel_stamp: float
     wheel_rates: np.ndarray
-    imu_stamp: float
-    yaw_rate: float
 
 
 def propagate(estimate: Estimate, period_wheel_rate: float, open_period: OpenPeriod, *, wheel_radius: float,

@@ -27,7 +27,7 @@ def estimate(**changes) -> Estimate:
 
 
 def open_period(tau: float, rate: float = RATE) -> OpenPeriod:
-    return OpenPeriod(start=600.0, wheel_stamp=600.0 + tau, wheel_rates=np.full(6, rate), imu_stamp=600.0 + tau, yaw_rate=0.0)
+    return OpenPeriod(start=600.0, wheel_stamp=600.0 + tau, wheel_rates=np.full(6, rate))
 
 
 def carry(e: Estimate, tau: float, rate: float = RATE, rate_sigma: float = 0.26) -> Estimate:
