@@ -1,0 +1,87 @@
+"""How far the published pose moves at a period close (issue 19): the simulator's sensor-rate
+streams of the reference traverse (paper sensors, 50 Hz joint_states + 200 Hz imu/data, 2 ms
+stamp jitter) through MeasurementStream; the last propagated estimate before each close
+(``propagated()`` on joint_states at most every 50 ms of message time, as the node at
+``publish_rate_hz: 20``) against the filter's estimate at the close.
+
+    .venv/bin/python benchmarks/close_jumps.py [--hours 11] [--seed 1000]
+
+Prints the closes, the median and largest jump [cm], the largest in sigmas of the propagated
+position covariance, and the share of the jump that is the filter's own correction of the
+previous pose (its pose at k+1 against pose_k + Eq. 11 with its twist of k+1). About 2 min of
+wall time per hour of traverse.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from rover_slip_loc.estimation.measurement_stream import MeasurementStream  # noqa: E402
+from rover_slip_loc.physics.config import load_rover, load_soil  # noqa: E402
+from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, time_from_seconds  # noqa: E402
+from rover_sim.sensors import SensorStreamSampler, load_sensor_set  # noqa: E402
+from rover_sim.traverse import TraverseConfig, run_traverse  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--hours", type=float, default=11.0)
+    ap.add_argument("--seed", type=int, default=1000)
+    args = ap.parse_args(argv)
+    rover = load_rover()
+    trajectory = run_traverse(rover, TraverseConfig.load(None)).trajectory
+    sampler = SensorStreamSampler(trajectory, load_sensor_set(), args.seed, rover.wheel_radius, rover.gravity, joint_rate_hz=50.0,
+                                  imu_rate_hz=200.0, stamp_jitter_s=0.002, end=min(args.hours * 3600.0, float(trajectory.t[-1])))
+    stream = MeasurementStream(rover, load_soil("drift"), (0.0, 0.0, 0.0), sensor_timeout_s=1.0)
+    last, previous, slot = None, None, -math.inf
+    jumps, corrections = [], []
+    for until in np.arange(60.0, sampler.end + 60.0, 60.0):
+        streams = sampler.take(min(until, sampler.end))
+        w, m = streams.wheels, streams.imu
+        events = sorted([(float(s), 0, i) for i, s in enumerate(w.stamp)] + [(float(s), 1, i) for i, s in enumerate(m.stamp)])
+        for s, kind, i in events:
+            if kind == 0:
+                x = w[i]
+                msg = joint_state_from_measurement(SimpleNamespace(wheel_rates=x.velocities, steer=x.steer, wheel_torques=x.torques),
+                                                   x.angles, time_from_seconds(s))
+                step = stream.add_joint_state(msg)
+            else:
+                x = m[i]
+                msg = imu_from_measurement(SimpleNamespace(yaw_rate=x.yaw_rate, specific_force=x.specific_force, heading=x.heading),
+                                           time_from_seconds(s))
+                step = stream.add_imu(msg)
+            for close, _ in step.outputs:
+                if last is not None and close.stamp - 60.0 < last.stamp < close.stamp:
+                    d = np.array([close.x - last.x, close.y - last.y])
+                    jumps.append((float(np.hypot(*d)), math.sqrt(float(d @ np.linalg.solve(last.covariance[:2, :2], d))), close.stamp))
+                if previous is not None:
+                    dt, p0, p1 = close.stamp - previous.stamp, previous.psi, close.psi
+                    xm = previous.x + 0.5 * dt * (close.u * (math.cos(p0) + math.cos(p1)) - close.v * (math.sin(p0) + math.sin(p1)))
+                    ym = previous.y + 0.5 * dt * (close.u * (math.sin(p0) + math.sin(p1)) + close.v * (math.cos(p0) + math.cos(p1)))
+                    corrections.append(math.hypot(close.x - xm, close.y - ym))
+                previous, last, slot = close, None, math.floor(close.stamp * 20.0)
+            if kind == 0 and not step.outputs and math.floor(s * 20.0) > slot:
+                e = stream.propagated()
+                if e is not None:
+                    last, slot = e, math.floor(e.stamp * 20.0)
+    if not jumps:
+        print("no close with a propagated estimate before it")
+        return 1
+    size = np.array([j[0] for j in jumps])
+    worst = max(jumps)
+    print(f"seed {args.seed}, {args.hours:g} h at 50/200 Hz: {len(jumps)} closes; jump median {np.median(size) * 100:.1f} cm, "
+          f"largest {worst[0] * 100:.1f} cm (at {worst[2]:.0f} s), largest in sigmas {max(j[1] for j in jumps):.2f}; "
+          f"the filter's own correction of the previous pose: median {np.median(corrections) * 100:.1f} cm, largest "
+          f"{max(corrections) * 100:.1f} cm")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
