@@ -123,6 +123,9 @@ PERIOD_REASONS = ("unpaired", "sensor_timeout", "no_wheel_rate")
 REASONS = ("used",) + SAMPLE_REASONS + PERIOD_REASONS
 """The keys of :attr:`PeriodIntegrator.counts` (``used`` is not a rejection)."""
 
+JUMP_PERSISTS = 2
+"""Samples a stream's jump run needs before the jump counts as persisting (R12): one is a stray."""
+
 MAX_JUMP_RUN = 4096
 """Samples a stream's jump run holds at most while it waits for the other stream (R12)."""
 
@@ -626,7 +629,7 @@ class PeriodIntegrator:
             t, _ = run.pop(0)
             self._count_sample(st, t, "unconfirmed_jump", f"{st.topic}: stamp {t:.6f} s: more than {MAX_JUMP_RUN} samples "
                                                           "jumped back before the other stream did")
-        if len(run) < 2:
+        if len(run) < JUMP_PERSISTS:
             return
         if other.newest != _NINF and abs(run[-1][0] - other.newest) <= self.max_gap_s and not other.jump:
             # It jumped back onto the other stream's timeline (e.g. its own first sample was a
@@ -634,7 +637,7 @@ class PeriodIntegrator:
             self._restart(st)
             return
         theirs = other.jump
-        if len(theirs) < 2 or abs(theirs[0][0] - run[0][0]) > self.max_gap_s:
+        if len(theirs) < JUMP_PERSISTS or abs(theirs[0][0] - run[0][0]) > self.max_gap_s:
             return
         ahead = run[0][0] > st.newest
         if ahead != (theirs[0][0] > other.newest):
