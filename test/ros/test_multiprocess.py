@@ -205,7 +205,10 @@ def test_bag_player_into_a_separate_estimator(launched, reference, ros_context, 
     bag = launched["bag"]
     reference = reference["odometry/slip_corrected"]
     listener = Listener(ros_context)
-    estimator = start("rover_slip_loc.ros.slip_estimator", {"soil_error": SOIL_ERROR})
+    # A burst (max_in_flight 0) outruns a best-effort subscription (the default imu_qos, for a
+    # SensorDataQoS driver): replaying a bag as fast as possible needs imu_qos reliable.
+    burst = player_params.get("max_in_flight") == 0
+    estimator = start("rover_slip_loc.ros.slip_estimator", {"soil_error": SOIL_ERROR, **({"imu_qos": "reliable"} if burst else {})})
     player = None
     try:
         # the listener is there before anything is played (the player waits for the estimator)
