@@ -50,14 +50,14 @@ def main(argv: list[str] | None = None) -> int:
     else:
         epochs = sample_measurements(trajectory, load_sensor_set(), 1, rover.wheel_radius, rover.gravity)
         epochs = epochs[:args.epochs] if args.epochs else epochs
-        wheels, imu = contract_streams(epochs, args.joint_hz, args.imu_hz, seed=3)
-        periods = integrate_streams(wheels, imu, 60.0)
-        case = f"streams of the contract's means ({len(wheels[0]) + len(imu[0])} samples) vs the 60 s contract"
+        streams = contract_streams(epochs, args.joint_hz, args.imu_hz, seed=3)
+        periods = integrate_streams(streams, 60.0)
+        case = f"streams of the contract's means ({len(streams.wheels) + len(streams.imu)} samples) vs the 60 s contract"
     wall = time.perf_counter() - started
     soil = load_soil("drift")
-    contract, streams = (SlipCorrectedOdometry(rover, soil, (0.0, 0.0, 0.0)) for _ in range(2))
-    a = [contract.step(m) for m in epochs]
-    b = [streams.step(m) for m in periods]
+    on_epochs, on_periods = (SlipCorrectedOdometry(rover, soil, (0.0, 0.0, 0.0)) for _ in range(2))
+    a = [on_epochs.step(m) for m in epochs]
+    b = [on_periods.step(m) for m in periods]
     if [e.stamp for e in a] != [e.stamp for e in b]:
         print(f"periods differ: {len(b)} from the streams, {len(a)} epochs")
         return 1

@@ -6,7 +6,8 @@ Given the contract's measurements ``m_0 .. m_{n-1}`` (stamped ``t_k``, each desc
 contract angles, slope the period's rate), the velocities, steering and gyro yaw rate constant,
 the specific force linear between the epochs; stamps at each rate with a random phase and
 jitter, none within 0.1 ms of a period boundary. :func:`integrate_streams` feeds them to the
-estimator's :class:`~rover_slip_loc.estimation.periods.PeriodIntegrator` in stamp order. The
+estimator's :class:`~rover_slip_loc.estimation.periods.PeriodIntegrator` in stamp order, by the
+study's own :func:`~rover_sim.sensor_rate_periods.integrate_samples`. The
 period means then equal the contract's up to the straddling samples (a change at a boundary
 between two samples, held back over the sample interval: periods R2) and the specific force
 (the period's mean, not its end value: R5).
@@ -20,6 +21,8 @@ import numpy as np
 from rover_slip_loc.estimation.estimators import Measurement
 from rover_slip_loc.estimation.inputs import contract_wheel_angles
 from rover_slip_loc.estimation.periods import PeriodIntegrator
+from rover_sim.sensor_rate_periods import integrate_samples
+from rover_sim.sensors import ImuSamples, SensorStreams, WheelSamples
 
 
 def _stamps(rate_hz: float, start: float, end: float, period: float, rng: np.random.Generator) -> np.ndarray:
@@ -30,11 +33,9 @@ def _stamps(rate_hz: float, start: float, end: float, period: float, rng: np.ran
     return np.unique(t[off & (t > start) & (t < end)])
 
 
-def contract_streams(measurements: Sequence[Measurement], joint_hz: float, imu_hz: float, seed: int):
-    """``(wheels, imu)``: arrays of the samples. ``wheels``: ``(stamp (n,), angles (n, 6),
-    velocities (n, 6), steer (n, 6))``; ``imu``: ``(stamp (m,), yaw_rate (m,), force (m, 3))``.
-    The streams cover ``(t_0 - T, t_{n-1} + T/2]``: the last period closes on a sample beyond it,
-    which holds the last epoch's values."""
+def contract_streams(measurements: Sequence[Measurement], joint_hz: float, imu_hz: float, seed: int) -> SensorStreams:
+    """The two sample streams (no torques, no heading). They cover ``(t_0 - T, t_{n-1} + T/2]``:
+    the last period closes on a sample beyond it, which holds the last epoch's values."""
     ms = list(measurements)
     t = np.array([m.stamp for m in ms])
     period = float(t[1] - t[0])
@@ -50,31 +51,18 @@ def contract_streams(measurements: Sequence[Measurement], joint_hz: float, imu_h
         return np.minimum(np.searchsorted(t, s, side="left"), len(t) - 1)
 
     tw = _stamps(joint_hz, start, end, period, rng)
-    k = period_of(tw)
-    wheel_angles = angles[k] + rates[k] * (tw - t[k])[:, None]
+    kw = period_of(tw)
+    wheels = WheelSamples(tw, angles[kw] + rates[kw] * (tw - t[kw])[:, None], rates[kw], steer[kw], None)
     ti = _stamps(imu_hz, start, end, period, rng)
     k = period_of(ti)
     # the specific force linear from epoch k-1 to epoch k over (t_k - T, t_k] (held before t_0)
     previous = force[np.maximum(k - 1, 0)]
     weight = np.clip((ti - (t[k] - period)) / period, 0.0, 1.0)[:, None]
     f = np.where((k == 0)[:, None], force[0], previous + (force[k] - previous) * weight)
-    return (tw, wheel_angles, rates[period_of(tw)], steer[period_of(tw)]), (ti, yaw[k], f)
+    return SensorStreams(wheels, ImuSamples(ti, yaw[k], f, np.full(len(ti), np.nan)), {"seed": seed})
 
 
-def integrate_streams(wheels, imu, period: float, *, sensor_timeout_s: float = 1.0) -> list[Measurement]:
+def integrate_streams(streams: SensorStreams, period: float, *, sensor_timeout_s: float = 1.0) -> list[Measurement]:
     """The period Measurements of :func:`contract_streams`' samples through a PeriodIntegrator."""
     integrator = PeriodIntegrator(period, sensor_timeout_s=sensor_timeout_s, reorder_window_s=0.0, max_gap_s=5 * period)
-    tw, angles, velocities, steer = wheels
-    ti, yaw, force = imu
-    order = np.argsort(np.concatenate([tw, ti]), kind="stable").tolist()
-    nw = len(tw)
-    tw_list, ti_list, yaw_list = tw.tolist(), ti.tolist(), yaw.tolist()
-    out: list[Measurement] = []
-    for i in order:
-        if i < nw:
-            result = integrator.add_wheels(tw_list[i], angles[i], velocities[i], steer[i])
-        else:
-            j = i - nw
-            result = integrator.add_imu(ti_list[j], yaw_list[j], force[j])
-        out.extend(result.measurements)
-    return out
+    return integrate_samples(integrator, streams)

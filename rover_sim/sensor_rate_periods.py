@@ -56,7 +56,7 @@ def held_ends(trajectory: Trajectory) -> Trajectory:
     return replace(tr, **extended)
 
 
-def _integrate(integrator: PeriodIntegrator, streams: SensorStreams) -> list[Measurement]:
+def integrate_samples(integrator: PeriodIntegrator, streams: SensorStreams) -> list[Measurement]:
     """Feed ``streams`` to ``integrator`` one sample at a time in stamp order (both topics merged;
     a wheel sample first on a tie); the Measurements it closed. Each call gets the sample's numpy
     rows (the integrator's fastest input: about 4 us per sample on this machine)."""
@@ -104,7 +104,7 @@ def sensor_rate_measurements(trajectory: Trajectory, noise: SensorNoise, seed: i
                                   max_gap_s=DEFAULTS["max_bridged_gap_periods"] * T)
     measurements: list[Measurement] = []
     for until in extended.t[CHUNK_PERIODS::CHUNK_PERIODS].tolist() + [math.inf]:
-        measurements += _integrate(integrator, sampler.take(until))
+        measurements += integrate_samples(integrator, sampler.take(until))
     measurements = [m for m in measurements if m.stamp <= trajectory.t[-1]]
     stamps = np.array([m.stamp for m in measurements])
     if len(stamps) != len(trajectory.t) or not np.array_equal(stamps, trajectory.t):

@@ -178,8 +178,9 @@ class MeasurementStream:
             # No torque noise among the node's parameters: FilterNoise's None, so the bank fuses no torque.
             self.slip_corrected = SoilBankOdometry(rover, candidates, self.initial_pose, soil_prior, fuse_gyro=fuse_gyro, **options)
         self.dead_reckoning = DeadReckoning(rover, self.initial_pose, **options)
-        # The orientation is read only where a heading is fused (else an IMU may send any quaternion).
-        self._fuses_heading = self.slip_corrected.noise.heading_sigma is not None or self.dead_reckoning.noise.heading_sigma is not None
+        # The orientation is read only where a heading is fused (both filters share the noise
+        # options; else an IMU may send any quaternion).
+        self._fuses_heading = self.dead_reckoning.noise.heading_sigma is not None
         self.counts = {"joint_states_received": 0, "imu_received": 0, "samples_used": 0, "measurements_used": 0,
                        "periods_refused": 0, "resets": 0, "lost_epochs": 0, "gaps_held": 0}
         self._rejected = dict.fromkeys(ALL_REASONS, 0)  # the stream's own (content, stamps, plausibility)

@@ -23,8 +23,7 @@ def epochs():
 
 @pytest.mark.parametrize("joint_hz, imu_hz", [(50.0, 200.0), (10.0, 100.0)])
 def test_streams_of_the_contracts_means_give_its_estimates_within_5_cm(epochs, joint_hz, imu_hz):
-    wheels, imu = contract_streams(epochs, joint_hz, imu_hz, seed=3)
-    periods = integrate_streams(wheels, imu, 60.0)
+    periods = integrate_streams(contract_streams(epochs, joint_hz, imu_hz, seed=3), 60.0)
     assert [m.stamp for m in periods] == [m.stamp for m in epochs]
     # the wheel rates up to the boundary angle, interpolated across the kink between two periods'
     # slopes (R3: relative error ~ the rate change x the sample interval / T); the held values up
