@@ -4,6 +4,7 @@ stamps. Its period outputs equal the library's on the same messages to 1e-9; bet
 publishes odometry at control rate; /diagnostics accounts for every message; SIGINT ends it."""
 from __future__ import annotations
 
+import copy
 import math
 import sys
 import time
@@ -151,3 +152,70 @@ def test_a_sensor_data_qos_imu_and_a_reliable_joint_state_publisher_connect_with
     assert int(d["imu_received"]) > 0.5 * sum(t == "imu" for t, _ in msgs)
     assert int(d["samples_used"]) + int(d["rejected_total"]) + int(d["pending"]) == rover.received()
     assert d["imu_qos"] == "best_effort" and d["joint_states_qos"] == "reliable"
+
+
+def _hostile(rng: np.random.Generator, topic: str, msg):
+    """A copy of ``msg`` with one hostile change (values, names, frames, stamps)."""
+    bad = copy.deepcopy(msg)
+    kind = int(rng.integers(8))
+    if kind == 0:
+        bad.header.stamp.sec = -1
+    elif kind == 1:
+        bad.header.stamp.sec += 10**6  # far ahead: a stray
+    elif kind == 2 and topic == "js":
+        bad.velocity = [math.inf] + list(bad.velocity[1:])
+    elif kind == 2:
+        bad.linear_acceleration.z = math.nan
+    elif kind == 3 and topic == "js":
+        bad.name = list(bad.name[:-1])
+        bad.position, bad.velocity = list(bad.position[:-1]), list(bad.velocity[:-1])
+    elif kind == 3:
+        bad.header.frame_id = "imu_link"
+    elif kind == 4 and topic == "js":
+        bad.position = list(bad.position[:6]) + [1e300] + list(bad.position[7:])  # a steering angle
+    elif kind == 4:
+        bad.angular_velocity.z = 1e300
+    elif kind == 5:
+        bad.header.stamp.sec = max(0, bad.header.stamp.sec - 3)  # behind: late
+    elif kind == 6 and topic == "js":
+        bad.position = [5e-324] + list(bad.position[1:])  # a subnormal angle: read as 0 (one sample)
+    else:
+        pass  # an exact repeat: repeated_stamp
+    return bad
+
+
+def test_hostile_messages_among_sensor_rate_streams_through_the_node_process(ros_context):
+    """Sensor-rate streams with ~5 % hostile messages mixed in (bad stamps, strays, non-finite and
+    absurd values, a missing joint, another frame, late and repeated stamps): every output finite
+    with a symmetric PSD covariance, every message used, counted by reason or pending."""
+    drive = Drive.random(8, PARAMS["sample_period_s"], seed=55)
+    rng = np.random.default_rng(56)
+    msgs = []
+    for topic, msg in messages(drive, seed=57):
+        msgs.append((topic, msg))
+        if rng.random() < 0.05:
+            msgs.append((topic, _hostile(rng, topic, msg)))
+    rover = Rover(ros_context, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    estimator = start("rover_slip_loc.ros.slip_estimator", {**PARAMS, "imu_qos": "reliable"})  # reliable: every message counted
+    try:
+        rover.spin_until(lambda: rover.js_pub.get_subscription_count() > 0 and rover.imu_pub.get_subscription_count() > 0
+                         and rover.diagnostics, "discovery", estimator)
+        rover.publish(msgs, estimator)
+        for _ in range(20):
+            rover.executor.spin_once(timeout_sec=0.02)
+        err = stop(estimator)
+    finally:
+        rover.close()
+        if estimator.poll() is None:
+            estimator.kill()
+            estimator.communicate()
+    assert "Traceback" not in err
+    d = rover.last()
+    assert rover.received() == len(msgs)
+    assert int(d["samples_used"]) + int(d["rejected_total"]) + int(d["pending"]) == len(msgs)
+    assert int(d["rejected_total"]) > 0 and d["rejected_estimator_failure"] == "0" and int(d["measurements_used"]) >= 5
+    assert rover.odometry
+    for o in rover.odometry:
+        p = o.pose.pose
+        assert all(math.isfinite(v) for v in (p.position.x, p.position.y, p.orientation.z, p.orientation.w))
+        assert covariance_ok(o.pose.covariance) and covariance_ok(o.twist.covariance)
