@@ -88,6 +88,11 @@ slip_estimator:
     # over the open period's wheel increments with a growing covariance, at most this often;
     # 0: one output per period. The 60 s contract closes a period with every pair: nothing between.
     publish_rate_hz: 20.0
+    # Interim updates [Hz of message time], [0, 100]: between closes, this often the estimate
+    # published is the filter's update on the open period's means so far (their noise scaled to
+    # their span; the filter's own state untouched), so its correction comes in steps of a second,
+    # not all at the close (docs/pipeline.md, "Output"); 0: carried from the last close only.
+    interim_update_rate_hz: 1.0
     # At most one input warning per this many seconds of wall time, [0, 3600]; counts in
     # /diagnostics are exact regardless.
     warn_throttle_s: 10.0

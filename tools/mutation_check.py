@@ -416,6 +416,28 @@ MUTATIONS: list[Mutation] = [
         "    psi0, psi1 = estimate.psi, estimate.psi\n",
         ("test/estimation/test_propagation.py::test_an_unchanged_drive_carries_the_last_twist_along_an_arc",),
     ),
+    Mutation(
+        "interim-noise-unscaled", "a preview of part of a period takes the velocity prior's white noise of a whole period",
+        "rover_slip_loc/estimation/estimators.py",
+        "        p[n:, n:] = g @ self.covariance @ g.T + self._noise_scale * prior.noise + np.diag(np.square(VELOCITY_FLOOR))\n",
+        "        p[n:, n:] = g @ self.covariance @ g.T + prior.noise + np.diag(np.square(VELOCITY_FLOOR))\n",
+        ("test/estimation/test_estimators.py::test_a_preview_of_part_of_a_period_takes_its_white_noise_scaled",),
+    ),
+    Mutation(
+        "preview-commits", "a preview leaves its step's state in the filter (the next close changes)",
+        "rover_slip_loc/estimation/estimators.py",
+        "            for name, value in saved.items():\n                setattr(self, name, value)\n            for solver, start",
+        "            for solver, start",
+        ("test/estimation/test_estimators.py::test_a_preview_gives_the_step_and_leaves_the_filter_as_it_was",
+         "test/estimation/test_soil_bank.py::test_a_preview_leaves_the_bank_as_it_was"),
+    ),
+    Mutation(
+        "interim-unused", "the propagated estimate always carried from the last close (interim updates computed, not used)",
+        "rover_slip_loc/estimation/measurement_stream.py",
+        "        interim = self._interim_update(open_period)\n",
+        "        interim = self._interim_update(open_period) and None\n",
+        ("test/estimation/test_stream_sensor_rate.py::test_interim_updates_spread_the_correction_and_leave_the_closes_as_they_were",),
+    ),
 ]
 
 

@@ -330,7 +330,7 @@ class PlanarKalmanFilter:
         h = np.zeros(len(self.state))
         h[i] = 1.0
         innovation = self.rover.wheel_radius * float(np.mean(m.wheel_rates)) - self.state[i]
-        var = self._rim_speed_variance(self.state[i])
+        var = self._noise_scale * self._rim_speed_variance(self.state[i])
         s = self.covariance[i, i] + var
         self.state, self.covariance = _scalar_update(self.state, self.covariance, h, innovation, var)
         if self.noise.commanded_rate_sigma is not None and m.commanded_wheel_rate is not None:
@@ -414,6 +414,36 @@ class PlanarKalmanFilter:
     def _solvers(self) -> list[Any]:
         """The quasi-static solvers whose warm start a refused step leaves behind (none here)."""
         return []
+
+    _noise_scale = 1.0
+    """The factor on the period's white-noise variances in the step being taken: 1 for a period of
+    ``T``; ``T / tau`` in :meth:`preview` of a part ``tau`` of a period."""
+
+    def preview(self, m: Measurement, noise_scale: float = 1.0) -> Estimate:
+        """The estimate :meth:`step` would give for ``m``, with the filter left exactly as it was
+        (its state, the steps' bookkeeping and its solvers' warm starts), so that the next
+        :meth:`step` gives what it gives without the preview, bit for bit.
+
+        For the part ``(t_k, t_k + tau]`` of an open period (``m`` its means so far, stamped
+        ``t_k + tau``): ``noise_scale = T / tau`` (>= 1). METHOD §7's sigmas are those of a mean
+        over ``T``; the mean of white noise over ``tau`` has ``T / tau`` times that variance, so
+        every white variance of the step (the velocity prior's, the gyro's, the encoders' mean)
+        is scaled by it; the model's own white terms with them, which errs on the side of caution.
+        Raises like :meth:`step`."""
+        m.validate()
+        if not (math.isfinite(noise_scale) and noise_scale >= 1.0):
+            raise ConfigError(f"noise_scale = {noise_scale!r}: must be finite and >= 1 (T / tau of a part tau of a period)")
+        saved = {name: _copied(getattr(self, name)) for name in self._step_state}
+        warm = [solver.warm_start() for solver in self._solvers()]
+        self._noise_scale = noise_scale
+        try:
+            return self._guarded(self._step, m)
+        finally:
+            self._noise_scale = 1.0
+            for name, value in saved.items():
+                setattr(self, name, value)
+            for solver, start in zip(self._solvers(), warm, strict=True):
+                solver.restore_warm_start(start)
 
     def _guarded(self, advance: Any, m: Measurement) -> Estimate:
         """Run one step ``advance(m)`` as a transaction: if it raises or leaves a state that
@@ -519,14 +549,14 @@ class PlanarKalmanFilter:
         p[:n, :n] = self.covariance
         p[n:, :n] = g @ self.covariance
         p[:n, n:] = p[n:, :n].T
-        p[n:, n:] = g @ self.covariance @ g.T + prior.noise + np.diag(np.square(VELOCITY_FLOOR))
+        p[n:, n:] = g @ self.covariance @ g.T + self._noise_scale * prior.noise + np.diag(np.square(VELOCITY_FLOOR))
         # 2. The gyro measures the period's yaw rate: z_g = r + b_g + noise.
         if fuse_gyro:
             h = np.zeros(n + 3)
             h[n + 2] = 1.0
             if "gyro_bias" in self._bias_index:
                 h[self._bias_index["gyro_bias"]] = 1.0
-            z, p = _scalar_update(z, p, h, m.yaw_rate - h @ z, self.noise.gyro_sigma**2, self.consider_states)
+            z, p = _scalar_update(z, p, h, m.yaw_rate - h @ z, self._noise_scale * self.noise.gyro_sigma**2, self.consider_states)
         # 3. Propagate the pose over the period (Eq. 11, trapezoidal rule) and the biases.
         u, v, r = z[n:]
         psi0 = z[2]

@@ -60,7 +60,7 @@ from rover_slip_loc.estimation.periods import REASONS as PERIOD_REASONS_ALL
 from rover_slip_loc.estimation.periods import Event as PeriodEvent
 from rover_slip_loc.estimation.periods import PeriodIntegrator, PeriodResult
 from rover_slip_loc.estimation.parameters import DEFAULTS, soil_from_parameters
-from rover_slip_loc.estimation.propagation import propagate
+from rover_slip_loc.estimation.propagation import OpenPeriod, propagate
 from rover_slip_loc.estimation.soil_bank import SoilBankOdometry, SoilPrior
 from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soils
 
@@ -75,7 +75,7 @@ ALL_REASONS = REASONS + STREAM_REASONS + tuple(r for r in PERIOD_REASONS_ALL if 
 """Every reason a message is counted under (one count per message)."""
 
 STREAM_PARAMETERS = ("sample_period_s", "max_bridged_gap_periods", "sensor_timeout_s", "reorder_window_s",
-                     "drive_joints", "steer_joints", "imu_frame", "imu_rotation_rpy_deg")
+                     "interim_update_rate_hz", "drive_joints", "steer_joints", "imu_frame", "imu_rotation_rpy_deg")
 """The node parameters that set up the stream (besides the soil, the pose and the filters')."""
 
 
@@ -137,6 +137,7 @@ class MeasurementStream:
         max_bridged_gap_periods: float = DEFAULTS["max_bridged_gap_periods"],
         sensor_timeout_s: float = DEFAULTS["sensor_timeout_s"],
         reorder_window_s: float = DEFAULTS["reorder_window_s"],
+        interim_update_rate_hz: float = DEFAULTS["interim_update_rate_hz"],
         drive_joints: Sequence[str] = DEFAULTS["drive_joints"],
         steer_joints: Sequence[str] = DEFAULTS["steer_joints"],
         imu_frame: str = DEFAULTS["imu_frame"],
@@ -153,7 +154,8 @@ class MeasurementStream:
         other soil of config/soils.yaml, which with ``{soil.name: 1}`` equals the single-soil filter.
         ``sensor_timeout_s``, ``reorder_window_s``: the period integration's (R6-R8 of
         :mod:`~rover_slip_loc.estimation.periods`); its jumps and own gaps are bridged up to
-        ``max_bridged_gap_periods`` periods. ``drive_joints``, ``steer_joints``: the joint_states
+        ``max_bridged_gap_periods`` periods. ``interim_update_rate_hz``: how often (message
+        time) :meth:`propagated` starts from an interim update (0: never). ``drive_joints``, ``steer_joints``: the joint_states
         names read, six each in wheel order (others are ignored); ``imu_frame``: the frame_id
         imu/data must carry (``""``: any); ``imu_rotation_rpy_deg``: the IMU's mounting, imu_frame
         -> base_link (:func:`~rover_slip_loc.estimation.inputs.imu_rotation`)."""
@@ -166,6 +168,10 @@ class MeasurementStream:
         self.sample_period_s = float(sample_period_s)
         self.max_bridged_gap_periods = float(max_bridged_gap_periods)
         self.on_event = on_event
+        self.interim_update_rate_hz = float(interim_update_rate_hz)
+        # The newest interim update: (its period's start [s], the estimate, the wheels' mean rates
+        # over (start, its stamp], that span [s]); None: none yet.
+        self._interim: tuple[float, Estimate, np.ndarray, float] | None = None
         self.integrator = PeriodIntegrator(self.sample_period_s, sensor_timeout_s=float(sensor_timeout_s),
                                            reorder_window_s=float(reorder_window_s),
                                            max_gap_s=self.max_bridged_gap_periods * self.sample_period_s)
@@ -182,7 +188,7 @@ class MeasurementStream:
         # options; else an IMU may send any quaternion).
         self._fuses_heading = self.dead_reckoning.noise.heading_sigma is not None
         self.counts = {"joint_states_received": 0, "imu_received": 0, "samples_used": 0, "measurements_used": 0,
-                       "periods_refused": 0, "resets": 0, "lost_epochs": 0, "gaps_held": 0}
+                       "periods_refused": 0, "resets": 0, "lost_epochs": 0, "gaps_held": 0, "interims_refused": 0}
         self._rejected = dict.fromkeys(ALL_REASONS, 0)  # the stream's own (content, stamps, plausibility)
         self._samples_refused = 0  # samples of periods refused (counted in _rejected, "used" by the integrator)
         self.last_used: float | None = None  # stamp of the last period fed [s]
@@ -227,17 +233,59 @@ class MeasurementStream:
         return sum(self.integrator.pending.values())
 
     def propagated(self) -> Estimate | None:
-        """The last slip-corrected estimate carried over what the sensors have reported of the
-        open period (:func:`~rover_slip_loc.estimation.propagation.propagate`), stamped with the
-        newest wheel sample integrated; None while there is nothing to carry (no estimate yet,
-        the streams not both in the period after it, no wheel sample in it yet)."""
+        """The slip-corrected estimate now, between two closes: the newest interim update of the
+        open period (:meth:`_interim_update`), or before the first the last close's estimate,
+        carried over what the wheels have reported since
+        (:func:`~rover_slip_loc.estimation.propagation.propagate`), stamped with the newest
+        wheel sample integrated; None while there is nothing to carry (no estimate yet, the
+        streams not both in the period after it, no wheel sample in it yet)."""
         e, open_period = self.last_estimate, self.integrator.open_period()
         if not self._velocity_known or open_period is None or open_period.start != e.stamp:
             return None
         noise = self.slip_corrected.noise
         rate_sigma = noise.wheel_rim_sigma / (self.wheel_radius * noise.nominal_wheel_rate)
-        return propagate(e, self._last_wheel_rate, open_period, wheel_radius=self.wheel_radius, rate_sigma=rate_sigma,
-                         period_s=self.sample_period_s)
+        carry = {"wheel_radius": self.wheel_radius, "rate_sigma": rate_sigma, "period_s": self.sample_period_s}
+        interim = self._interim_update(open_period)
+        if interim is None:
+            return propagate(e, self._last_wheel_rate, open_period, **carry)
+        _, base, base_rates, span = interim
+        tau = open_period.wheel_stamp - open_period.start
+        if tau <= span:
+            return base
+        # The wheels' mean rates over (base.stamp, now] from the two means since the start; the
+        # drive they are a ratio of is the last period's (the filter's rate over the interim's
+        # span is that period's, where its rim-speed state holds it: the encoders' mean over a
+        # few seconds carries ~sqrt(T / span) times a period's noise, near zero at times).
+        rest = (open_period.wheel_rates * tau - base_rates * span) / (tau - span)
+        return propagate(base, self._last_wheel_rate, OpenPeriod(base.stamp, open_period.wheel_stamp, rest), **carry)
+
+    def _interim_update(self, open_period: OpenPeriod) -> tuple[float, Estimate, np.ndarray, float] | None:
+        """The open period's newest interim update, renewed once ``1 / interim_update_rate_hz``
+        of message time has passed since it (or since the period's start): the slip-corrected
+        filter's :meth:`~rover_slip_loc.estimation.estimators.PlanarKalmanFilter.preview` of the
+        period's means so far (:meth:`~rover_slip_loc.estimation.periods.PeriodIntegrator.open_measurement`),
+        with the white noise of a mean over ``tau`` (``noise_scale = T / tau``). The filter
+        itself is untouched: the period's close is what it would be without. A preview the
+        filter refuses keeps the previous base (counted ``interims_refused``)."""
+        if self.interim_update_rate_hz <= 0.0:
+            return None
+        interim = self._interim
+        if interim is not None and interim[0] != open_period.start:
+            interim = self._interim = None  # an update of an earlier period
+        since = open_period.start if interim is None else interim[1].stamp
+        if open_period.wheel_stamp - since < 1.0 / self.interim_update_rate_hz:
+            return interim
+        m = self.integrator.open_measurement()
+        if m is None:
+            return interim
+        span = m.stamp - open_period.start
+        try:
+            estimate = self.slip_corrected.preview(self._as_read(m), noise_scale=max(1.0, self.sample_period_s / span))
+        except (RoverSlipLocError, ArithmeticError, ValueError, np.linalg.LinAlgError):
+            self.counts["interims_refused"] += 1
+            return interim
+        self._interim = (open_period.start, estimate, m.wheel_rates, span)
+        return self._interim
 
     # -- input --------------------------------------------------------------------------------
 

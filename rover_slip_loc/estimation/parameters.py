@@ -205,6 +205,7 @@ SCHEMA: tuple[ParameterSpec, ...] = (
     ParameterSpec("sensor_timeout_s", float, 150.0, "a topic silent for longer (message time, while the other goes on) is timed out and the periods it misses are skipped; must exceed its message interval (60 s in the simulator's 60 s contract; a few intervals on a sensor-rate stack, e.g. 1.0)", 1e-3, 1e6),
     ParameterSpec("reorder_window_s", float, 0.0, "messages up to this much older than the newest of their topic are sorted in (0: in arrival order); older ones are counted late", 0.0, 60.0),
     ParameterSpec("publish_rate_hz", float, 20.0, "odometry/slip_corrected (and TF) between period closes: the last estimate propagated on the open period's wheel increments, on incoming joint_states, at most this often in message time; 0: once per period only", 0.0, 1000.0),
+    ParameterSpec("interim_update_rate_hz", float, 1.0, "between period closes, how often (message time) the published estimate is the filter's update on the open period's means so far (its noise scaled to their span, the filter itself left as it was), carried on the wheel increments in between; 0: carried from the last close only", 0.0, 100.0),
     ParameterSpec("warn_throttle_s", float, 10.0, "at most one input warning per this many seconds (wall time); the counts in /diagnostics are exact regardless", 0.0, 3600.0),
     # The filters' assumed noise, which IMU fields fuse, the gyro-bias state (issue 10): the rows
     # of estimators.FILTER_PARAMETERS, the one table the estimators read them by.

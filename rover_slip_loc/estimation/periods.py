@@ -533,12 +533,10 @@ class PeriodIntegrator:
         Wheel rates from the drive angles as R3 (the increment since the period's start over the
         time since, where both angles are known), else the mean velocity (R2). Samples in the
         reorder window are not yet integrated."""
-        w, m = self._wheels, self._imu
-        if not (w.running and m.running) or w.partial or m.partial or w.records or m.records or w.k != m.k:
+        start = self._open_start()
+        if start is None:
             return None
-        start = (w.k - w.span) * self.sample_period_s
-        if start != (m.k - m.span) * self.sample_period_s or w.last <= start:
-            return None
+        w = self._wheels
         tau = w.last - start
         rates = np.empty(6)
         for i in range(6):
@@ -547,6 +545,41 @@ class PeriodIntegrator:
         if np.isnan(rates).any():
             return None
         return OpenPeriod(start, w.last, rates)
+
+    def open_measurement(self) -> Measurement | None:
+        """The open period's :class:`Measurement` so far, when :meth:`open_period` has one and the
+        IMU has a sample in it too: every mean of R3-R5 over what each stream has integrated
+        (the wheels' over ``(start, wheel_stamp]``, the IMU's over ``(start, its newest]``, a
+        few milliseconds apart at sensor rate), stamped with the newest wheel sample; the heading
+        the latest in it. What the period's Measurement would be if it ended there."""
+        so_far = self.open_period()
+        m = self._imu
+        if so_far is None or m.last <= so_far.start:
+            return None
+        tau, tau_imu = so_far.wheel_stamp - so_far.start, m.last - so_far.start
+        acc = self._wheels.acc
+        torques = np.array(acc[12:18]) / tau
+        yaw, fx, fy, fz = m.acc
+        return Measurement(
+            stamp=so_far.wheel_stamp,
+            wheel_rates=so_far.wheel_rates,
+            steer=np.array(acc[6:12]) / tau,
+            yaw_rate=yaw / tau_imu,
+            heading=m.heading,
+            specific_force=np.array([fx, fy, fz]) / tau_imu,
+            wheel_torques=None if np.isnan(torques).any() else torques,
+        )
+
+    def _open_start(self) -> float | None:
+        """The start [s] of the one period both streams have open and the wheels have a sample
+        in, or None (see :meth:`open_period`)."""
+        w, m = self._wheels, self._imu
+        if not (w.running and m.running) or w.partial or m.partial or w.records or m.records or w.k != m.k:
+            return None
+        start = (w.k - w.span) * self.sample_period_s
+        if start != (m.k - m.span) * self.sample_period_s or w.last <= start:
+            return None
+        return start
 
     # -- accounting ---------------------------------------------------------------------------
 

@@ -379,7 +379,9 @@ class SoilBankOdometry(PlanarKalmanFilter):
         # The white inputs, as the prior takes them: the relative wheel-rate scale (0 with a
         # rim-speed state, whose error is a state) and the tilt noise (the mean of the period's
         # two samples, each body axis).
-        input_variance = np.array([odo.period_wheel_rates(m)[1], 0.5 * self.noise.tilt_sigma**2, 0.5 * self.noise.tilt_sigma**2])
+        # Scaled as every white variance of the step (PlanarKalmanFilter.preview of a part of a period).
+        white = self._noise_scale
+        input_variance = white * np.array([odo.period_wheel_rates(m)[1], 0.5 * self.noise.tilt_sigma**2, 0.5 * self.noise.tilt_sigma**2])
         tilt_body = prior.bias_jacobian[:, i_tilt] @ to_body.T  # dw / d(body roll, pitch): to_body is a rotation
         w0 = prior.mean - prior.bias_jacobian[:, i_soil] @ bias[i_soil]  # the balance itself
         # Gyro row: z_g = r + b_g; dr/d(rate scale) = r0 (the balance is homogeneous in the rates).
@@ -389,7 +391,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
             h_gyro[index_of["gyro_bias"] - 3] += 1.0
             predicted_gyro += bias[index_of["gyro_bias"] - 3]
         g_gyro = np.array([w0[2], *tilt_body[2]])
-        gyro_variance = self.noise.gyro_sigma**2 + VELOCITY_FLOOR[2] ** 2
+        gyro_variance = white * self.noise.gyro_sigma**2 + VELOCITY_FLOOR[2] ** 2
         use = (self.torque_evidence and self.torque_sigma is not None and m.wheel_torques is not None) if torques is None else torques
         if use and m.wheel_torques is None:
             raise ConfigError("torques were asked for, but the measurement carries no wheel_torques")
@@ -440,7 +442,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
             np.vstack([h_gyro[None, :], h_tau]),
             np.vstack([g_gyro[None, :], g_tau]),
             input_variance,
-            np.concatenate([[gyro_variance], np.full(6, self.torque_sigma**2)]),
+            np.concatenate([[gyro_variance], np.full(6, white * self.torque_sigma**2)]),
             np.vstack([np.zeros((1, 6)), np.diag(measured_tau)]),
             self.torque_scale_sigma,
         )

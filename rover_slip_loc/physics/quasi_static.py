@@ -94,6 +94,14 @@ class QuasiStaticSolver:
         self._jacobian = None
         self._last = None
 
+    def warm_start(self) -> tuple[np.ndarray | None, np.ndarray | None, float]:
+        """What the next :meth:`solve` starts from (never modified in place: kept by reference)."""
+        return self._jacobian, self._last, self._last_omega_sum
+
+    def restore_warm_start(self, start: tuple[np.ndarray | None, np.ndarray | None, float]) -> None:
+        """Start the next :meth:`solve` from what :meth:`warm_start` returned."""
+        self._jacobian, self._last, self._last_omega_sum = start
+
     def _residual(self, x: np.ndarray, omega: np.ndarray, delta: np.ndarray, gravity_body: np.ndarray) -> tuple[np.ndarray, WheelState]:
         """(du/dt, dv/dt, dr/dt) at ``x = (u, v, r)`` (Eqs. 10–11) and the wheel state."""
         return self.model.accelerations(x[0], x[1], x[2], omega, delta, gravity_body)

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from rover_slip_loc.physics.config import load_rover, load_soil
-from rover_slip_loc.errors import FilterStepError, MeasurementError
+from rover_slip_loc.errors import ConfigError, FilterStepError, MeasurementError
 from rover_slip_loc.estimation.estimators import (
     INITIAL_POSE_SIGMA,
     VELOCITY_FLOOR,
     DeadReckoning,
+    Estimate,
     FilterNoise,
     Measurement,
     ModelUncertainty,
@@ -546,3 +547,46 @@ def test_a_step_that_would_break_the_covariance_is_refused_and_the_estimate_kept
         f.step(m)
     assert f.estimate.x == pytest.approx(reference.estimate.x, abs=1e-6)
     assert f.estimate.y == pytest.approx(reference.estimate.y, abs=1e-6)
+
+
+def _identical(a: Estimate, b: Estimate) -> bool:
+    scalars = ("stamp", "x", "y", "psi", "u", "v", "yaw_rate")
+    return (all(getattr(a, s) == getattr(b, s) for s in scalars) and np.array_equal(a.covariance, b.covariance)
+            and np.array_equal(a.twist_covariance, b.twist_covariance) and np.array_equal(a.slip, b.slip))
+
+
+@pytest.mark.parametrize("cls", METHODS)
+@pytest.mark.parametrize("change", [None, 0.0001])
+def test_a_preview_gives_the_step_and_leaves_the_filter_as_it_was(drift_truth, cls, change):
+    """``preview(m)`` is what ``step(m)`` then gives; previews of parts of each period in between
+    (another stamp, noise scaled) change nothing the steps give, bit for bit: state, covariance,
+    the IMM's modes, the solvers' warm starts."""
+    ms = sample_measurements(drift_truth.trajectory, SensorNoise(), 8, ROVER.wheel_radius, ROVER.gravity)[:25]
+    uncertainty = ModelUncertainty(set_point_change_probability=change)
+    plain, previewed = (_make(cls, _pose(drift_truth), uncertainty=uncertainty) for _ in range(2))
+    for previous, m in zip([None, *ms], ms):
+        if previous is not None:
+            for part in (0.25, 0.5, 0.9):
+                previewed.preview(dataclasses.replace(m, stamp=previous.stamp + part * (m.stamp - previous.stamp)),
+                                  noise_scale=1.0 / part)
+            preview = previewed.preview(m)
+        step = previewed.step(m)
+        assert _identical(plain.step(m), step)
+        assert previous is None or _identical(preview, step)
+        assert np.array_equal(plain.state, previewed.state) and np.array_equal(plain.covariance, previewed.covariance)
+
+
+def test_a_preview_of_part_of_a_period_takes_its_white_noise_scaled():
+    """Dead reckoning's heading variance grows by ``dt^2 (noise_scale sigma_g^2 + floor)`` over a
+    step: affine in ``noise_scale`` with the gyro's variance as slope; a scale below 1 is refused."""
+    ms = _straight_measurements(3, 0.08, yaw_rate=0.001)
+    estimator = DeadReckoning(ROVER, (0.0, 0.0, 0.0))
+    estimator.step(ms[0])
+    before = estimator.covariance[2, 2]
+    growth = [estimator.preview(ms[1], noise_scale=s).covariance[2, 2] - before for s in (1.0, 2.0, 3.0)]
+    dt = ms[1].stamp - ms[0].stamp
+    assert growth[2] - growth[1] == pytest.approx(growth[1] - growth[0], rel=1e-9)
+    assert growth[1] - growth[0] == pytest.approx(dt**2 * FilterNoise().gyro_sigma**2, rel=1e-9)
+    with pytest.raises(ConfigError, match="noise_scale"):
+        estimator.preview(ms[1], noise_scale=0.5)
+    assert estimator.covariance[2, 2] == before

@@ -704,3 +704,39 @@ def test_a_common_gap_of_whole_periods_is_one_longer_period() -> None:
     after = run.measurements[4]
     a0, a1 = kept[6].args[1], kept[8].args[1]  # the wheels' angles at 240 s and 420 s
     np.testing.assert_allclose(after.wheel_rates, (a1 - a0) / 180.0, rtol=1e-12)
+
+
+def test_the_open_measurement_is_the_period_so_far() -> None:
+    """Mid-period, ``open_measurement`` holds the drive's exact means over what each stream has
+    integrated: the wheels' over ``(start, newest wheel stamp]`` (rates from the angles,
+    steering and torques averaged), the IMU's over ``(start, newest IMU stamp]``, the heading
+    the latest; stamped with the newest wheel sample. None unless both streams are in the period."""
+    drive = Drive.random(41)
+    rng = np.random.default_rng(42)
+    samples = merged(wheel_samples(drive, stamps(drive, 50.0, rng)), imu_samples(drive, stamps(drive, 200.0, rng)))
+    pi = PeriodIntegrator(T, sensor_timeout_s=0.5, reorder_window_s=0.0)
+    newest = {WHEEL_TOPIC: -math.inf, IMU_TOPIC: -math.inf}
+    checked = missing = 0
+    for s in samples:
+        (pi.add_wheels if s.topic == WHEEL_TOPIC else pi.add_imu)(*s.args)
+        newest[s.topic] = s.stamp
+        if newest[WHEEL_TOPIC] == -math.inf:
+            continue
+        start = T * math.floor(newest[WHEEL_TOPIC] / T)
+        m = pi.open_measurement()
+        if start < T or newest[WHEEL_TOPIC] == start:  # the first period (held back, R10); a boundary
+            continue
+        if not start < newest[IMU_TOPIC] < start + T:  # the IMU not (yet, or no longer) in this period
+            assert m is None
+            missing += 1
+            continue
+        t_w, t_m = newest[WHEEL_TOPIC], newest[IMU_TOPIC]
+        assert m.stamp == t_w
+        np.testing.assert_allclose(m.wheel_rates, drive.integral(drive.rates, start, t_w) / (t_w - start), rtol=0, atol=TOL)
+        np.testing.assert_allclose(m.steer, drive.integral(drive.steer, start, t_w) / (t_w - start), rtol=0, atol=TOL)
+        np.testing.assert_allclose(m.wheel_torques, drive.integral(drive.torques, start, t_w) / (t_w - start), rtol=0, atol=TOL)
+        assert m.yaw_rate == pytest.approx(float(drive.integral(drive.yaw, start, t_m)) / (t_m - start), rel=0, abs=TOL)
+        np.testing.assert_allclose(m.specific_force, drive.integral(drive.force, start, t_m) / (t_m - start), rtol=0, atol=TOL)
+        assert m.heading == pytest.approx(drive.heading(t_m), abs=TOL)
+        checked += 1
+    assert checked > 0.9 * (N - 1) * T * 250 and missing > 0

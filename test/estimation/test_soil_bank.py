@@ -353,3 +353,23 @@ def test_the_map_is_looked_up_over_the_position_uncertainty():
     # Uncertain along y only (parallel to the boundary): the prior stays the cell's.
     along = dict(zip(bank.names, bank.map_prior(1.0, 0.0, np.diag([1e-6, 100.0]))))
     assert along["cloddy"] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_a_preview_leaves_the_bank_as_it_was(across_drift):
+    """Three soils on a uniform map across a slope, the gyro's and the torques' evidence on: a
+    preview of part of each period (the evidence, the members' bias filters, the class
+    indicators and every member's solver warm start all move in it) changes nothing that the
+    steps give, bit for bit; ``preview(m)`` is what ``step(m)`` then gives."""
+    tr = across_drift
+    ms = _noisy(tr, 4)[:20]
+    plain, previewed = (SoilBankOdometry(ROVER, SOILS, _pose(tr), uniform(NAMES)) for _ in range(2))
+    for previous, m in zip([None, *ms], ms):
+        if previous is not None:
+            previewed.preview(dataclasses.replace(m, stamp=0.5 * (previous.stamp + m.stamp)), noise_scale=2.0)
+            preview = previewed.preview(m)
+        a, b = plain.step(m), previewed.step(m)
+        assert (a.x, a.y, a.psi, a.u, a.v, a.yaw_rate) == (b.x, b.y, b.psi, b.u, b.v, b.yaw_rate)
+        assert np.array_equal(a.covariance, b.covariance) and np.array_equal(plain.log_evidence, previewed.log_evidence)
+        assert plain.weights == previewed.weights
+        if previous is not None:
+            assert (preview.x, preview.y, preview.psi) == (b.x, b.y, b.psi) and np.array_equal(preview.covariance, b.covariance)

@@ -91,6 +91,37 @@ def test_between_closes_the_stream_carries_the_estimate_forward():
         assert np.linalg.eigvalsh(p.covariance).min() > 0.0
 
 
+def _closes_and_jumps(interim_update_rate_hz: float, seed: int) -> tuple[list, list[float]]:
+    """The closes of a drive and how far the published pose moves at each: the close against the
+    last propagated estimate before it (propagated() on every joint_states message)."""
+    drive = Drive.random(12, PERIOD, seed=seed)
+    stream = new_stream(interim_update_rate_hz=interim_update_rate_hz)
+    closes, jumps, last = [], [], None
+    for topic, msg in messages(drive, seed=seed + 1):
+        step = stream.add_joint_state(msg) if topic == "js" else stream.add_imu(msg)
+        for slip, _ in step.outputs:
+            if last is not None:
+                jumps.append(math.hypot(slip.x - last.x, slip.y - last.y))
+            closes.append(slip)
+            last = None
+        if topic == "js" and not step.outputs:
+            last = stream.propagated() or last
+    assert stream.counts["interims_refused"] == 0
+    return closes, jumps
+
+
+def test_interim_updates_spread_the_correction_and_leave_the_closes_as_they_were():
+    """Interim updates 5 times a period: the closes are bit for bit those without (the filter is
+    never changed by them), and the published pose moves at a close by less than half as much
+    (the last interim update took most of the period's data)."""
+    plain, plain_jumps = _closes_and_jumps(0.0, 23)
+    interim, interim_jumps = _closes_and_jumps(5.0 / PERIOD, 23)
+    assert len(plain) == len(interim) > 8
+    for a, b in zip(plain, interim):
+        assert (a.stamp, a.x, a.y, a.psi) == (b.stamp, b.x, b.y, b.psi) and np.array_equal(a.covariance, b.covariance)
+    assert np.median(interim_jumps) < 0.5 * np.median(plain_jumps)
+
+
 # -- bad input at sensor rate ---------------------------------------------------------------------
 
 
