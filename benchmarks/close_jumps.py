@@ -35,6 +35,13 @@ from rover_sim.sensors import SensorStreamSampler, load_sensor_set  # noqa: E402
 from rover_sim.traverse import TraverseConfig, run_traverse  # noqa: E402
 
 
+def _step(before, after) -> tuple[float, float, float]:
+    """(distance [m], stamp [s], distance in sigmas of ``before``'s position covariance) of a step
+    between two consecutive published poses."""
+    d = np.array([after.x - before.x, after.y - before.y])
+    return float(np.hypot(*d)), after.stamp, math.sqrt(float(d @ np.linalg.solve(before.covariance[:2, :2], d)))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--hours", type=float, default=11.0)
@@ -74,13 +81,13 @@ def main(argv: list[str] | None = None) -> int:
                     ym = previous.y + 0.5 * dt * (close.u * (math.sin(p0) + math.sin(p1)) + close.v * (math.cos(p0) + math.cos(p1)))
                     corrections.append(math.hypot(close.x - xm, close.y - ym))
                 if published is not None:
-                    steps.append((math.hypot(close.x - published.x, close.y - published.y), close.stamp))
+                    steps.append(_step(published, close))
                 previous, last, published, slot = close, None, close, math.floor(close.stamp * 20.0)
             if kind == 0 and not step.outputs and math.floor(s * 20.0) > slot:
                 e = stream.propagated()
                 if e is not None:
                     if published is not None:
-                        steps.append((math.hypot(e.x - published.x, e.y - published.y), e.stamp))
+                        steps.append(_step(published, e))
                     last, published, slot = e, e, math.floor(e.stamp * 20.0)
     if not jumps:
         print("no close with a propagated estimate before it")
@@ -88,10 +95,11 @@ def main(argv: list[str] | None = None) -> int:
     size = np.array([j[0] for j in jumps])
     worst = max(jumps)
     largest_step = max(steps)
+    largest_sigmas = max(st[2] for st in steps)
     print(f"seed {args.seed}, {args.hours:g} h at 50/200 Hz, interim updates at {args.interim_rate:g} Hz: {len(jumps)} closes; "
           f"jump median {np.median(size) * 100:.2f} cm, largest {worst[0] * 100:.2f} cm (at {worst[2]:.0f} s), largest in sigmas "
           f"{max(j[1] for j in jumps):.2f}; {len(steps)} steps between consecutive outputs: largest {largest_step[0] * 100:.2f} cm "
-          f"(at {largest_step[1]:.2f} s); the filter's own correction of the previous pose at the closes: median "
+          f"(at {largest_step[1]:.2f} s), largest in sigmas {largest_sigmas:.2f}; the filter's own correction of the previous pose at the closes: median "
           f"{np.median(corrections) * 100:.1f} cm, largest {max(corrections) * 100:.1f} cm")
     return 0
 

@@ -5,8 +5,8 @@ processes over DDS (their default parameters, as a user starts them), then the b
 
 Checks and prints, each with its number: every message the estimator received used, counted by
 reason or pending (its last /diagnostics); the propagated odometry's rate in message time; the
-jump at each close (within 3 sigma and 5 cm) and the largest step between consecutive odometry
-messages (5 cm); the bag's per-topic counts against what the simulator published (the IMU is best effort:
+jump at each close (within 3 sigma and 5 cm) and every step between consecutive odometry
+messages (within 3 sigma); the bag's per-topic counts against what the simulator published (the IMU is best effort:
 SensorDataQoS, as an IMU driver publishes, so the estimator and the recorder may each lose some:
 printed, not hidden); ``evaluate --rerun`` against the node's own period outputs; a
 ``bag_player`` replay of the bag into a fresh estimator against the rerun. Exit 0 when all hold.
@@ -57,6 +57,16 @@ def check(name: str, ok: bool, detail: str, failures: list[str]) -> None:
     print(f"[{'ok' if ok else 'FAIL'}] {name}: {detail}")
     if not ok:
         failures.append(name)
+
+
+def _moved(before, after) -> tuple[float, float]:
+    """How far the pose moved from odometry message ``before`` to ``after``: (distance [m], in
+    sigmas of ``before``'s position covariance)."""
+    dx, dy = after.pose.pose.position.x - before.pose.pose.position.x, after.pose.pose.position.y - before.pose.pose.position.y
+    c = before.pose.covariance
+    det = c[0] * c[7] - c[1] * c[6]
+    maha = (c[7] * dx * dx - 2 * c[1] * dx * dy + c[0] * dy * dy) / det
+    return math.hypot(dx, dy), math.sqrt(maha)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -127,24 +137,19 @@ def main(argv: list[str] | None = None) -> int:
         before = [(s, o) for s, o in odometry if s_close - 60.0 < s < s_close]
         if before:
             s, o = before[-1]
-            dx, dy = m.pose.pose.position.x - o.pose.pose.position.x, m.pose.pose.position.y - o.pose.pose.position.y
-            c = o.pose.covariance
-            cov = [[c[0], c[1]], [c[6], c[7]]]
-            det = cov[0][0] * cov[1][1] - cov[0][1] * cov[1][0]
-            maha = (cov[1][1] * dx * dx - 2 * cov[0][1] * dx * dy + cov[0][0] * dy * dy) / det
-            jumps.append((math.hypot(dx, dy), math.sqrt(maha), s_close))
+            jumps.append((*_moved(o, m), s_close))
     if jumps:
         worst = max(jumps)
         check("jump at a close within 3 sigma and 5 cm", max(j[1] for j in jumps) <= 3.0 and worst[0] <= 0.05,
               f"largest jump {worst[0] * 100:.1f} cm at {worst[2]:.0f} s; largest in sigmas {max(j[1] for j in jumps):.2f}; "
               f"median {sorted(j[0] for j in jumps)[len(jumps) // 2] * 100:.1f} cm over {len(jumps)} closes", failures)
     ordered = sorted(odometry, key=lambda item: item[0])
-    steps = [(math.hypot(b.pose.pose.position.x - a.pose.pose.position.x, b.pose.pose.position.y - a.pose.pose.position.y), t)
-             for (_, a), (t, b) in zip(ordered, ordered[1:])]
+    steps = [(*_moved(a, b), t) for (_, a), (t, b) in zip(ordered, ordered[1:])]
     if steps:
-        step, at = max(steps)
-        check("every step between consecutive odometry messages within 5 cm", step <= 0.05,
-              f"largest {step * 100:.2f} cm (at {at:.2f} s) over {len(steps)} steps, the rover's own motion included", failures)
+        step, sigmas, at = max(steps)
+        check("every step between consecutive odometry messages within 3 sigma", max(st[1] for st in steps) <= 3.0,
+              f"largest {step * 100:.2f} cm (at {at:.2f} s) over {len(steps)} steps, the rover's own motion included; "
+              f"largest in sigmas {max(st[1] for st in steps):.2f}", failures)
     result = rerun(bag)
     slip = result["odometry/slip_corrected"]
     diff = max((max(abs(e.x - periods[e.stamp].pose.pose.position.x), abs(e.y - periods[e.stamp].pose.pose.position.y))
