@@ -228,8 +228,9 @@ def run_node(
     ``--help``, before anything else is looked at.
 
     The executor is rclpy's ``EventsExecutor`` (``rclpy.experimental``, in Jazzy's rclpy since
-    7.1.4), ``spin_once`` in a loop that looks at the stop request, ``rclpy.ok()`` and
-    ``until(node)`` after every callback and at least every :data:`SPIN_TIMEOUT_S`. The
+    7.1.4), ``spin_once`` in a loop that looks at the stop request and ``until(node)`` after
+    every callback and at least every :data:`SPIN_TIMEOUT_S` (``spin_once`` itself raises
+    ``ExternalShutdownException`` once the context is shut down). The
     middleware's "new message" callbacks feed its queue, so a message costs no wait set:
     ``SingleThreadedExecutor`` rebuilds one from every entity of the node (parameter services
     and QoS event handlers included) on every ``spin_once``; a do-nothing subscriber process
@@ -266,8 +267,10 @@ def run_node(
         callback_errors.guard(node)
         executor = EventsExecutor()
         executor.add_node(node)
-        while not stop.is_set() and rclpy.ok() and not (until is not None and until(node)):
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)  # returns after one callback, or the timeout
+        while not stop.is_set() and not (until is not None and until(node)):
+            # Returns after one callback or the timeout; raises ExternalShutdownException once
+            # rclpy is shut down (it looks at the context each time: no rclpy.ok() here, ~2 us).
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
             callback_errors.raise_error()
             callback_errors.guard(node)
     except errors as exc:
