@@ -649,18 +649,31 @@ class SensorStreamSampler:
             yaw = yaw + noise.gyro_bias_degph * degph + walked
         drift_w = 2.0 * math.pi / (noise.tilt_drift_period_h * 3600.0)
         drift = math.radians(noise.tilt_drift_deg)
-        pitch_err = drift * np.sin(drift_w * s + self._tilt_phase) + self.sigma["tilt_white_rad"] * r["tilt"].standard_normal(n)
+        # The slow drift tilts the vector (a rotation, as the contract's); the per-sample white
+        # noise, sigma sqrt(f T) (~11 deg at 200 Hz), is added to first order in the angle, as an
+        # accelerometer's noise adds: a rotation by it would shorten the period's mean vector by
+        # exp(-sigma^2 / 2) (1.8 % of g at 200 Hz), which the estimator would read as less gravity.
+        pitch_drift = drift * np.sin(drift_w * s + self._tilt_phase)
+        pitch_white = self.sigma["tilt_white_rad"] * r["tilt"].standard_normal(n)
         if tr.gravity_body is None:
-            force = specific_force_on_plane(tr.slope + pitch_err, state.psi, self.gravity)
+            slope = tr.slope + pitch_drift
+            dforce_dslope = self.gravity * np.stack([np.cos(slope) * np.sin(state.psi), np.cos(slope) * np.cos(state.psi),
+                                                     -np.sin(slope)], axis=-1)
+            force = specific_force_on_plane(slope, state.psi, self.gravity) + pitch_white[:, None] * dforce_dslope
         else:
-            roll_err = drift * np.sin(drift_w * s + self._roll_phase) + self.sigma["tilt_white_rad"] * r["roll"].standard_normal(n)
+            roll_drift = drift * np.sin(drift_w * s + self._roll_phase)
+            roll_white = self.sigma["tilt_white_rad"] * r["roll"].standard_normal(n)
             if self.gravity_at is not None:
                 g = np.array([self.gravity_at(x, y, p) for x, y, p in zip(state.x, state.y, state.psi)]).reshape(-1, 3)
             else:  # the terrain is not in the trajectory: its rows' body-frame gravity, linear in time
                 k = _period_index(tr.t, s, "left")
                 a = ((s - tr.t[k]) / self.stages["h"][k])[:, None]
                 g = tr.gravity_body[k] + a * (tr.gravity_body[k + 1] - tr.gravity_body[k])
-            force = -tilted_many(g, roll_err, pitch_err)
+            v = tilted_many(g, roll_drift, pitch_drift)
+            # First order in (roll, pitch): v + roll e_x x v + pitch e_y x v (tilted's linear part).
+            e_x_cross = np.stack([np.zeros(n), -v[:, 2], v[:, 1]], axis=-1)
+            e_y_cross = np.stack([v[:, 2], np.zeros(n), -v[:, 0]], axis=-1)
+            force = -(v + roll_white[:, None] * e_x_cross + pitch_white[:, None] * e_y_cross)
         heading = np.full(n, math.nan)
         if noise.heading_sigma_deg is not None and n:
             slot = np.floor(s / noise.heading_period_s).astype(np.int64)  # a fix: the first sample of each heading period

@@ -438,6 +438,13 @@ MUTATIONS: list[Mutation] = [
         "        interim = self._interim_update(open_period) and None\n",
         ("test/estimation/test_stream_sensor_rate.py::test_interim_updates_spread_the_correction_and_leave_the_closes_as_they_were",),
     ),
+    Mutation(
+        "tilt-white-rotated", "the sensor-rate accelerometer's per-sample white noise as a rotation (the period mean shortened)",
+        "rover_sim/sensors.py",
+        "            force = specific_force_on_plane(slope, state.psi, self.gravity) + pitch_white[:, None] * dforce_dslope\n",
+        "            force = specific_force_on_plane(slope + pitch_white, state.psi, self.gravity)\n",
+        ("test/sim/test_sensor_rate.py::test_period_means_have_the_method_sigmas",),
+    ),
 ]
 
 

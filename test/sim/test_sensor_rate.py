@@ -96,7 +96,7 @@ def test_rates_zero_are_the_60s_epochs_exactly(traverse, sensor_set):
 def test_period_means_have_the_method_sigmas(random_phase):
     """2000 periods: the wheel rate from the angle increment (6 x 2000 values, SE of sigma 0.65 %),
     the gyro's ZOH mean and the mean tilt (2000 values, SE 1.6 %) have the 60 s sigmas within 5 %;
-    per sample the white sigmas are sigma sqrt(f T)."""
+    per sample the white sigmas are sigma sqrt(f T); the mean specific force keeps g's length."""
     n, fj, fi = 2001, 10.0, 20.0
     tr = _straight(n)
     noise = dataclasses.replace(SensorNoise(), tilt_drift_deg=0.0)
@@ -127,7 +127,12 @@ def test_period_means_have_the_method_sigmas(random_phase):
     tilt = np.arctan2(m.specific_force[:, 1], m.specific_force[:, 2])
     assert np.std(tilt) == pytest.approx(noise.tilt_noise_deg * DEG * math.sqrt(fi * T), rel=0.02)
     assert np.std(_zoh_means(m.stamp, tilt, bounds)) == pytest.approx(noise.tilt_noise_deg * DEG, rel=0.05)
-    assert np.allclose(np.linalg.norm(m.specific_force, axis=1), G, rtol=1e-12)
+    # The white noise adds to first order in the angle, as an accelerometer's does (at psi = 0 on
+    # level ground across body y): the period means keep gravity's length (a rotation by each
+    # sample's ~3.5 deg would shorten them by exp(-sigma^2 / 2): 0.2 % here, 1.8 % at 200 Hz).
+    assert np.array_equal(m.specific_force[:, 2], np.full(len(m.stamp), G))
+    mean_force = np.stack([_zoh_means(m.stamp, m.specific_force[:, i], bounds) for i in range(3)], axis=-1)
+    assert np.allclose(np.linalg.norm(mean_force, axis=1), G, rtol=1e-4)  # 1 + mean tilt^2 / 2
     assert s.meta["per_sample_sigma"]["gyro_radps"] == pytest.approx(sg * math.sqrt(fi * T))
 
 
