@@ -32,7 +32,10 @@ Sensor rate (METHOD §7, last bullet): :func:`sample_sensor_streams` (incrementa
 stack publishes them, each at its own rate with its own stamps, the per-sample noise chosen so
 that the 60 s means keep the sigmas above (the derivation is in ``config/sensor_sets.yaml``),
 and the truth between the 60 s rows taken from the dynamic model (:func:`model_state_at`,
-:func:`wheel_angles_at`). A rate of 0 is the 60 s contract: :func:`sample_measurements`' epochs.
+:func:`wheel_angles_at`). There the tilt's slow drift rotates gravity as above, but its per-sample
+white noise (``sigma sqrt(f T)``, 11 deg at 200 Hz) is added to first order in the angle, as an
+accelerometer's noise adds, so that a period mean keeps gravity's length. A rate of 0 is the 60 s
+contract: :func:`sample_measurements`' epochs.
 """
 from __future__ import annotations
 
