@@ -16,11 +16,9 @@ Baselines, measured in the same run:
 
 * a *null subscriber*: a second process (this script, ``--null-subscriber``) with an rclpy node
   that subscribes to both topics with the node's QoS and does nothing with a message, spun as
-  the node is spun (by default: rclpy's ``EventsExecutor.spin_once`` in a loop, as
-  ``rover_slip_loc.ros.run.run_node``; ``--null-executor single``: ``SingleThreadedExecutor``,
-  the node's executor before), with a 1 s diagnostics timer as the node has. It takes the same
-  messages at the same time, so "node / null" is what the estimator does on top of what any
-  rclpy node pays to receive the input;
+  the node is spun (``SingleThreadedExecutor.spin_once`` in a loop), with a 1 s diagnostics
+  timer as the node has. It takes the same messages at the same time, so "node / null" is what
+  the estimator does on top of what any rclpy node pays to receive the input;
 * the library: ``MeasurementStream`` in this process on the same measured messages (CPU time
   of this thread), after the run: "node / library" is what ROS adds to the estimator's work.
 
@@ -88,7 +86,6 @@ from sensor_msgs.msg import Imu, JointState  # noqa: E402
 from rover_slip_loc.estimation.measurement_stream import MeasurementStream  # noqa: E402
 from rover_slip_loc.estimation.parameters import DEFAULTS, SCHEMA, ros_scalar, validate  # noqa: E402
 from rover_slip_loc.physics.config import load_rover  # noqa: E402
-from rover_slip_loc.ros.run import SPIN_TIMEOUT_S  # noqa: E402 - the null subscriber's spin_once timeout: the node's
 from bench_streams import (IMU, IMU_RATE_HZ, JOINT_RATE_HZ, SENSOR_TIMEOUT_S, WHEELS, sample_inputs, sensor_messages,  # noqa: E402
                            stamp_order)
 
@@ -108,6 +105,7 @@ DRAIN_TIMEOUT_S = 120.0  # [s] at most, for the subscribers to take the input af
 MAX_WARNINGS = 5  # of the node's WARN lines, reported
 PUBLISH_TICK_S = 0.002  # [s] of wall time between pacing checks
 DIAGNOSTICS_PERIOD_S = 1.0  # [s] the null subscriber's diagnostics timer (the node's period)
+SPIN_TIMEOUT_S = 0.1  # [s] the null subscriber's spin_once timeout (rover_slip_loc.ros.run.run_node's)
 DEPTH = int(DEFAULTS["input_depth"])
 JOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 IMU_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -180,8 +178,7 @@ class NullSubscriber(Node):
 
 
 def make_executor(kind: str, context: Context) -> Executor:
-    """``events``: rclpy.experimental's EventsExecutor (the node's, :func:`rover_slip_loc.ros.run.run_node`);
-    ``single``: rclpy's SingleThreadedExecutor (the node's before)."""
+    """``single``: rclpy's SingleThreadedExecutor (the node's); ``events``: rclpy.experimental's EventsExecutor."""
     if kind == "events":
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
@@ -373,7 +370,7 @@ def library_cpu(messages: Sequence[tuple[int, Any]], n_warm: int, params: Mappin
 
 
 def node_cpu(params: Mapping[str, Any], minutes: float, speedup: float, inputs: Any = None, *, null_subscriber: bool = True,
-             null_executor: str = "events", logs_dir: Path | None = None) -> NodeCpu:
+             null_executor: str = "single", logs_dir: Path | None = None) -> NodeCpu:
     """The ``slip_estimator`` process's CPU for ``minutes`` of 50 Hz + 200 Hz input published at
     ``speedup`` x real time, started with the ``-p`` values ``params`` (module docstring; e.g.
     ``{**BASE_PARAMS, "publish_rate_hz": 20.0}``), beside the null subscriber (``null_subscriber``;
@@ -512,8 +509,8 @@ def main() -> int:
     parser.add_argument("-p", dest="params", type=parse_param, action="append", default=[],
                         help="another node parameter, NAME:=VALUE (repeatable)")
     parser.add_argument("--logs", type=Path, help="keep the processes' output in this directory")
-    parser.add_argument("--null-executor", choices=("events", "single"), default="events",
-                        help="the null subscriber's executor (default events, the node's; single: SingleThreadedExecutor)")
+    parser.add_argument("--null-executor", choices=("single", "events"), default="single",
+                        help="the null subscriber's executor (default single, the node's)")
     parser.add_argument("--propagated-output", type=float, metavar="RATE_HZ",
                         help="the hook: publish_rate_hz:=RATE_HZ against :=0 (needs the parameter)")
     parser.add_argument("--null-subscriber", action="store_true", help=argparse.SUPPRESS)  # the baseline's own process

@@ -13,8 +13,6 @@ parser, so it prints the help (exit 0) whatever else the command line holds.
 """
 from __future__ import annotations
 
-import functools
-import itertools
 import re
 import signal
 import sys
@@ -25,8 +23,7 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import NameValidationException, ParameterException
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -42,10 +39,6 @@ ARGUMENT_ERRORS: tuple[type[BaseException], ...] = (
 )
 """What a wrong command line raises: our checks' ConfigError, and what rclpy raises for one
 (its argument parser, a node or namespace name, a parameter's type or value)."""
-
-SPIN_TIMEOUT_S = 0.1
-"""[s] The longest :func:`run_node` waits in one ``spin_once`` before it looks at its stop
-request and ``until(node)`` again."""
 
 ROS_FLAGS_WITH_VALUE = frozenset({
     "-p", "--param", "-r", "--remap", "--params-file", "-e", "--enclave",
@@ -155,51 +148,6 @@ def _report(name: str, text: str, fatal: bool = True) -> None:
     (logger.fatal if fatal else logger.error)(text)
 
 
-class CallbackErrors:
-    """Keeps the first exception a subscription or timer callback of a node raised, for
-    :func:`run_node` to raise out of its spin loop, as rclpy's ``SingleThreadedExecutor`` raises
-    it out of ``spin_once``.
-
-    rclpy's ``EventsExecutor`` (Jazzy, rclpy 7.1.6) propagates a callback's exception too, but
-    logs it first, as a FATAL ``Exception in 'timers' callback: ...`` line and a WARN with its
-    traceback: a node's own error (the recorder's full disk) would no longer be the one line
-    that ``run_node`` logs. So the callbacks are wrapped (:meth:`guard`): the exception is kept
-    and the callback returns. Once one is kept the node's callbacks are no longer called (one
-    executor event can hand over several messages of a subscription): ``run_node`` raises it as
-    soon as ``spin_once`` returns, which is after that event. Services are not wrapped (their
-    return value is the response; rclpy's own parameter services raise nothing)."""
-
-    def __init__(self) -> None:
-        self.error: BaseException | None = None
-
-    def guard(self, node: Node) -> None:
-        """Wrap the callbacks of ``node``'s subscriptions and timers not wrapped yet: call it
-        after every ``spin_once``, a callback may have created some (the recorder subscribes to
-        a topic once its publisher appears). About a microsecond for the estimator's entities."""
-        for entity in itertools.chain(node.subscriptions, node.timers):
-            if not getattr(entity.callback, "_guarded", False):
-                entity.callback = self._wrap(entity.callback)
-
-    def _wrap(self, callback: Callable[..., Any]) -> Callable[..., Any]:
-        @functools.wraps(callback)  # with its signature: rclpy tells a (message) from a (message, info) callback by it
-        def guarded(*args: Any) -> Any:
-            if self.error is not None:
-                return None
-            try:
-                return callback(*args)
-            except BaseException as exc:  # noqa: BLE001 - raised again by raise_error(), whatever it is
-                self.error = exc
-                return None
-
-        guarded._guarded = True  # type: ignore[attr-defined]
-        return guarded
-
-    def raise_error(self) -> None:
-        """Raise the kept exception, if a callback raised one (it stays kept)."""
-        if self.error is not None:
-            raise self.error
-
-
 def run_node(
     name: str,
     factory: Callable[[], Node],
@@ -214,8 +162,8 @@ def run_node(
 ) -> int:
     """Check the command line, init rclpy with ``args``, build the node with ``factory()`` and
     spin it until shutdown (SIGINT, ``ExternalShutdownException``) or ``until(node)``; then
-    shut the executor down, destroy the node and shut rclpy down. Returns 0, or ``error_status``
-    after one of ``errors`` (logged under ``name``, as fatal or, ``fatal=False``, as an error), or
+    destroy the node and shut rclpy down. Returns 0, or ``error_status`` after one of
+    ``errors`` (logged under ``name``, as fatal or, ``fatal=False``, as an error), or
     :data:`ARGUMENT_STATUS` (2) after a wrong command line or parameter (one fatal line: see
     the module docstring), found before ``rclpy.init``, by it or while the node is built.
 
@@ -225,22 +173,7 @@ def run_node(
     ignored from then on), so that the node's ``destroy_node`` runs on both and exit code is 0.
 
     ``help_text``: printed instead (exit code 0) when the non-ROS arguments hold ``-h`` or
-    ``--help``, before anything else is looked at.
-
-    The executor is rclpy's ``EventsExecutor`` (``rclpy.experimental``, in Jazzy's rclpy since
-    7.1.4), ``spin_once`` in a loop that looks at the stop request and ``until(node)`` after
-    every callback and at least every :data:`SPIN_TIMEOUT_S` (``spin_once`` itself raises
-    ``ExternalShutdownException`` once the context is shut down). The
-    middleware's "new message" callbacks feed its queue, so a message costs no wait set:
-    ``SingleThreadedExecutor`` rebuilds one from every entity of the node (parameter services
-    and QoS event handlers included) on every ``spin_once``; a do-nothing subscriber process
-    cost 450-565 us of CPU per message with it, 234 us with this one (BENCHMARKS.md, "The
-    node's CPU per hour of input"). What it does differently, and how this copes:
-    an exception out of a callback is logged by it before it propagates (:class:`CallbackErrors`
-    keeps it and raises it here instead); it supports no guard conditions (none of this
-    package's nodes has one: it would raise RuntimeError out of ``spin_once``); it ignores
-    callback groups (one thread: nothing to exclude); it keeps callbacks registered on the
-    node's entities until it is shut down, so it is shut down before the node is destroyed."""
+    ``--help``, before anything else is looked at."""
     argv = list(sys.argv if args is None else args)
     if help_text is not None and wants_help(argv):
         print(help_text, end="")
@@ -255,7 +188,6 @@ def run_node(
     if own_signals:
         previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
-    executor = None
     status = 0
     try:
         if own_signals:
@@ -263,16 +195,13 @@ def run_node(
         else:
             rclpy.init(args=args)
         node = factory()
-        callback_errors = CallbackErrors()
-        callback_errors.guard(node)
-        executor = EventsExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and not (until is not None and until(node)):
-            # Returns after one callback or the timeout; raises ExternalShutdownException once
-            # rclpy is shut down (it looks at the context each time: no rclpy.ok() here, ~2 us).
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-            callback_errors.raise_error()
-            callback_errors.guard(node)
+        if until is None and not own_signals:
+            rclpy.spin(node)
+        else:
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            while not stop.is_set() and rclpy.ok() and not (until is not None and until(node)):
+                executor.spin_once(timeout_sec=0.1)
     except errors as exc:
         _report(name, str(exc), fatal)
         status = error_status
@@ -284,8 +213,6 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if executor is not None:  # first: it holds callbacks on the node's subscriptions and timers
-            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

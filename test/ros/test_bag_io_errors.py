@@ -93,8 +93,6 @@ def test_recorder_on_a_full_disk_reports_and_stops(
     errors = [line for line in err.splitlines() if "ERROR" in line]
     assert len(errors) == 1 and "File too large (EFBIG)" in errors[0], err
     assert "Traceback" not in err, err
-    # nothing else about it: the executor logs no "Exception in ... callback" (FATAL) nor its traceback (WARN)
-    assert not [line for line in err.splitlines() if "FATAL" in line or "WARN" in line], err
     (status,) = [s for s in statuses if s.level == DiagnosticStatus.ERROR]
     assert "File too large" in status.message
     values = {kv.key: kv.value for kv in status.values}
