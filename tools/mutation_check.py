@@ -426,8 +426,8 @@ MUTATIONS: list[Mutation] = [
     Mutation(
         "preview-commits", "a preview leaves its step's state in the filter (the next close changes)",
         "rover_slip_loc/estimation/estimators.py",
-        "            for name, value in saved.items():\n                setattr(self, name, value)\n            for solver, start",
-        "            for solver, start",
+        "        if not commit:\n            self._restore(saved, warm)\n",
+        "        if not commit:\n            pass\n",
         ("test/estimation/test_estimators.py::test_a_preview_gives_the_step_and_leaves_the_filter_as_it_was",
          "test/estimation/test_soil_bank.py::test_a_preview_leaves_the_bank_as_it_was"),
     ),

@@ -433,35 +433,41 @@ class PlanarKalmanFilter:
         m.validate()
         if not (math.isfinite(noise_scale) and noise_scale >= 1.0):
             raise ConfigError(f"noise_scale = {noise_scale!r}: must be finite and >= 1 (T / tau of a part tau of a period)")
-        saved = {name: _copied(getattr(self, name)) for name in self._step_state}
-        warm = [solver.warm_start() for solver in self._solvers()]
         self._noise_scale = noise_scale
         try:
-            return self._guarded(self._step, m)
+            return self._guarded(self._step, m, commit=False)
         finally:
             self._noise_scale = 1.0
-            for name, value in saved.items():
-                setattr(self, name, value)
-            for solver, start in zip(self._solvers(), warm, strict=True):
-                solver.restore_warm_start(start)
 
-    def _guarded(self, advance: Any, m: Measurement) -> Estimate:
+    def _guarded(self, advance: Any, m: Measurement, *, commit: bool = True) -> Estimate:
         """Run one step ``advance(m)`` as a transaction: if it raises or leaves a state that
         :meth:`check` refuses, every attribute of :attr:`_step_state` is restored (the previous
-        estimate is kept), the solvers forget their warm start, and FilterStepError is raised."""
+        estimate is kept), the solvers forget their warm start, and FilterStepError is raised.
+        ``commit=False`` (:meth:`preview`): restored in every case, the solvers' warm starts too."""
         saved = {name: _copied(getattr(self, name)) for name in self._step_state}
+        warm = None if commit else [solver.warm_start() for solver in self._solvers()]
         try:
             estimate = advance(m)
             self.check(estimate)
-            return estimate
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
-            for name, value in saved.items():
-                setattr(self, name, value)
-            for solver in self._solvers():
-                solver.reset()
+            self._restore(saved, warm)
             if isinstance(exc, (FilterStepError, MeasurementError)):
                 raise
             raise FilterStepError(f"{type(exc).__name__}: {exc}") from exc
+        if not commit:
+            self._restore(saved, warm)
+        return estimate
+
+    def _restore(self, saved: dict[str, Any], warm: list[Any] | None) -> None:
+        """The attributes ``saved`` back; the solvers' warm starts ``warm`` back, or forgotten (None)."""
+        for name, value in saved.items():
+            setattr(self, name, value)
+        if warm is None:
+            for solver in self._solvers():
+                solver.reset()
+        else:
+            for solver, start in zip(self._solvers(), warm, strict=True):
+                solver.restore_warm_start(start)
 
     def check(self, estimate: Estimate) -> None:
         """Raise FilterStepError unless the state and ``estimate`` are finite, the state

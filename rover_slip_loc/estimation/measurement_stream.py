@@ -170,8 +170,8 @@ class MeasurementStream:
         self.on_event = on_event
         self.interim_update_rate_hz = float(interim_update_rate_hz)
         # The newest interim update: (its period's start [s], the estimate, the wheels' mean rates
-        # over (start, its stamp], that span [s]); None: none yet.
-        self._interim: tuple[float, Estimate, np.ndarray, float] | None = None
+        # over (start, its stamp]); None: none yet.
+        self._interim: tuple[float, Estimate, np.ndarray] | None = None
         self.integrator = PeriodIntegrator(self.sample_period_s, sensor_timeout_s=float(sensor_timeout_s),
                                            reorder_window_s=float(reorder_window_s),
                                            max_gap_s=self.max_bridged_gap_periods * self.sample_period_s)
@@ -248,8 +248,8 @@ class MeasurementStream:
         interim = self._interim_update(open_period)
         if interim is None:
             return propagate(e, self._last_wheel_rate, open_period, **carry)
-        _, base, base_rates, span = interim
-        tau = open_period.wheel_stamp - open_period.start
+        start, base, base_rates = interim
+        span, tau = base.stamp - start, open_period.wheel_stamp - start
         if tau <= span:
             return base
         # The wheels' mean rates over (base.stamp, now] from the two means since the start; the
@@ -259,7 +259,7 @@ class MeasurementStream:
         rest = (open_period.wheel_rates * tau - base_rates * span) / (tau - span)
         return propagate(base, self._last_wheel_rate, OpenPeriod(base.stamp, open_period.wheel_stamp, rest), **carry)
 
-    def _interim_update(self, open_period: OpenPeriod) -> tuple[float, Estimate, np.ndarray, float] | None:
+    def _interim_update(self, open_period: OpenPeriod) -> tuple[float, Estimate, np.ndarray] | None:
         """The open period's newest interim update, renewed once ``1 / interim_update_rate_hz``
         of message time has passed since it (or since the period's start): the slip-corrected
         filter's :meth:`~rover_slip_loc.estimation.estimators.PlanarKalmanFilter.preview` of the
@@ -284,7 +284,7 @@ class MeasurementStream:
         except (RoverSlipLocError, ArithmeticError, ValueError, np.linalg.LinAlgError):
             self.counts["interims_refused"] += 1
             return interim
-        self._interim = (open_period.start, estimate, m.wheel_rates, span)
+        self._interim = (open_period.start, estimate, m.wheel_rates)
         return self._interim
 
     # -- input --------------------------------------------------------------------------------

@@ -86,16 +86,19 @@ def covariance_ok(values) -> bool:
     return bool(np.all(np.isfinite(c)) and np.array_equal(c, c.T) and np.linalg.eigvalsh(c[np.ix_(planar, planar)])[0] >= 0.0)
 
 
-def test_sensor_rate_streams_through_the_node_process(ros_context):
-    drive = Drive.random(10, PARAMS["sample_period_s"], seed=51)
-    msgs = messages(drive, seed=52)
+def through_the_node(ros_context, msgs, *, until_all_diagnosed: bool = False) -> Rover:
+    """``msgs`` through a slip_estimator process (imu_qos reliable: every message counted), then
+    the node stopped by SIGINT, without a traceback; the rover side, closed, with what it got.
+    ``until_all_diagnosed``: wait for a /diagnostics that counts every message before stopping."""
     rover = Rover(ros_context, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    estimator = start("rover_slip_loc.ros.slip_estimator", {**PARAMS, "imu_qos": "reliable"})  # reliable: every message counted
+    estimator = start("rover_slip_loc.ros.slip_estimator", {**PARAMS, "imu_qos": "reliable"})
     try:
         rover.spin_until(lambda: rover.js_pub.get_subscription_count() > 0 and rover.imu_pub.get_subscription_count() > 0
                          and rover.diagnostics, "discovery", estimator)
         rover.publish(msgs, estimator)
-        rover.spin_until(lambda: rover.last().get("pending") is not None and rover.received() == len(msgs), "the last diagnostics", estimator)
+        if until_all_diagnosed:
+            rover.spin_until(lambda: rover.last().get("pending") is not None and rover.received() == len(msgs),
+                             "the last diagnostics", estimator)
         for _ in range(20):
             rover.executor.spin_once(timeout_sec=0.02)
         err = stop(estimator)
@@ -105,6 +108,13 @@ def test_sensor_rate_streams_through_the_node_process(ros_context):
             estimator.kill()
             estimator.communicate()
     assert "Traceback" not in err
+    return rover
+
+
+def test_sensor_rate_streams_through_the_node_process(ros_context):
+    drive = Drive.random(10, PARAMS["sample_period_s"], seed=51)
+    msgs = messages(drive, seed=52)
+    rover = through_the_node(ros_context, msgs, until_all_diagnosed=True)
     d = rover.last()
     assert int(d["samples_used"]) + int(d["rejected_total"]) + int(d["pending"]) == len(msgs)
     assert d["rejected_total"] == "0" and int(d["odometry_propagated"]) > 0
@@ -195,21 +205,7 @@ def test_hostile_messages_among_sensor_rate_streams_through_the_node_process(ros
         msgs.append((topic, msg))
         if rng.random() < 0.05:
             msgs.append((topic, _hostile(rng, topic, msg)))
-    rover = Rover(ros_context, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    estimator = start("rover_slip_loc.ros.slip_estimator", {**PARAMS, "imu_qos": "reliable"})  # reliable: every message counted
-    try:
-        rover.spin_until(lambda: rover.js_pub.get_subscription_count() > 0 and rover.imu_pub.get_subscription_count() > 0
-                         and rover.diagnostics, "discovery", estimator)
-        rover.publish(msgs, estimator)
-        for _ in range(20):
-            rover.executor.spin_once(timeout_sec=0.02)
-        err = stop(estimator)
-    finally:
-        rover.close()
-        if estimator.poll() is None:
-            estimator.kill()
-            estimator.communicate()
-    assert "Traceback" not in err
+    rover = through_the_node(ros_context, msgs)
     d = rover.last()
     assert rover.received() == len(msgs)
     assert int(d["samples_used"]) + int(d["rejected_total"]) + int(d["pending"]) == len(msgs)
