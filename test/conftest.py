@@ -4,7 +4,9 @@ At import (before any test imports rclpy) the DDS traffic of this pytest process
 
 * ``ROS_DOMAIN_ID`` is set to a domain derived from the process id (1..100), so that
   concurrent test runs on the same machine do not see each other's topics;
-* ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, so nothing leaves the machine.
+* ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, so nothing leaves the machine;
+* SIGINT is Python's default, also where pytest was started with it ignored (a background job),
+  so that the nodes a test starts take a Ctrl-C as from a terminal.
 
 Subprocesses started by tests inherit both. Node tests use the ``ros_context`` fixture (an
 initialised :class:`rclpy.context.Context` of their own, shut down afterwards) and
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import signal
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -25,6 +28,12 @@ os.environ["ROS_DOMAIN_ID"] = str(TEST_DOMAIN_ID)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
 os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; would override the range
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    # Started as a shell's background job (`.ci/run &`, nohup), which ignores SIGINT: every node a
+    # test starts would inherit that and, as a POSIX program should, keep ignoring it until its
+    # own handlers are up, so a test's Ctrl-C at start-up would be lost and the node left running.
+    # The tests send SIGINT as a terminal's Ctrl-C does: from Python's default disposition.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 SPIN_TIMEOUT_S = 5.0
 """Default bound of :func:`spin_until`: generous for a loaded 2-core machine."""
