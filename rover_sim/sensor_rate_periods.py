@@ -99,7 +99,7 @@ def sensor_rate_measurements(trajectory: Trajectory, noise: SensorNoise, seed: i
     extended = held_ends(trajectory)
     T = float(trajectory.t[1] - trajectory.t[0])
     sampler = SensorStreamSampler(extended, noise, seed, wheel_radius, gravity, joint_rate_hz=joint_rate_hz, imu_rate_hz=imu_rate_hz,
-                                  stamp_jitter_s=stamp_jitter_s)
+                                  stamp_jitter_s=stamp_jitter_s, epochs=trajectory)
     integrator = PeriodIntegrator(T, sensor_timeout_s=DEFAULTS["sensor_timeout_s"], reorder_window_s=DEFAULTS["reorder_window_s"],
                                   max_gap_s=DEFAULTS["max_bridged_gap_periods"] * T)
     measurements: list[Measurement] = []

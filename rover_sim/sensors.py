@@ -21,7 +21,7 @@ held over it (the trajectory row the rates come from; constant over the period o
 uniform ground), times each wheel's scale factor, plus white noise.
 
 The accelerometer sees gravity through a tilt error. On a plane (the reference traverse) it is
-one slope error, the drift-plus-noise law of :func:`tilt_error`. On a terrain (a trajectory that
+one slope error, a drift (:func:`tilt_drift`) plus white noise. On a terrain (a trajectory that
 records ``gravity_body``, e.g. a world of :mod:`rover_sim.worlds`) the recorded body-frame
 gravity is rotated by a pitch error (about body y: the same draws as the plane's slope error)
 and a roll error (about body x: the same law, independent draws from its own stream
@@ -166,11 +166,10 @@ def load_sensor_set(name: str = DEFAULT_SENSOR_SET, path=None) -> SensorNoise:
     )
 
 
-def tilt_error(t: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
-    """Slope error seen by the accelerometer [rad]: slow sinusoidal drift plus white noise."""
-    phase = rng.uniform(0.0, 2.0 * math.pi)
-    drift = math.radians(noise.tilt_drift_deg) * np.sin(2.0 * math.pi * t / (noise.tilt_drift_period_h * 3600.0) + phase)
-    return drift + math.radians(noise.tilt_noise_deg) * rng.standard_normal(len(t))
+def tilt_drift(t: np.ndarray, noise: SensorNoise, phase: float) -> np.ndarray:
+    """The accelerometer's slow slope error [rad] at times ``t`` [s]: a sinusoid of
+    ``tilt_drift_deg`` and ``tilt_drift_period_h`` with phase ``phase`` [rad]."""
+    return math.radians(noise.tilt_drift_deg) * np.sin(2.0 * math.pi * t / (noise.tilt_drift_period_h * 3600.0) + phase)
 
 
 def gyro_bias(t: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
@@ -179,18 +178,6 @@ def gyro_bias(t: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np
     walk = noise.gyro_bias_walk_degph_rth * degph / math.sqrt(3600.0)  # [rad/s / sqrt(s)]
     steps = walk * np.sqrt(np.diff(t, prepend=t[0])) * rng.standard_normal(len(t))
     return noise.gyro_bias_degph * degph + np.cumsum(steps)
-
-
-def wheel_torques(trajectory: Trajectory, held: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
-    """Measured drive torques [N m], shape (n, 6): the true torques of the rows ``held`` (the
-    inputs held over each sample's period), times ``1 + e_i`` with ``e_i`` ~ N(0,
-    wheel_torque_scale_error) one constant per wheel, plus white noise of
-    ``wheel_torque_sigma_nm``. Draws: the six scale errors, then the noise, row by row."""
-    if trajectory.wheel_torques is None:
-        raise ValueError("the sensor set has wheel torques but the trajectory has none (Trajectory.wheel_torques is None)")
-    scale = 1.0 + noise.wheel_torque_scale_error * rng.standard_normal(6)
-    true = trajectory.wheel_torques[held]
-    return true * scale + noise.wheel_torque_sigma_nm * rng.standard_normal(true.shape)
 
 
 def is_heading_fix(t: float, noise: SensorNoise) -> bool:
@@ -213,40 +200,101 @@ def tilted(vector: np.ndarray, roll: float, pitch: float) -> np.ndarray:
     return v * math.cos(angle) + np.cross(axis, v) * math.sin(angle) + axis * float(axis @ v) * (1.0 - math.cos(angle))
 
 
-def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_radius: float, gravity: float) -> list[Measurement]:
-    """Noisy measurements at every control instant of ``trajectory`` (the 60 s cadence).
+@dataclass(frozen=True)
+class EpochNoise:
+    """The noise of :func:`sample_measurements` for one seed and trajectory (n rows): row k is
+    the error of the epoch at ``t_k``, i.e. of the period ``(t_{k-1}, t_k]``'s means.
 
-    The draws come in a fixed order (wheel rates, yaw rate, tilt, heading, gyro bias, commanded
-    rate, then the torque scale factors and noise), so adding a heading, a gyro bias, a command or
-    torques leaves the other sensors' noise of a seed unchanged. The simulated motors follow their
-    command exactly (the truth's rates are the commanded ones), so the command's tracking error is
-    drawn onto the command. On a terrain trajectory the roll error comes from its own stream (see
-    the module doc)."""
+    rate_error: (n, 6) [rad/s] the wheel rates' (METHOD §7: sigma proportional to the rate).
+    yaw_error: (n,) [rad/s] the gyro's white noise (the bias apart).
+    tilt_phase: [rad] the slope error's drift phase (:func:`tilt_drift`); tilt_white: (n,) [rad].
+    heading_error: (n,) [rad] (used at the heading fixes only).
+    gyro_bias: (n,) [rad/s], or None without a bias.
+    commanded_factor: (n,) ``1 + e`` of the commanded rate, or None without one.
+    torque_scale: (6,) ``1 + e_i``, torque_error: (n, 6) [N m]; None without a torque sensor.
+    roll_phase, roll_white: on a terrain trajectory the roll error's, from its own stream, else None.
+    """
+
+    rate_error: np.ndarray
+    yaw_error: np.ndarray
+    tilt_phase: float
+    tilt_white: np.ndarray
+    heading_error: np.ndarray
+    gyro_bias: np.ndarray | None
+    commanded_factor: np.ndarray | None
+    torque_scale: np.ndarray | None
+    torque_error: np.ndarray | None
+    roll_phase: float | None
+    roll_white: np.ndarray | None
+
+
+def epoch_noise(trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_radius: float) -> EpochNoise:
+    """The draws of :func:`sample_measurements` (its one source of randomness).
+
+    They come in a fixed order from ``default_rng(seed)`` (wheel rates, yaw rate, tilt phase and
+    white tilt, heading, gyro bias, commanded rate, the torque scale factors and noise), so adding
+    a heading, a gyro bias, a command or torques leaves the other sensors' noise of a seed
+    unchanged; the roll error (terrain) draws from ``default_rng([seed, ROLL_ERROR_STREAM])``."""
     rng = np.random.default_rng(seed)
     t = trajectory.t
     n = len(t)
-    # Rates and steering held over (t_{k-1}, t_k] are the inputs of row k-1; sample 0 gets row 0's.
-    held = np.concatenate([[0], np.arange(n - 1)])
+    held = _held_rows(n)
     rates = trajectory.wheel_rates[held]
-    commanded = np.mean(rates, axis=1)
     # The wheel-rate noise law of METHOD §7 (sigma proportional to the rate), as the filters assume it.
     rate_sigma = FilterNoise(wheel_rim_sigma=noise.wheel_rim_sigma_mps).wheel_rate_sigma(rates, wheel_radius)
-    rates = rates + rate_sigma * rng.standard_normal(rates.shape)
+    rate_error = rate_sigma * rng.standard_normal(rates.shape)
+    yaw_error = math.radians(noise.yaw_rate_sigma_degps) * rng.standard_normal(n)
+    tilt_phase = float(rng.uniform(0.0, 2.0 * math.pi))
+    tilt_white = math.radians(noise.tilt_noise_deg) * rng.standard_normal(n)
+    heading_error = math.radians(noise.heading_sigma_deg or 0.0) * rng.standard_normal(n)
+    bias = gyro_bias(t, noise, rng) if noise.has_gyro_bias else None
+    commanded = 1.0 + noise.commanded_rate_sigma_rel * rng.standard_normal(n) if noise.commanded_rate_sigma_rel is not None else None
+    torque_scale = torque_error = None
+    if noise.has_wheel_torques:
+        if trajectory.wheel_torques is None:
+            raise ValueError("the sensor set has wheel torques but the trajectory has none (Trajectory.wheel_torques is None)")
+        torque_scale = 1.0 + noise.wheel_torque_scale_error * rng.standard_normal(6)
+        torque_error = noise.wheel_torque_sigma_nm * rng.standard_normal((n, 6))
+    roll_phase = roll_white = None
+    if trajectory.gravity_body is not None:
+        roll_rng = np.random.default_rng([seed, ROLL_ERROR_STREAM])
+        roll_phase = float(roll_rng.uniform(0.0, 2.0 * math.pi))
+        roll_white = math.radians(noise.tilt_noise_deg) * roll_rng.standard_normal(n)
+    return EpochNoise(rate_error, yaw_error, tilt_phase, tilt_white, heading_error, bias, commanded, torque_scale, torque_error,
+                      roll_phase, roll_white)
+
+
+def _held_rows(n: int) -> np.ndarray:
+    """The trajectory row whose inputs are held over each epoch's period: the rates and steering
+    held over ``(t_{k-1}, t_k]`` are row k-1's; epoch 0 gets row 0's."""
+    return np.concatenate([[0], np.arange(n - 1)])
+
+
+def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_radius: float, gravity: float) -> list[Measurement]:
+    """Noisy measurements at every control instant of ``trajectory`` (the 60 s cadence), the
+    noise :func:`epoch_noise`'s. The simulated motors follow their command exactly (the truth's
+    rates are the commanded ones), so the command's tracking error is drawn onto the command. On a
+    terrain trajectory the roll error comes from its own stream (see the module doc)."""
+    t = trajectory.t
+    n = len(t)
+    e = epoch_noise(trajectory, noise, seed, wheel_radius)
+    held = _held_rows(n)
+    rates = trajectory.wheel_rates[held] + e.rate_error
+    commanded = np.mean(trajectory.wheel_rates[held], axis=1)
     steer = trajectory.steer[held]
     mean_yaw_rate = np.concatenate([[trajectory.r[0]], np.diff(trajectory.psi) / np.diff(t)])
-    yaw_rate = mean_yaw_rate + math.radians(noise.yaw_rate_sigma_degps) * rng.standard_normal(n)
-    tilt_err = tilt_error(t, noise, rng)
+    yaw_rate = mean_yaw_rate + e.yaw_error
+    tilt_err = tilt_drift(t, noise, e.tilt_phase) + e.tilt_white
     tilt = trajectory.slope + tilt_err
-    heading_noise = math.radians(noise.heading_sigma_deg or 0.0) * rng.standard_normal(n)
-    if noise.has_gyro_bias:
-        yaw_rate = yaw_rate + gyro_bias(t, noise, rng)
-    if noise.commanded_rate_sigma_rel is not None:
-        commanded = commanded * (1.0 + noise.commanded_rate_sigma_rel * rng.standard_normal(n))
-    torques = wheel_torques(trajectory, held, noise, rng) if noise.has_wheel_torques else None
+    if e.gyro_bias is not None:
+        yaw_rate = yaw_rate + e.gyro_bias
+    if e.commanded_factor is not None:
+        commanded = commanded * e.commanded_factor
+    torques = None if e.torque_error is None else trajectory.wheel_torques[held] * e.torque_scale + e.torque_error
     if trajectory.gravity_body is None:
         specific_force = [-gravity_in_body(float(tilt[k]), float(trajectory.psi[k]), gravity) for k in range(n)]
     else:
-        roll_err = tilt_error(t, noise, np.random.default_rng([seed, ROLL_ERROR_STREAM]))
+        roll_err = tilt_drift(t, noise, e.roll_phase) + e.roll_white
         specific_force = [-tilted(trajectory.gravity_body[k], float(roll_err[k]), float(tilt_err[k])) for k in range(n)]
     return [
         Measurement(
@@ -254,7 +302,7 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
             wheel_rates=rates[k],
             steer=steer[k],
             yaw_rate=float(yaw_rate[k]),
-            heading=float(trajectory.psi[k] + heading_noise[k]) if is_heading_fix(float(t[k]), noise) else None,
+            heading=float(trajectory.psi[k] + e.heading_error[k]) if is_heading_fix(float(t[k]), noise) else None,
             specific_force=specific_force[k],
             wheel_torques=None if torques is None else torques[k],
             commanded_wheel_rate=None if noise.commanded_rate_sigma_rel is None else float(commanded[k]),
@@ -487,10 +535,11 @@ class _Stamps:
         self.buffer = np.empty(0)
         self.done = False
 
-    def take(self, until: float) -> np.ndarray:
-        until = min(until, self.end)
+    def _extend(self, until: float) -> None:
+        """Draw stamps until the buffer holds one beyond ``until`` (or the stream's end)."""
         while not self.done and (len(self.buffer) == 0 or self.buffer[-1] <= until):
-            n = max(64, int(math.ceil((until - self.start - self.i / self.f - self.phase) * self.f)) + 2)
+            ahead = (until - self.start - self.i / self.f - self.phase) * self.f
+            n = max(64, int(math.ceil(ahead)) + 2) if math.isfinite(ahead) else 64
             idx = np.arange(self.i, self.i + n)
             self.i += n
             bound = JITTER_CLIP / self.f
@@ -499,9 +548,84 @@ class _Stamps:
             if s[-1] > self.end:
                 self.done = True
             self.buffer = np.concatenate([self.buffer, s[(s >= self.start) & (s <= self.end)]])
+
+    def take(self, until: float) -> np.ndarray:
+        """The stamps up to ``until`` not taken before."""
+        until = min(until, self.end)
+        self._extend(until)
         m = int(np.searchsorted(self.buffer, until, side="right"))
         out, self.buffer = self.buffer[:m], self.buffer[m:]
         return out
+
+    def peek(self) -> float | None:
+        """The next stamp, not taken; None past the stream's end."""
+        self._extend(-math.inf)
+        return float(self.buffer[0]) if len(self.buffer) else None
+
+
+class _PinnedWhite:
+    """One sensor-rate stream's stamps and white noises, generated one trajectory period
+    ``(t_k, t_{k+1}]`` at a time and handed out in stamp order (:meth:`take`).
+
+    Each noise ``name`` of width ``w`` is ``sigma[k] z_i`` per sample (``z`` from its own
+    generator, in sample order; ``sigma`` (periods, w) the per-sample sigma of the period the
+    sample lies in). Where ``pinned[k]`` (periods, w) is finite, the samples of the period are then
+    moved along their weights so that the period's backward zero-order-hold mean (PeriodIntegrator
+    R2: sample i weighs ``|(s_{i-1}, s_i] ∩ period| / T``; the stream's first sample is held back to
+    its period's start, R10) is ``pinned[k]`` exactly: ``e = w + a (m - F - a·w) / (a·a)`` over the
+    period's samples after its first, ``F`` the weighted draws of the two samples whose intervals
+    straddle its ends (its first and the next period's first keep their free draws, so each period
+    is pinned on its own). That is the law of white samples given their period mean, the mean
+    drawn from its own law (the 60 s epoch's draw), to O(1/n) per sample for n samples a period.
+    A period with fewer than two samples, or the stream's last (no sample after it), stays free.
+    """
+
+    def __init__(self, stamps: _Stamps | None, nodes: np.ndarray, noises: dict[str, tuple[np.random.Generator, np.ndarray, np.ndarray]]) -> None:
+        self.stamps, self.nodes, self.noises = stamps, nodes, noises
+        self.k = 0  # the next period to generate
+        self.prev = math.nan  # the last generated sample's stamp
+        self.carry = {name: None for name in noises}  # the z drawn ahead for the next period's first sample
+        self.buffer_s = np.empty(0)
+        self.buffer = {name: np.empty((0, sigma.shape[1])) for name, (_, sigma, _) in noises.items()}
+
+    def _period(self, k: int) -> None:
+        t0, t1 = float(self.nodes[k]), float(self.nodes[k + 1])
+        s = self.stamps.take(t1) if k < len(self.nodes) - 2 else self.stamps.take(math.inf)
+        nxt = self.stamps.peek()
+        n = len(s)
+        if n == 0:
+            return
+        T = t1 - t0
+        start = t0 if math.isnan(self.prev) else max(self.prev, t0)
+        weights = np.diff(s, prepend=start) / T
+        tail = 0.0 if nxt is None else (t1 - s[-1]) / T  # the next sample's share of this period
+        for name, (rng, sigma, pinned) in self.noises.items():
+            w = sigma.shape[1]
+            first = self.carry[name]
+            z = rng.standard_normal((n, w)) if first is None else np.vstack([first[None, :], rng.standard_normal((n - 1, w))])
+            self.carry[name] = None if nxt is None else rng.standard_normal(w)
+            values = sigma[k] * z
+            target = pinned[k]
+            if nxt is not None and n >= 2 and np.all(np.isfinite(target)) and k + 1 < len(sigma):
+                a = weights[1:]
+                free = weights[0] * values[0] + tail * sigma[_period_index(self.nodes, np.array([nxt]), "left")[0]] * self.carry[name]
+                values[1:] += a[:, None] * ((target - free - a @ values[1:]) / (a @ a))
+            self.buffer[name] = np.concatenate([self.buffer[name], values])
+        self.buffer_s = np.concatenate([self.buffer_s, s])
+        self.prev = float(s[-1])
+
+    def take(self, until: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """The samples stamped up to ``until`` not taken before: stamps (n,) and each noise (n, w)."""
+        periods = len(self.nodes) - 1
+        while self.k < periods and self.nodes[self.k] < until and not (self.stamps.done and len(self.stamps.buffer) == 0):
+            self._period(self.k)
+            self.k += 1
+        m = int(np.searchsorted(self.buffer_s, until, side="right"))
+        s, self.buffer_s = self.buffer_s[:m], self.buffer_s[m:]
+        out = {}
+        for name in self.buffer:
+            out[name], self.buffer[name] = self.buffer[name][:m], self.buffer[name][m:]
+        return s, out
 
 
 class SensorStreamSampler:
@@ -513,7 +637,7 @@ class SensorStreamSampler:
     def __init__(self, trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_radius: float, gravity: float, *,
                  joint_rate_hz: float, imu_rate_hz: float, stamp_jitter_s: float = 0.0, encoder_ticks_per_rev: int = 0,
                  loss_probability: float = 0.0, random_phase: bool = True, end: float | None = None,
-                 gravity_at=None) -> None:
+                 gravity_at=None, epochs: Trajectory | None = None) -> None:
         tr = trajectory
         if len(tr.t) < 2:
             raise ConfigError("sensor-rate streams need a trajectory of at least two rows")
@@ -558,11 +682,36 @@ class SensorStreamSampler:
         stamps = lambda rate, name: _Stamps(rate, jitter, self.rngs[name], random_phase, self.end, start) if rate else None  # noqa: E731
         self._wheel_stamps = stamps(self.joint_rate, "joint_states_stamps")
         self._imu_stamps = stamps(self.imu_rate, "imu_stamps")
+        # The period means are pinned to the 60 s epochs' noise of the same seed (sample_measurements
+        # of ``epochs``, default this trajectory), period (t_k, t_{k+1}] to the epoch stamped t_{k+1}:
+        # the same seed gives the same period-mean noise at any rate (a paired comparison).
+        ep_tr = tr if epochs is None else epochs
+        ep = epoch_noise(ep_tr, noise, seed, wheel_radius)
+        row = {float(t): i for i, t in enumerate(ep_tr.t)}
+        pinned_rows = np.array([row.get(float(t), -1) for t in tr.t[1:]])
+        paired = pinned_rows >= 0
+
+        def pinned(values: np.ndarray | None) -> np.ndarray:
+            out = np.full((len(paired), 1 if values is None or values.ndim == 1 else values.shape[1]), math.nan)
+            if values is not None:
+                out[paired] = values[pinned_rows[paired]].reshape(int(paired.sum()), -1)
+            return out
+
+        periods = len(tr.t) - 1
+        rate_sigma = FilterNoise(wheel_rim_sigma=noise.wheel_rim_sigma_mps).wheel_rate_sigma(tr.wheel_rates[:-1], self.wheel_radius)
+        constant = lambda sigma: np.full((periods, 1), sigma)  # noqa: E731
         r = self.rngs
-        self._tilt_phase = float(r["tilt"].uniform(0.0, 2.0 * math.pi))
-        self._roll_phase = float(r["roll"].uniform(0.0, 2.0 * math.pi))
-        self._torque_scale = 1.0 + noise.wheel_torque_scale_error * r["wheel_torque"].standard_normal(6)
-        self._torque_error = np.empty((0, 6))  # one per period, drawn as the periods come
+        self._wheel_noise = _PinnedWhite(self._wheel_stamps, tr.t, {
+            "rate": (r["wheel_velocity"], rate_sigma * self.sigma["wheel_rate_scale"], pinned(ep.rate_error))}) if self._wheel_stamps else None
+        imu_noises = {"gyro": (r["gyro"], constant(self.sigma["gyro_radps"]), pinned(ep.yaw_error)),
+                      "tilt": (r["tilt"], constant(self.sigma["tilt_white_rad"]), pinned(ep.tilt_white))}
+        if tr.gravity_body is not None:
+            imu_noises["roll"] = (r["roll"], constant(self.sigma["tilt_white_rad"]), pinned(ep.roll_white))
+        self._imu_noise = _PinnedWhite(self._imu_stamps, tr.t, imu_noises) if self._imu_stamps else None
+        self._tilt_phase, self._roll_phase = ep.tilt_phase, ep.roll_phase
+        self._torque_scale = ep.torque_scale
+        self._torque_pinned = pinned(ep.torque_error) if ep.torque_error is not None else None
+        self._torque_error = np.empty((0, 6))  # one per period, drawn as the periods come (where not pinned)
         self._bias = 0.0
         self._bias_t = math.nan
         self._heading_slot = math.floor(start / noise.heading_period_s) - 1  # the first sample is a fix
@@ -570,6 +719,7 @@ class SensorStreamSampler:
             "seed": self.seed,
             "stream_seeds": {name: [self.seed, i] for name, i in STREAM_IDS.items()},
             "contract_seed": self.seed if contract else None,  # a 60 s stream is sample_measurements(seed)
+            "period_means_pinned": int(paired.sum()),  # periods whose means carry the 60 s epochs' noise of the seed
             "joint_rate_hz": self.joint_rate, "imu_rate_hz": self.imu_rate, "period_s": T,
             "phase_s": {"joint_states": self._wheel_stamps.phase if self._wheel_stamps else 0.0,
                         "imu/data": self._imu_stamps.phase if self._imu_stamps else 0.0},
@@ -599,15 +749,14 @@ class SensorStreamSampler:
             return WheelSamples(tr.t[rows].astype(float), self._contract_angles[rows].reshape(-1, 6),
                                 np.array([m.wheel_rates for m in ms]).reshape(-1, 6), np.array([m.steer for m in ms]).reshape(-1, 6),
                                 np.array([m.wheel_torques for m in ms]).reshape(-1, 6) if torque_on else None)
-        s = self._wheel_stamps.take(until)
+        s, drawn = self._wheel_noise.take(until)
         n = len(s)
         k = _period_index(tr.t, s, "left")
         omega = tr.wheel_rates[k]
-        sigma = FilterNoise(wheel_rim_sigma=noise.wheel_rim_sigma_mps).wheel_rate_sigma(omega, self.wheel_radius)  # 60 s sigma
         # The encoders read the integral of the noisy rate (each sample's rate held over the interval
         # since the previous one): the angle error is a random walk, so the increments of
         # consecutive periods are independent, as METHOD's white noise of the period means is.
-        rate_error = sigma * self.sigma["wheel_rate_scale"] * self.rngs["wheel_velocity"].standard_normal((n, 6))
+        rate_error = drawn["rate"]
         dt = np.diff(s, prepend=self._wheel_walk[0] if math.isfinite(self._wheel_walk[0]) else (s[0] if n else 0.0))
         walk = self._wheel_walk[1] + np.cumsum(rate_error * dt[:, None], axis=0)
         if n:
@@ -624,8 +773,10 @@ class SensorStreamSampler:
             need = int(k.max()) + 1 if n else 0
             if need > len(self._torque_error):
                 more = self.rngs["wheel_torque"].standard_normal((need - len(self._torque_error), 6))
-                self._torque_error = np.concatenate([self._torque_error, more])
-            torque = tr.wheel_torques[k] * self._torque_scale + noise.wheel_torque_sigma_nm * self._torque_error[k]
+                more *= noise.wheel_torque_sigma_nm
+                at = self._torque_pinned[len(self._torque_error):need]
+                self._torque_error = np.concatenate([self._torque_error, np.where(np.isfinite(at), at, more)])
+            torque = tr.wheel_torques[k] * self._torque_scale + self._torque_error[k]
         keep = self._keep("joint_states", n)
         return WheelSamples(s[keep], angle[keep], velocity[keep], tr.steer[k][keep], None if torque is None else torque[keep])
 
@@ -637,11 +788,11 @@ class SensorStreamSampler:
             return ImuSamples(tr.t[rows].astype(float), np.array([m.yaw_rate for m in ms], dtype=float),
                               np.array([m.specific_force for m in ms], dtype=float).reshape(-1, 3),
                               np.array([math.nan if m.heading is None else m.heading for m in ms], dtype=float))
-        s = self._imu_stamps.take(until)
+        s, drawn = self._imu_noise.take(until)
         n = len(s)
         r = self.rngs
         state = model_state_at(tr, s, side="left", stages=self.stages)
-        yaw = state.r + self.sigma["gyro_radps"] * r["gyro"].standard_normal(n)
+        yaw = state.r + drawn["gyro"][:, 0]
         if noise.has_gyro_bias and n:
             degph = math.radians(1.0) / 3600.0
             walk = noise.gyro_bias_walk_degph_rth * degph / math.sqrt(3600.0)
@@ -657,7 +808,7 @@ class SensorStreamSampler:
         # accelerometer's noise adds: a rotation by it would shorten the period's mean vector by
         # exp(-sigma^2 / 2) (1.8 % of g at 200 Hz), which the estimator would read as less gravity.
         pitch_drift = drift * np.sin(drift_w * s + self._tilt_phase)
-        pitch_white = self.sigma["tilt_white_rad"] * r["tilt"].standard_normal(n)
+        pitch_white = drawn["tilt"][:, 0]
         if tr.gravity_body is None:
             slope = tr.slope + pitch_drift
             dforce_dslope = self.gravity * np.stack([np.cos(slope) * np.sin(state.psi), np.cos(slope) * np.cos(state.psi),
@@ -665,7 +816,7 @@ class SensorStreamSampler:
             force = specific_force_on_plane(slope, state.psi, self.gravity) + pitch_white[:, None] * dforce_dslope
         else:
             roll_drift = drift * np.sin(drift_w * s + self._roll_phase)
-            roll_white = self.sigma["tilt_white_rad"] * r["roll"].standard_normal(n)
+            roll_white = drawn["roll"][:, 0]
             if self.gravity_at is not None:
                 g = np.array([self.gravity_at(x, y, p) for x, y, p in zip(state.x, state.y, state.psi)]).reshape(-1, 3)
             else:  # the terrain is not in the trajectory: its rows' body-frame gravity, linear in time

@@ -445,6 +445,13 @@ MUTATIONS: list[Mutation] = [
         "            force = specific_force_on_plane(slope + pitch_white, state.psi, self.gravity)\n",
         ("test/sim/test_sensor_rate.py::test_period_means_have_the_method_sigmas",),
     ),
+    Mutation(
+        "period-means-unpinned", "the sensor-rate noise left free of the 60 s epochs' draws of the seed (an unpaired comparison)",
+        "rover_sim/sensors.py",
+        "                values[1:] += a[:, None] * ((target - free - a @ values[1:]) / (a @ a))\n",
+        "                pass\n",
+        ("test/sim/test_localization_study.py::test_sensor_rate_path_carries_the_epochs_noise_of_the_seed",),
+    ),
 ]
 
 

@@ -167,6 +167,35 @@ def _rows_from(trajectory, first: int):
                                   if isinstance(getattr(trajectory, f.name), np.ndarray) and len(getattr(trajectory, f.name)) == n})
 
 
+def test_sensor_rate_path_carries_the_epochs_noise_of_the_seed():
+    """Paper sensors at 50 Hz / 200 Hz, 1 ms jitter, over rows 25-39 of the reference traverse: the
+    noise of each integrated period (the paper run minus the perfect run of the same seed, whose
+    stamps are the same) is the 60 s epoch's noise of that seed (sample_measurements, paper minus
+    perfect): the wheel rates' and the gyro's to 1e-6 of their sigma (both are linear in the
+    samples, pinned exactly), the specific force's to 5 % of the tilt sigma (first order in the
+    tilt; the drift at the epoch's end, not over the period). Unpaired draws differ by ~1.4 sigma."""
+    rover = load_rover()
+    truth = run_traverse(rover, replace(TraverseConfig.load(), max_duration=39 * 60.0)).trajectory
+    tr = _rows_from(truth, 25)
+    paper = SensorNoise()
+    args = (rover.wheel_radius, rover.gravity)
+    noisy, record = sensor_rate_measurements(tr, paper, 1003, *args, joint_rate_hz=50.0, imu_rate_hz=200.0, stamp_jitter_s=1e-3)
+    clean, _ = sensor_rate_measurements(tr, SensorNoise.perfect(), 1003, *args, joint_rate_hz=50.0, imu_rate_hz=200.0, stamp_jitter_s=1e-3)
+    epochs = sample_measurements(tr, paper, 1003, *args)
+    exact = sample_measurements(tr, SensorNoise.perfect(), 1003, *args)
+    assert record["period_means_pinned"] == len(tr.t)  # every period but the one held after the end
+    noise_of = lambda ms, zero, name: np.array([np.atleast_1d(getattr(m, name)) - np.atleast_1d(getattr(z, name))  # noqa: E731
+                                                for m, z in zip(ms, zero)])
+    sigma_rate = np.array([paper.filter_noise().wheel_rate_sigma(m.wheel_rates, rover.wheel_radius) for m in exact])
+    rate_got, rate_want = noise_of(noisy, clean, "wheel_rates"), noise_of(epochs, exact, "wheel_rates")
+    assert np.max(np.abs(rate_got - rate_want) / sigma_rate) < 1e-6
+    sigma_gyro = math.radians(paper.yaw_rate_sigma_degps)
+    assert np.max(np.abs(noise_of(noisy, clean, "yaw_rate") - noise_of(epochs, exact, "yaw_rate"))) < 1e-6 * sigma_gyro
+    sigma_force = math.radians(paper.tilt_noise_deg) * rover.gravity
+    assert np.max(np.abs(noise_of(noisy, clean, "specific_force") - noise_of(epochs, exact, "specific_force"))) < 0.05 * sigma_force
+    assert np.std(rate_want / sigma_rate) > 0.5  # the noise is there to compare
+
+
 def test_sensor_rate_path_without_noise_is_the_60s_contract():
     """Perfect sensors at 10 Hz (joint_states) / 50 Hz (imu/data), 1 ms jitter, random phases,
     over rows 25-39 of the reference traverse (t_0 = 1500 s; the turn's steer starts at row 34):
