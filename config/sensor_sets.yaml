@@ -45,6 +45,14 @@
 #     which is held over each period (friction ripple and calibration that a 60 s mean does not
 #     average out, see paper_torque: the sample's and the period mean's sigma are both
 #     wheel_torque_sigma_nm).
+#   paired with the 60 s epochs: for a seed, each period's mean of the white noises above (wheel
+#     rate error, gyro, white tilt; and the torque error, the tilt drift's phase and the torque
+#     scale factors) is the draw the 60 s epochs of the same seed carry for that period
+#     (rover_sim/sensors.py epoch_noise): the samples are drawn white (sigma s) and then moved along
+#     their hold weights so that the period's mean is that draw. That is the law of white samples
+#     given their mean, the mean drawn from its own law, to O(1/n) per sample, so the sigmas above
+#     hold; the same seed at any rate is then a paired comparison with the 60 s contract.
+#     The gyro bias walk and the heading fixes are not paired (drawn at the samples' own times).
 
 # The paper's sensors (§4.2), the default everywhere: wheel rates, steering, gyro, accelerometer.
 paper:

@@ -34,8 +34,10 @@ that the 60 s means keep the sigmas above (the derivation is in ``config/sensor_
 and the truth between the 60 s rows taken from the dynamic model (:func:`model_state_at`,
 :func:`wheel_angles_at`). There the tilt's slow drift rotates gravity as above, but its per-sample
 white noise (``sigma sqrt(f T)``, 11 deg at 200 Hz) is added to first order in the angle, as an
-accelerometer's noise adds, so that a period mean keeps gravity's length. A rate of 0 is the 60 s
-contract: :func:`sample_measurements`' epochs.
+accelerometer's noise adds, so that a period mean keeps gravity's length. Each period's mean of
+the white noises is the draw the 60 s epochs of the same seed carry for it (:func:`epoch_noise`,
+:class:`_PinnedWhite`): a seed at sensor rate and at 60 s is a paired comparison. A rate of 0 is
+the 60 s contract: :func:`sample_measurements`' epochs.
 """
 from __future__ import annotations
 
@@ -590,7 +592,7 @@ class _PinnedWhite:
 
     def _period(self, k: int) -> None:
         t0, t1 = float(self.nodes[k]), float(self.nodes[k + 1])
-        s = self.stamps.take(t1) if k < len(self.nodes) - 2 else self.stamps.take(math.inf)
+        s = self.stamps.take(t1)
         nxt = self.stamps.peek()
         n = len(s)
         if n == 0:
@@ -606,7 +608,7 @@ class _PinnedWhite:
             self.carry[name] = None if nxt is None else rng.standard_normal(w)
             values = sigma[k] * z
             target = pinned[k]
-            if nxt is not None and n >= 2 and np.all(np.isfinite(target)) and k + 1 < len(sigma):
+            if nxt is not None and n >= 2 and np.all(np.isfinite(target)):
                 a = weights[1:]
                 free = weights[0] * values[0] + tail * sigma[_period_index(self.nodes, np.array([nxt]), "left")[0]] * self.carry[name]
                 values[1:] += a[:, None] * ((target - free - a @ values[1:]) / (a @ a))
@@ -617,7 +619,7 @@ class _PinnedWhite:
     def take(self, until: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """The samples stamped up to ``until`` not taken before: stamps (n,) and each noise (n, w)."""
         periods = len(self.nodes) - 1
-        while self.k < periods and self.nodes[self.k] < until and not (self.stamps.done and len(self.stamps.buffer) == 0):
+        while self.k < periods and self.nodes[self.k] < until and self.stamps.peek() is not None:
             self._period(self.k)
             self.k += 1
         m = int(np.searchsorted(self.buffer_s, until, side="right"))
@@ -847,7 +849,7 @@ class SensorStreamSampler:
 def sample_sensor_streams(trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_radius: float, gravity: float, *,
                           joint_rate_hz: float, imu_rate_hz: float, stamp_jitter_s: float = 0.0, encoder_ticks_per_rev: int = 0,
                           loss_probability: float = 0.0, random_phase: bool = True, end: float | None = None,
-                          gravity_at=None) -> SensorStreams:
+                          gravity_at=None, epochs: Trajectory | None = None) -> SensorStreams:
     """The wheel (``joint_states``) and IMU (``imu/data``) sample streams of ``trajectory`` at the
     rates of a real rover stack (METHOD §7, last bullet), each time-ordered, up to ``end`` (default
     the trajectory's end). A rate of 0 keeps that stream at the 60 s contract: exactly the epochs of
@@ -879,10 +881,15 @@ def sample_sensor_streams(trajectory: Trajectory, noise: SensorNoise, seed: int,
     as the set's. ``loss_probability``: each sample of either stream is dropped with it (seeded).
 
     ``T`` is the trajectory's control period (60 s). Every quantity draws from its own generator
-    ``default_rng([seed, STREAM_IDS[name]])``; ``meta`` records them. ``gravity_at(x, y, psi)``:
+    ``default_rng([seed, STREAM_IDS[name]])``; ``meta`` records them. The period means of the
+    white noises (wheel rate, gyro, white tilt) and the torque errors are pinned to
+    :func:`epoch_noise` of ``epochs`` (default ``trajectory``) and ``seed``, period ``(t_k,
+    t_{k+1}]`` to the epoch stamped ``t_{k+1}`` where there is one; the tilt drift's phase and the
+    torque scale factors are the epochs' too. ``gravity_at(x, y, psi)``:
     on a terrain trajectory, the body-frame gravity at a pose (else the rows' gravity, linear in
     time). Cost: about 0.2 s per hour of 50 Hz wheels + 200 Hz IMU."""
     sampler = SensorStreamSampler(trajectory, noise, seed, wheel_radius, gravity, joint_rate_hz=joint_rate_hz, imu_rate_hz=imu_rate_hz,
                                   stamp_jitter_s=stamp_jitter_s, encoder_ticks_per_rev=encoder_ticks_per_rev,
-                                  loss_probability=loss_probability, random_phase=random_phase, end=end, gravity_at=gravity_at)
+                                  loss_probability=loss_probability, random_phase=random_phase, end=end, gravity_at=gravity_at,
+                                  epochs=epochs)
     return sampler.take(sampler.end)
