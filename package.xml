@@ -31,7 +31,7 @@
   <!-- Soil-map images (rover_slip_loc/maps/images.py): PGM and PNG -->
   <exec_depend>python3-pil</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- The progress bar of rover_sim's reproduce (rover_sim/progress.py) -->
+  <!-- The progress bar of rover_sim's reproduce (rover_sim/studies/progress.py) -->
   <exec_depend>python3-tqdm</exec_depend>
   <!-- Bags (rover_slip_loc/bags): rosbags (key in rosdistro rosdep/python.yaml, a pip rule).
        The `mcap` Python library has no rosdep key: README.md gives its pip install step. -->

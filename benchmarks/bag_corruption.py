@@ -201,7 +201,7 @@ def write_small_bag(path: Path, epochs: int = 8) -> Path:
 
 def write_demo_bag(path: Path, epochs: int = 40) -> Path:
     """The bag of a ``demo`` run of ``epochs`` epochs (in a process of its own)."""
-    subprocess.run([sys.executable, "-m", "rover_sim.demo", "--out", str(path),
+    subprocess.run([sys.executable, "-m", "rover_sim.apps.demo", "--out", str(path),
                     "--max-epochs", str(epochs)], check=True, capture_output=True, text=True)
     return path
 

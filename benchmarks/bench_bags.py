@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
             bag = Path(tmp) / "demo"
             env = dict(os.environ, ROS_DOMAIN_ID=str(1 + os.getpid() % 100),
                        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-            subprocess.run([sys.executable, "-m", "rover_sim.demo", "--out", str(bag)],
+            subprocess.run([sys.executable, "-m", "rover_sim.apps.demo", "--out", str(bag)],
                            env=env, check=True, capture_output=True, text=True)
         types, records = replayed(bag)
         ours, bare = [], []

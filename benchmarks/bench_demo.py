@@ -20,15 +20,15 @@ def main() -> None:
     env = dict(os.environ, ROS_DOMAIN_ID=str(1 + os.getpid() % 100), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        result = subprocess.run([sys.executable, "-m", "rover_sim.demo", "--out", str(Path(tmp) / "demo")],
+        result = subprocess.run([sys.executable, "-m", "rover_sim.apps.demo", "--out", str(Path(tmp) / "demo")],
                                 env=env, capture_output=True, text=True, check=True)
         demo_s = time.perf_counter() - start
     stages = next(line for line in result.stdout.splitlines() if line.startswith("stage times"))
 
     from rover_slip_loc.physics.config import load_rover, load_soil
     from rover_slip_loc.estimation.estimators import DeadReckoning, SlipCorrectedOdometry
-    from rover_sim.sensors import SensorNoise, sample_measurements
-    from rover_sim.traverse import run_traverse
+    from rover_sim.world.sensors import SensorNoise, sample_measurements
+    from rover_sim.world.traverse import run_traverse
 
     start = time.perf_counter()
     rover = load_rover()

@@ -28,7 +28,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rover_slip_loc.estimation.measurement_stream import MeasurementStream  # noqa: E402
 from rover_slip_loc.estimation.parameters import DEFAULTS  # noqa: E402
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, time_from_seconds  # noqa: E402
-from rover_sim.simulator_node import SimulatorNode  # noqa: E402
+from rover_sim.apps.simulator_node import SimulatorNode  # noqa: E402
 
 
 def spin_until(executor, condition, timeout_s: float = 30.0) -> None:

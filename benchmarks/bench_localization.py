@@ -20,8 +20,8 @@ import time
 
 from rover_slip_loc.physics.config import load_rover, load_soil
 from rover_slip_loc.estimation.estimators import DeadReckoning, SlipCorrectedOdometry, SteeringOdometry
-from rover_sim.sensors import load_sensor_set, sample_measurements
-from rover_sim.traverse import run_traverse
+from rover_sim.world.sensors import load_sensor_set, sample_measurements
+from rover_sim.world.traverse import run_traverse
 
 
 def step_times(estimator, measurements) -> list[float]:
@@ -67,7 +67,7 @@ def main() -> None:
           f"(+{(guard - bare) * 1e6:.0f} us, {guard / bare:.3f}x)")
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "rover_sim.localization_study", "--seeds", str(args.seeds), "--out", out], check=True, stdout=subprocess.DEVNULL)
+        subprocess.run([sys.executable, "-m", "rover_sim.studies.localization_study", "--seeds", str(args.seeds), "--out", out], check=True, stdout=subprocess.DEVNULL)
         print(f"localization_study --seeds {args.seeds}: {time.perf_counter() - start:.1f} s wall (goal <= 120 s)")
 
 

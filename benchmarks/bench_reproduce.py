@@ -30,8 +30,8 @@ import time
 from pathlib import Path
 
 from rover_slip_loc.physics.config import load_rover
-from rover_sim.scenarios import DriveScenario, load_scenario
-from rover_sim.traversability import final_position_difference, replay_quasi_static, replay_stiff, run_drive
+from rover_sim.studies.traversability import final_position_difference, replay_quasi_static, replay_stiff, run_drive
+from rover_sim.world.scenarios import DriveScenario, load_scenario
 
 GOAL_REPRODUCE_S = 60.0
 GOAL_REAL_TIME_FACTOR = 10_000.0
@@ -42,7 +42,7 @@ def time_reproduce(*options: str) -> float:
     """Wall time of a fresh ``reproduce --out DIR`` process (imports, pool, runs, figures) [s]."""
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "rover_sim.reproduce", *options, "--out", out], check=True,
+        subprocess.run([sys.executable, "-m", "rover_sim.studies.reproduce", *options, "--out", out], check=True,
                        stdout=subprocess.DEVNULL, env={**os.environ, "MPLBACKEND": "Agg"})
         return time.perf_counter() - start
 

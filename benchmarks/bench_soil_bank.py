@@ -21,8 +21,8 @@ import time
 from rover_slip_loc.estimation.estimators import SlipCorrectedOdometry
 from rover_slip_loc.estimation.soil_bank import SoilBankOdometry
 from rover_slip_loc.physics.config import load_rover, load_soil
-from rover_sim.sensors import load_sensor_set, sample_measurements
-from rover_sim.traverse import run_traverse
+from rover_sim.world.sensors import load_sensor_set, sample_measurements
+from rover_sim.world.traverse import run_traverse
 
 SOILS = ("drift", "mixed", "cloddy")
 

@@ -1,7 +1,7 @@
 """Benchmark of issue 19's period integration: the cost of one sensor-rate input message.
 
 The reference traverse's first ``--periods`` 60 s periods are sampled at sensor rate
-(:func:`rover_sim.sensors.sample_sensor_streams`: ``joint_states`` at 50 Hz and ``imu/data`` at
+(:func:`rover_sim.world.sensors.sample_sensor_streams`: ``joint_states`` at 50 Hz and ``imu/data`` at
 200 Hz, each with its own random phase and a 1 ms Gaussian stamp jitter, the ``paper`` sensor
 set, seed 1) and fed in stamp order, as the simulator node publishes them, to
 
@@ -56,10 +56,10 @@ from rover_slip_loc.estimation.parameters import DEFAULTS  # noqa: E402
 from rover_slip_loc.estimation.periods import PeriodIntegrator, PeriodResult  # noqa: E402
 from rover_slip_loc.physics.config import Rover, load_rover  # noqa: E402
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, time_from_seconds  # noqa: E402
-from rover_sim.runner import Trajectory  # noqa: E402
-from rover_sim.sensors import SensorNoise, SensorStreams, load_sensor_set, sample_measurements, sample_sensor_streams  # noqa: E402
-from rover_sim.simulator_node import imu_covariances  # noqa: E402
-from rover_sim.traverse import run_traverse  # noqa: E402
+from rover_sim.apps.simulator_node import imu_covariances  # noqa: E402
+from rover_sim.world.runner import Trajectory  # noqa: E402
+from rover_sim.world.sensors import SensorNoise, SensorStreams, load_sensor_set, sample_measurements, sample_sensor_streams  # noqa: E402
+from rover_sim.world.traverse import run_traverse  # noqa: E402
 
 JOINT_RATE_HZ = 50.0
 IMU_RATE_HZ = 200.0
@@ -121,7 +121,7 @@ def integrator_calls(streams: SensorStreams, order: Sequence[tuple[float, int, i
 
 def sensor_messages(inputs: Inputs, order: Sequence[tuple[float, int, int]], frame_id: str = "base_link") -> list[Message]:
     """The ``JointState`` and ``Imu`` message of every sample, built as the simulator node's
-    sensor-rate publisher builds them (``rover_sim.simulator_node``: same conversions, same
+    sensor-rate publisher builds them (``rover_sim.apps.simulator_node``: same conversions, same
     IMU covariances for the rate)."""
     w, m = inputs.streams.wheels, inputs.streams.imu
     cov = imu_covariances(inputs.noise, inputs.rover.gravity, imu_rate_hz=IMU_RATE_HZ,

@@ -31,8 +31,8 @@ from rover_slip_loc.estimation.measurement_stream import MeasurementStream  # no
 from rover_slip_loc.estimation.parameters import DEFAULTS  # noqa: E402
 from rover_slip_loc.physics.config import load_rover, load_soil  # noqa: E402
 from rover_slip_loc.ros.conversions import imu_from_measurement, joint_state_from_measurement, time_from_seconds  # noqa: E402
-from rover_sim.sensors import SensorStreamSampler, load_sensor_set  # noqa: E402
-from rover_sim.traverse import TraverseConfig, run_traverse  # noqa: E402
+from rover_sim.world.sensors import SensorStreamSampler, load_sensor_set  # noqa: E402
+from rover_sim.world.traverse import TraverseConfig, run_traverse  # noqa: E402
 
 
 def _step(before, after) -> tuple[float, float, float]:

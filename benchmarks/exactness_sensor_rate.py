@@ -2,10 +2,10 @@
 same slip-corrected filter:
 
 * default: sensor-rate streams that reproduce the 60 s contract's period means
-  (rover_sim.contract_streams) against the contract itself (seed 1 for the sensor noise of the
+  (rover_sim.world.contract_streams) against the contract itself (seed 1 for the sensor noise of the
   epochs, the demo's; seed 3 for the stream stamps);
 * ``--noise-free``: the simulator's noise-free sensors at sensor rate (its own streams,
-  rover_sim.sensor_rate_periods) against its noise-free 60 s output.
+  rover_sim.world.sensor_rate_periods) against its noise-free 60 s output.
 
     .venv/bin/python benchmarks/exactness_sensor_rate.py [--noise-free] [--joint-hz 50] [--imu-hz 200] [--epochs 0]
 
@@ -25,10 +25,10 @@ import numpy as np  # noqa: E402
 
 from rover_slip_loc.estimation.estimators import SlipCorrectedOdometry  # noqa: E402
 from rover_slip_loc.physics.config import load_rover, load_soil  # noqa: E402
-from rover_sim.contract_streams import contract_streams, integrate_streams  # noqa: E402
-from rover_sim.sensor_rate_periods import sensor_rate_measurements  # noqa: E402
-from rover_sim.sensors import SensorNoise, load_sensor_set, sample_measurements  # noqa: E402
-from rover_sim.traverse import TraverseConfig, run_traverse  # noqa: E402
+from rover_sim.world.contract_streams import contract_streams, integrate_streams  # noqa: E402
+from rover_sim.world.sensor_rate_periods import sensor_rate_measurements  # noqa: E402
+from rover_sim.world.sensors import SensorNoise, load_sensor_set, sample_measurements  # noqa: E402
+from rover_sim.world.traverse import TraverseConfig, run_traverse  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-# Sensor sets of the simulator and the localization study (rover_sim/sensors.py, METHOD §7).
+# Sensor sets of the simulator and the localization study (rover_sim/world/sensors.py, METHOD §7).
 # Pick one with `localization_study --sensors NAME` or the simulator's `sensor_set` parameter.
 # Every key, its unit and its range (checked at load; a missing optional key takes the default):
 #   wheel_rim_sigma_mps       each wheel's rate noise as rim speed [m/s] at 0.0779 rad/s,
@@ -21,7 +21,7 @@
 #                             period; the true rate follows it with this relative sigma [-], [0, 1];
 #                             null or absent = no command (the paper's estimator does not have it)
 #
-# Sensor rate (METHOD §7, last bullet; rover_sim/sensors.py sample_sensor_streams, the simulator's
+# Sensor rate (METHOD §7, last bullet; rover_sim/world/sensors.py sample_sensor_streams, the simulator's
 # joint_states_rate_hz / imu_rate_hz). Every sigma above is that of a 60 s PERIOD MEAN (T = 60 s,
 # the estimator's period). A stream at f Hz draws per sample so that the period means keep them:
 #   white noise: n samples (n = f T) of sigma s average to s / sqrt(n), so s = sigma sqrt(f T).
@@ -48,7 +48,7 @@
 #   paired with the 60 s epochs: for a seed, each period's mean of the white noises above (wheel
 #     rate error, gyro, white tilt; and the torque error, the tilt drift's phase and the torque
 #     scale factors) is the draw the 60 s epochs of the same seed carry for that period
-#     (rover_sim/sensors.py epoch_noise): the samples are drawn white (sigma s) and then moved along
+#     (rover_sim/world/sensors.py epoch_noise): the samples are drawn white (sigma s) and then moved along
 #     their hold weights so that the period's mean is that draw. That is the law of white samples
 #     given their mean, the mean drawn from its own law, to O(1/n) per sample, so the sigmas above
 #     hold; the same seed at any rate is then a paired comparison with the 60 s contract.

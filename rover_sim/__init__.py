@@ -1,1 +1,1 @@
-"""rover_sim: scenarios, controllers, sensor models and the simulator of the rover (ground truth)."""
+"""rover_sim: the simulated rover (ground truth) in ``world``, the studies on it in ``studies``, the executables in ``apps``; imports point down apps -> studies -> world -> rover_slip_loc."""

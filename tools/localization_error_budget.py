@@ -4,7 +4,7 @@ Runs the slip-corrected filter, always assuming the ``paper`` sensor specificati
 configured soil tolerance, on sensors with one error source at a time switched off (or on, or
 on in one phase of the traverse only), and splits the final position error into along-track and
 cross-track (relative to the truth's final heading). The sensor draws come in a fixed order
-(rover_sim.sensors.sample_measurements), so switching one source off leaves the other sources'
+(rover_sim.world.sensors.sample_measurements), so switching one source off leaves the other sources'
 noise of a seed bit-identical. Usage (development seeds by default):
 
     .venv/bin/python tools/localization_error_budget.py --first-seed 0 --seeds 20 [--per-period]
@@ -20,9 +20,9 @@ import numpy as np
 
 from rover_slip_loc.estimation.estimators import ModelUncertainty, SlipCorrectedOdometry
 from rover_slip_loc.physics.config import load_rover
-from rover_sim.localization_study import Mismodel
-from rover_sim.sensors import load_sensor_set, sample_measurements
-from rover_sim.traverse import TraverseController, run_traverse
+from rover_sim.studies.localization_study import Mismodel
+from rover_sim.world.sensors import load_sensor_set, sample_measurements
+from rover_sim.world.traverse import TraverseController, run_traverse
 
 SOURCES = ("wheel", "gyro", "tilt", "soil")
 PHASES = ("first_leg", "turn", "straight", "approach")

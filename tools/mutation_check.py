@@ -139,23 +139,23 @@ MUTATIONS: list[Mutation] = [
         (f"{T_ROVER}::test_gravity_on_a_plane_rising_towards_any_azimuth",),
     ),
     Mutation(
-        "world-row-zero-north", "the world's soil lookup with row 0 at the north edge", "rover_sim/worlds.py",
+        "world-row-zero-north", "the world's soil lookup with row 0 at the north edge", "rover_sim/world/worlds.py",
         "row = np.floor((np.asarray(y, dtype=float) - self.origin[1]) / self.resolution).astype(int)",
         "row = self.soil_grid.shape[0] - 1 - np.floor((np.asarray(y, dtype=float) - self.origin[1]) / self.resolution).astype(int)",
-        ("test/sim/test_worlds.py::test_row_zero_is_the_south_edge",),
+        ("test/sim/world/test_worlds.py::test_row_zero_is_the_south_edge",),
     ),
     Mutation(
-        "terrain-roll-is-pitch", "the accelerometer's roll error drawn equal to its pitch error", "rover_sim/sensors.py",
+        "terrain-roll-is-pitch", "the accelerometer's roll error drawn equal to its pitch error", "rover_sim/world/sensors.py",
         "float(roll_err[k]), float(tilt_err[k])",
         "float(tilt_err[k]), float(tilt_err[k])",
-        ("test/sim/test_sensors.py::test_the_accelerometer_on_a_terrain_errs_on_both_axes_independently",),
+        ("test/sim/world/test_sensors.py::test_the_accelerometer_on_a_terrain_errs_on_both_axes_independently",),
     ),
     Mutation(
         "world-speed-loop-on-truth", "the world guidance closes its speed loop on the true speed (the wheel rates carry the slip)",
-        "rover_sim/world_traverse.py",
+        "rover_sim/world/world_traverse.py",
         "return Command(self._turn(delta), wheel_rate=speed / self.rover.wheel_radius)",
         "return Command(self._turn(delta), target_speed=speed)",
-        ("test/sim/test_world_traverse.py::test_wheel_rates_are_open_loop_and_carry_no_slip",),
+        ("test/sim/world/test_world_traverse.py::test_wheel_rates_are_open_loop_and_carry_no_slip",),
     ),
     # --- evaluation and launch ------------------------------------------------------------------
     Mutation(
@@ -440,17 +440,17 @@ MUTATIONS: list[Mutation] = [
     ),
     Mutation(
         "tilt-white-rotated", "the sensor-rate accelerometer's per-sample white noise as a rotation (the period mean shortened)",
-        "rover_sim/sensors.py",
+        "rover_sim/world/sensors.py",
         "            force = specific_force_on_plane(slope, state.psi, self.gravity) + pitch_white[:, None] * dforce_dslope\n",
         "            force = specific_force_on_plane(slope + pitch_white, state.psi, self.gravity)\n",
-        ("test/sim/test_sensor_rate.py::test_period_means_have_the_method_sigmas",),
+        ("test/sim/world/test_sensor_rate.py::test_period_means_have_the_method_sigmas",),
     ),
     Mutation(
         "period-means-unpinned", "the sensor-rate noise left free of the 60 s epochs' draws of the seed (an unpaired comparison)",
-        "rover_sim/sensors.py",
+        "rover_sim/world/sensors.py",
         "                values[1:] += a[:, None] * ((target - free - a @ values[1:]) / (a @ a))\n",
         "                pass\n",
-        ("test/sim/test_localization_study.py::test_sensor_rate_path_carries_the_epochs_noise_of_the_seed",),
+        ("test/sim/studies/test_localization_study.py::test_sensor_rate_path_carries_the_epochs_noise_of_the_seed",),
     ),
 ]
 

@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     recorder = start("rover_slip_loc.ros.bag_recorder", {"output": bag, "overwrite": True, "use_sim_time": True}, out / "recorder.log")
     estimator = start("rover_slip_loc.ros.slip_estimator", {"use_sim_time": True}, out / "estimator.log")
     time.sleep(5.0)
-    simulator = start("rover_sim.simulator_node", sim_params, out / "simulator.log")
+    simulator = start("rover_sim.apps.simulator_node", sim_params, out / "simulator.log")
     try:
         simulator.wait(timeout=3600 * 6)
         time.sleep(max(5.0, 0.05 * (time.monotonic() - t0)))  # the recorder drains what it has queued

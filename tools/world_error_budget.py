@@ -8,7 +8,7 @@ two priors: the world's **true map** looked up at the estimated position (the st
 start, probability 1. The oracle cannot feed a position error back into the soil, so it bounds
 what any map lookup can reach with these sensors. The oracle then runs on sensors with one error
 source at a time switched off (the draws of the other sources of a seed stay bit-identical:
-rover_sim.sensors.sample_measurements draws in a fixed order). The final position error is
+rover_sim.world.sensors.sample_measurements draws in a fixed order). The final position error is
 split into along-track and cross-track (relative to the truth's final heading). Usage
 (development seeds only):
 
@@ -26,11 +26,11 @@ import numpy as np
 from rover_slip_loc.estimation.estimators import ModelUncertainty
 from rover_slip_loc.estimation.soil_bank import SoilBankOdometry
 from rover_slip_loc.physics.config import load_rover
-from rover_sim.localization_study import Mismodel
-from rover_sim.orbital_map import truth_soil_map
-from rover_sim.sensors import load_sensor_set, sample_measurements
-from rover_sim.world_traverse import run_world
-from rover_sim.worlds import load_world
+from rover_sim.studies.localization_study import Mismodel
+from rover_sim.world.orbital_map import truth_soil_map
+from rover_sim.world.sensors import load_sensor_set, sample_measurements
+from rover_sim.world.world_traverse import run_world
+from rover_sim.world.worlds import load_world
 
 SOURCES = {  # error source -> the SensorNoise fields that switch it off
     "wheel": ("wheel_rim_sigma_mps",),

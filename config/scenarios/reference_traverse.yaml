@@ -1,6 +1,6 @@
 # METHOD §6 scenario 4 (paper §4.1): the reference traverse of the localization study.
 # Ground truth for the estimators; run by `localization_study` and by the `simulator` node.
-kind: traverse              # traverse: a guided drive to a target among hazards (rover_sim/traverse.py)
+kind: traverse              # traverse: a guided drive to a target among hazards (rover_sim/world/traverse.py)
 description: "drift soil, hazards from a fixed seed, from (0, 0) to (100, 350) m"
 soil: drift                 # a soil name of config/soils.yaml
 slope_deg: 0.0              # inclination i of the plane [deg], in [0, 30]; rises towards +Y. Our choice:

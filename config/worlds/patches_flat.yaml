@@ -1,7 +1,7 @@
 # Issue 13 terrain world "patches_flat": level ground, soil patches of tens of metres
-# Loaded by rover_sim/worlds.py (`load_world("patches_flat")`); simulated by rover_sim/world_traverse.py;
+# Loaded by rover_sim/world/worlds.py (`load_world("patches_flat")`); simulated by rover_sim/world/world_traverse.py;
 # `localization_study --world patches_flat`. Units in the key names; every random part comes from `seed`.
-kind: world                 # world: a soil-class grid, a smooth height field and a route (rover_sim/worlds.py)
+kind: world                 # world: a soil-class grid, a smooth height field and a route (rover_sim/world/worlds.py)
 description: "level ground with drift, mixed and cloddy patches; 397 m in three legs"
 seed: 1301                 # integer in [0, 2^32): numpy seed of the soil patches, the hills and the hazards (recorded in results)
 area_m: [-40.0, 400.0, -40.0, 140.0]   # x_min, x_max, y_min, y_max of the grid [m] (x east, y north); start and waypoints inside
@@ -24,7 +24,7 @@ steering:                   # as the reference traverse: front and rear pairs st
   mode: front_rear          # turn centre: front (on the rear-axle line) | front_rear (midway between front and rear)
   steered_axles: front_rear # the mode's own axles | all: six-wheel Ackermann (per_wheel only)
   pair_angles: ackermann    # ackermann: inner and outer angles about the turn centre | equal: both at the bicycle angle
-guidance:                   # rover_sim/world_traverse.py: Eq. 14 on every leg, then a proportional approach
+guidance:                   # rover_sim/world/world_traverse.py: Eq. 14 on every leg, then a proportional approach
   target_speed_mh: 40.0     # Vd [m/h], > 0: open-loop wheel rate Omega = Vd / R (no feedback on the true speed)
   v_min_mh: 3.6             # slowest commanded speed of the final approach [m/h], in (0, target_speed_mh]
   waypoint_radius_m: 3.0    # a leg ends within this distance of its waypoint, or once the rover is past the
@@ -34,7 +34,7 @@ guidance:                   # rover_sim/world_traverse.py: Eq. 14 on every leg, 
   arrival_tolerance_m: 0.5  # the traverse ends within this distance of the target [m] (> 0)
   line_gain_distance_radpm: 0.03   # Eq. 14's Kd [rad/m], > 0. Not the paper's 0.08 with Kh 0.02: under the 60 s hold
   line_gain_heading: 0.2            # Eq. 14's Kh [rad/rad], > 0.  those oscillate with a growing amplitude on level
-                                    # ground (test/sim/test_world_traverse.py); these settle a 2 m offset in ~20 min
+                                    # ground (test/sim/world/test_world_traverse.py); these settle a 2 m offset in ~20 min
   max_steer_deg: 20.0       # bicycle steering limit [deg], in (0, 30]
   control_period_s: 60.0    # controls held over this period = the sensor period [s], in (0, 3600]
   max_duration_h: 20.0      # give up after this long [h], in (0, 100]

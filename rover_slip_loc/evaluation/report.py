@@ -46,7 +46,7 @@ EXIT_USAGE = 2
 @dataclass(frozen=True)
 class Scene:
     """What the map figure draws besides the tracks: hazard circles, the planned route, start and
-    target (east, north [m]). Built by whoever knows the world, e.g. ``rover_sim.evaluate_cli``."""
+    target (east, north [m]). Built by whoever knows the world, e.g. ``rover_sim.apps.evaluate_cli``."""
 
     hazard_centres: np.ndarray  # (N, 2) [m]
     hazard_radii: np.ndarray  # (N,) [m]

@@ -25,9 +25,9 @@ from rover_slip_loc.estimation.estimators import (
 )
 from rover_slip_loc.physics.quasi_static import kinematic_velocity
 from rover_slip_loc.physics.steering import front_rear_turn
-from rover_sim.runner import Trajectory
-from rover_sim.sensors import SensorNoise, load_sensor_set, sample_measurements
-from rover_sim.traverse import TraverseConfig, run_traverse
+from rover_sim.world.runner import Trajectory
+from rover_sim.world.sensors import SensorNoise, load_sensor_set, sample_measurements
+from rover_sim.world.traverse import TraverseConfig, run_traverse
 
 ROVER = load_rover()
 

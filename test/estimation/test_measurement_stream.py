@@ -342,8 +342,8 @@ def assert_publishable(outputs) -> None:
 @pytest.fixture(scope="module")
 def demo_epochs():
     """The demo's epochs (reference traverse, paper sensors, seed 1) and their truth."""
-    from rover_sim.sensors import load_sensor_set, sample_measurements
-    from rover_sim.traverse import TraverseConfig, run_traverse
+    from rover_sim.world.sensors import load_sensor_set, sample_measurements
+    from rover_sim.world.traverse import TraverseConfig, run_traverse
 
     rover = load_rover()
     run = run_traverse(rover, TraverseConfig.load(None))

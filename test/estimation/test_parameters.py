@@ -24,7 +24,7 @@ from rover_slip_loc.estimation.parameters import (
 from rover_slip_loc.evaluation.rerun import node_parameters
 from rover_slip_loc.physics.config import load_soil
 from rover_slip_loc.resources import config_path
-from rover_sim.evaluate_cli import main as evaluate_main
+from rover_sim.apps.evaluate_cli import main as evaluate_main
 
 
 def test_the_yaml_holds_exactly_the_schema_keys():

@@ -15,9 +15,9 @@ from rover_slip_loc.estimation.estimators import ModelUncertainty, SlipCorrected
 from rover_slip_loc.estimation.soil_bank import SoilBankOdometry
 from rover_slip_loc.estimation.soil_evidence import expected_log_likelihoods, sampled_log_likelihoods
 from rover_slip_loc.physics.config import load_rover, load_soil
-from rover_sim.sensors import load_sensor_set, sample_measurements
-from rover_sim.soil_evidence import Segment, fall_line_tilt, perfect_with_torques, segment_truth
-from rover_sim.traverse import TraverseConfig, run_traverse
+from rover_sim.studies.soil_evidence import Segment, fall_line_tilt, perfect_with_torques, segment_truth
+from rover_sim.world.sensors import load_sensor_set, sample_measurements
+from rover_sim.world.traverse import TraverseConfig, run_traverse
 
 ROVER = load_rover()
 NAMES = ("drift", "mixed", "cloddy")

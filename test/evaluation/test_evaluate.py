@@ -17,9 +17,9 @@ from rover_slip_loc.physics.config import load_rover, load_soil
 from rover_slip_loc.estimation.estimators import DeadReckoning, SlipCorrectedOdometry
 from rover_slip_loc.estimation.inputs import ALL_JOINTS, contract_wheel_angles
 from rover_slip_loc.estimation.parameters import soil_from_parameters
-from rover_sim import evaluate_cli
-from rover_sim.sensors import SensorNoise, sample_measurements
-from rover_sim.traverse import TraverseConfig, run_traverse
+from rover_sim.apps import evaluate_cli
+from rover_sim.world.sensors import SensorNoise, sample_measurements
+from rover_sim.world.traverse import TraverseConfig, run_traverse
 
 store = jazzy_typestore()
 T = store.types

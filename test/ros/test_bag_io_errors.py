@@ -142,7 +142,7 @@ def test_player_on_a_damaged_bag_is_one_line_exit_2(tmp_path: Path) -> None:
 def test_evaluate_on_a_damaged_bag_is_one_line_exit_2(tmp_path: Path) -> None:
     bag = write_damaged_bag(tmp_path / "damaged")
     result = subprocess.run(
-        [sys.executable, "-m", "rover_sim.evaluate_cli", str(bag), "--out", str(tmp_path / "e"),
+        [sys.executable, "-m", "rover_sim.apps.evaluate_cli", str(bag), "--out", str(tmp_path / "e"),
          "--no-figures"], capture_output=True, text=True, timeout=PROCESS_TIMEOUT_S, cwd=REPO,
     )
     assert result.returncode == 2, result.stderr

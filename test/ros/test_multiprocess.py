@@ -112,7 +112,7 @@ def launched(tmp_path_factory) -> dict:
     out = tmp_path_factory.mktemp("launch") / "demo"
     estimator = start("rover_slip_loc.ros.slip_estimator", ESTIMATOR_PARAMS, config_path("slip_estimator.yaml"))
     recorder = start("rover_slip_loc.ros.bag_recorder", {**RECORDER_PARAMS, "output": out})
-    simulator = start("rover_sim.simulator_node", SIMULATOR_PARAMS)
+    simulator = start("rover_sim.apps.simulator_node", SIMULATOR_PARAMS)
     started = time.monotonic()
     try:
         sim_err = wait(simulator)

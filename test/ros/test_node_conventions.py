@@ -244,7 +244,7 @@ def _wait_for_line(process: subprocess.Popen, text: str, timeout_s: float = 60.0
 
 
 @pytest.mark.parametrize("module, up, signum", [
-    ("rover_sim.simulator_node", "epochs over", signal.SIGINT),
+    ("rover_sim.apps.simulator_node", "epochs over", signal.SIGINT),
     ("rover_slip_loc.ros.bag_player", "playing", signal.SIGTERM),
 ], ids=["simulator-SIGINT", "bag_player-SIGTERM"])  # slip_estimator, bag_recorder: test_multiprocess
 def test_signals_end_a_node_with_exit_0(tmp_path, module, up, signum):
@@ -271,7 +271,7 @@ def test_simulator_keeps_at_most_max_in_flight_epochs_unanswered(ros_context, sp
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import Imu, JointState
 
-    from rover_sim.simulator_node import SimulatorNode
+    from rover_sim.apps.simulator_node import SimulatorNode
 
     sim = SimulatorNode(context=ros_context, parameter_overrides=[Parameter("max_in_flight", value=4)])
     peer = Node("stand_in_estimator", context=ros_context)
