@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rover_slip_loc.physics.config import MH, load_rover  # noqa: E402
+from rover_sim.studies.localization_metrics import heading_error_by_segment, nees_band  # noqa: E402
 from rover_sim.world.sensors import SensorNoise, sample_measurements  # noqa: E402
 from rover_sim.world.traverse import TraverseRun  # noqa: E402
 from rover_sim.world.world_traverse import WorldRun  # noqa: E402
@@ -195,8 +196,6 @@ def write_figures(out: Path, truth: TraverseRun | WorldRun, runs, mismodel, nois
     _save(fig, paths[-1])
 
     # Consistency: mean NEES over the seeds against time, with the 95 % band of N seeds.
-    from rover_sim.studies.localization_study import nees_band  # noqa: PLC0415 - avoid a cycle at import
-
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     for method in first.tracks:
         pos, head = [], []
@@ -225,8 +224,7 @@ def write_figures(out: Path, truth: TraverseRun | WorldRun, runs, mismodel, nois
 
 def heading_by_segment_figure(path: Path, truth: WorldRun, runs) -> Path:
     """How fast each method's heading error grows on flat ground, up/down and across slopes
-    (:func:`rover_sim.studies.localization_study.heading_error_by_segment`), with the time shares."""
-    from rover_sim.studies.localization_study import heading_error_by_segment
+    (:func:`rover_sim.studies.localization_metrics.heading_error_by_segment`), with the time shares."""
     from rover_sim.world.world_traverse import SEGMENT_TYPES, segment_shares
 
     rates = heading_error_by_segment(truth, runs)

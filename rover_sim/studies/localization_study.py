@@ -38,19 +38,18 @@ from pathlib import Path
 
 import numpy as np
 
-from scipy.stats import chi2
-
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, ModelUncertainty, SlipCorrectedOdometry, SteeringOdometry
 from rover_slip_loc.estimation.soil_bank import EVIDENCE_LENGTH, SoilBankOdometry
 from rover_slip_loc.maps.soil_map import SoilMap
 from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
 from rover_slip_loc.physics.rover_model import PAPER, VEHICLE_MODELS, wrap_angle
+from rover_sim.studies.localization_metrics import heading_error_by_segment, nees_band
 from rover_sim.world.orbital_map import OrbitalErrors, derive_orbital_map, truth_soil_map
 from rover_sim.world.sensor_rate_periods import sensor_rate_measurements
 from rover_sim.world.sensors import DEFAULT_SENSOR_SET, MAX_RATE_HZ, SensorNoise, load_sensor_set, sample_measurements
 from rover_sim.world.traverse import TraverseRun, run_traverse
-from rover_sim.world.world_traverse import SEGMENT_TYPES, WorldRun, run_world, segment_shares, segment_types
+from rover_sim.world.world_traverse import WorldRun, run_world, segment_shares
 from rover_sim.world.worlds import World, list_worlds, load_world
 
 METHODS = ("dead_reckoning", "steering_odometry", "slip_corrected")
@@ -228,14 +227,6 @@ def nees(truth: TraverseRun, track: np.ndarray, covariances: np.ndarray) -> tupl
     return np.array(position), np.array(heading)
 
 
-def nees_band(seeds: int, dof: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Two-sided band of the mean of ``seeds`` chi-square(``dof``) variables (the sum is
-    chi-square with ``seeds * dof`` dof): N = 20 gives [1.22, 2.97] (2 dof), [0.48, 1.71] (1 dof)."""
-    tail = 0.5 * (1.0 - confidence)
-    n = seeds * dof
-    return float(chi2.ppf(tail, n) / seeds), float(chi2.ppf(1.0 - tail, n) / seeds)
-
-
 def world_section(truth: WorldRun, runs: list[SeedRun]) -> dict:
     """What results.json says of a world: its seed, classes, slopes, the truth's segment mix and
     the soil map the ``soil_map`` estimator read (kind, realised misclassified fraction per seed)."""
@@ -256,22 +247,6 @@ def world_section(truth: WorldRun, runs: list[SeedRun]) -> dict:
         "hazard_count": int(len(world.hazards.radii)),
         "hazard_clearance_m": float(truth.hazard_clearance) if len(world.hazards.radii) else None,  # None: no hazards
     }
-
-
-def heading_error_by_segment(truth: WorldRun, runs: list[SeedRun]) -> dict[str, dict[str, float | None]]:
-    """Per method and segment type (flat, up_down, across: :func:`segment_types`), how fast the
-    heading error grows there: the RMS over the seeds' periods of that type of the change of the
-    heading error over a period, divided by the period [deg/h] (None: no such period)."""
-    tr = truth.trajectory
-    kinds = segment_types(tr, truth.world)[:-1]  # a row's type holds over the period it starts
-    dt_h = np.diff(tr.t) / 3600.0
-    out: dict[str, dict[str, float | None]] = {}
-    for method in runs[0].tracks:
-        rates = np.array([np.diff(np.unwrap(r.tracks[method][:, 3] - tr.psi)) for r in runs])  # (seeds, n-1) [rad]
-        rates = np.degrees(rates) / dt_h
-        out[method] = {kind: (float(np.sqrt(np.mean(rates[:, kinds == kind] ** 2))) if np.any(kinds == kind) else None)
-                       for kind in SEGMENT_TYPES}
-    return out
 
 
 def _map_summary(runs: list[SeedRun]) -> dict | None:

@@ -12,7 +12,8 @@ from dataclasses import fields, replace
 import numpy as np
 
 from rover_slip_loc.physics.config import load_rover
-from rover_sim.studies.localization_study import METHODS, main, nees_band
+from rover_sim.studies.localization_metrics import nees_band
+from rover_sim.studies.localization_study import METHODS, main
 from rover_sim.world.sensor_rate_periods import sensor_rate_measurements
 from rover_sim.world.sensors import JITTER_CLIP, SensorNoise, sample_measurements
 from rover_sim.world.traverse import TraverseConfig, run_traverse
