@@ -111,6 +111,13 @@ slip_estimator:
     tilt_drift_period_h: 6.0        # period of that drift [h], [1e-3, 1000]
     # The soil error the slip correction tolerates: 1-sigma, relative, per c, phi and rho, [1e-6, 0.9].
     soil_error_tolerance: 0.1
+    # The commanded rim speed as a state (every estimator): the guidance holds its speed set point
+    # (the rim speed constant) or moves it (the rim speed walks), a two-mode IMM.
+    rim_speed_state: true           # false: each period's encoder rates as measured
+    set_point_change_probability: 0.0001  # prior probability per period of held -> changing, [0, 1] (chosen on seeds < 1000)
+    set_point_settle_probability: 0.1     # prior probability per period of changing -> held, [1e-6, 1]
+    set_point_rate_mps2: 6.17e-6    # the guidance's largest rate of change of the set point [m/s^2], [0, 1]: a
+                                    # proportional approach's Vd^2 / r (here (40 m/h)^2 / 20 m); set your guidance's
     # A gyro-bias state (constant prior plus random walk); off for the paper's gyro.
     gyro_bias_state: false
     gyro_bias_sigma_degph: 5.0      # prior sigma [deg/h], [1e-6, 1e4]

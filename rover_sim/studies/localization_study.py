@@ -39,7 +39,8 @@ from pathlib import Path
 import numpy as np
 
 from rover_slip_loc.errors import ConfigError
-from rover_slip_loc.estimation.estimators import DeadReckoning, Estimate, ModelUncertainty, SlipCorrectedOdometry, SteeringOdometry
+from rover_slip_loc.estimation.estimators import (DeadReckoning, Estimate, ModelUncertainty, SlipCorrectedOdometry, SteeringOdometry,
+                                                  approach_set_point_rate)
 from rover_slip_loc.estimation.soil_bank import EVIDENCE_LENGTH, SoilBankOdometry
 from rover_slip_loc.maps.soil_map import SoilMap
 from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
@@ -315,6 +316,14 @@ def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set:
     }
 
 
+def guidance_set_point_rate(truth: TraverseRun | WorldRun) -> float:
+    """The set-point rate [m/s^2] the rover's guidance commands on ``truth``'s scenario (its
+    proportional approach: target speed and approach radius), as its GNC engineers would set the
+    estimator's ``set_point_rate_mps2``."""
+    guidance = truth.config if isinstance(truth, TraverseRun) else truth.world.guidance
+    return approach_set_point_rate(guidance.target_speed, guidance.approach_radius)
+
+
 def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, executor: Executor | None = None, rover: Rover | None = None,
               truth_model: str = PAPER, world: World | None = None, soil_map: MapSetup | None = None,
               uncertainty: ModelUncertainty | None = None,
@@ -322,10 +331,12 @@ def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, execu
     """The truth once (the reference traverse, or ``world``'s; simulated with the vehicle model
     ``truth_model``; the slip-corrected estimator keeps the ``paper`` model), then every seed (in
     ``executor``, default a process pool of the CPUs), with the soil bank on ``soil_map`` if given,
-    every estimator with ``uncertainty`` (default :class:`ModelUncertainty`'s), the sensors at
+    every estimator with ``uncertainty`` (default :class:`ModelUncertainty`'s) and the set-point
+    rate of the scenario's guidance (:func:`guidance_set_point_rate`), the sensors at
     ``sensor_rates`` if given (else the 60 s epochs)."""
     rover = rover or load_rover()
     truth = run_traverse(rover, vehicle_model=truth_model) if world is None else run_world(world, rover, vehicle_model=truth_model)
+    uncertainty = replace(uncertainty or ModelUncertainty(), set_point_rate=guidance_set_point_rate(truth))
     own = executor is None
     executor = executor or ProcessPoolExecutor()
     try:
@@ -481,7 +492,8 @@ def main(argv: list[str] | None = None) -> int:
         "seeds": seeds, "hazard_seed": truth.hazards.seed, "sensor_set": noise.name, "sensor_noise": asdict(noise),
         **({"sensor_rates": asdict(args.rates), "sensor_streams": {str(r.seed): r.streams for r in runs}} if args.rates else {}),
         "truth_model": truth_model, "assumed_soil": args.assumed_soil, "soil_error": args.soil_error,
-        "soil_error_draw": args.soil_error_draw, "soil_tolerance": args.soil_tolerance, "set_point_change_probability": None if args.no_rim_speed_state else args.set_point_change_probability, "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
+        "soil_error_draw": args.soil_error_draw, "soil_tolerance": args.soil_tolerance, "set_point_change_probability": None if args.no_rim_speed_state else args.set_point_change_probability,
+        "set_point_rate_mps2": guidance_set_point_rate(truth), "soil_error_signs": {str(r.seed): r.soil_signs for r in runs},
     }, indent=2) + "\n")
     if not args.no_figures:
         from rover_sim.studies.localization_figures import write_figures

@@ -171,9 +171,11 @@ class ModelUncertainty:
         chosen on development seeds). ``None``: no such state, each period's encoder rates are
         used as measured.
     set_point_settle_probability: the prior probability per period of going from changing to held.
-    set_point_rate: the guidance's largest rate of change of the set point [m/s^2]; default the
-        reference traverse's proportional approach, ``Vd^2 / approach_radius`` =
-        (40 m/h)^2 / 20 m = 6.17e-6 m/s^2 (every other phase holds its set point).
+    set_point_rate: the guidance's largest rate of change of the set point [m/s^2], a property of
+        the rover's guidance (node parameter ``set_point_rate_mps2``): for a proportional approach,
+        :func:`approach_set_point_rate`; default that of the reference traverse's guidance,
+        (40 m/h)^2 / 20 m = 6.17e-6 m/s^2 (every other phase holds its set point). The
+        localization study sets it from each scenario's guidance.
     """
 
     soil_error_tolerance: float = 0.1
@@ -182,6 +184,16 @@ class ModelUncertainty:
     set_point_change_probability: float | None = 1e-4
     set_point_settle_probability: float = 0.1
     set_point_rate: float = 6.17e-6
+
+
+def approach_set_point_rate(target_speed_mps: float, approach_radius_m: float) -> float:
+    """The largest rate of change [m/s^2] of a proportional approach's speed set point: within
+    ``approach_radius_m`` of its target the guidance commands ``V = Vd d / r`` (``d`` the distance
+    left), so ``|dV/dt| = (Vd / r) |dd/dt| = Vd V / r``, largest at the approach's start: ``Vd^2 / r``."""
+    if not (target_speed_mps >= 0.0 and approach_radius_m > 0.0):
+        raise ValueError(f"approach_set_point_rate: target speed {target_speed_mps!r} m/s (allowed >= 0) and approach radius "
+                         f"{approach_radius_m!r} m (allowed > 0)")
+    return target_speed_mps**2 / approach_radius_m
 
 
 # Initial pose: known (METHOD §7), a tiny variance keeps the covariance positive definite.
@@ -857,6 +869,10 @@ FILTER_PARAMETERS: tuple[tuple[str, object, float | None, float | None, str], ..
     ("tilt_drift_deg", 0.1, 1e-6, 10.0, "amplitude of the accelerometer tilt's slow drift [deg]: a Gauss-Markov bias state of sigma amplitude/sqrt(2)"),
     ("tilt_drift_period_h", 6.0, 1e-3, 1e3, "period of that drift [h]: the Gauss-Markov correlation time is period/(2 pi)"),
     ("soil_error_tolerance", 0.1, 1e-6, 0.9, "slip correction: the soil error it tolerates, 1-sigma relative, per parameter c, phi, rho (constant bias states)"),
+    ("rim_speed_state", True, None, None, "estimate the commanded rim speed as a state (a two-mode IMM: the set point held or changing); off: each period's encoder rates as measured"),
+    ("set_point_change_probability", ModelUncertainty.set_point_change_probability, 0.0, 1.0, "prior probability per period that the guidance starts changing the speed set point (rim_speed_state)"),
+    ("set_point_settle_probability", ModelUncertainty.set_point_settle_probability, 1e-6, 1.0, "prior probability per period that a changing set point settles (rim_speed_state)"),
+    ("set_point_rate_mps2", ModelUncertainty.set_point_rate, 0.0, 1.0, "the guidance's largest rate of change of the speed set point [m/s^2] (rim_speed_state): a proportional approach's Vd^2 / radius, (40 m/h)^2 / 20 m by default"),
     ("gyro_bias_state", False, None, None, "estimate a gyro bias state (constant prior plus random walk)"),
     ("gyro_bias_sigma_degph", 5.0, 1e-6, 1e4, "prior sigma of the gyro bias [deg/h], when gyro_bias_state is true"),
     ("gyro_bias_walk_degph_rth", 1.0, 0.0, 1e4, "random walk of the gyro bias [deg/h per sqrt(h)], when gyro_bias_state is true"),
@@ -880,5 +896,10 @@ def filter_options(params: Mapping[str, Any]) -> dict[str, Any]:
         gyro_bias_sigma=float(p["gyro_bias_sigma_degph"]) * degph if p["gyro_bias_state"] else None,
         gyro_bias_walk=float(p["gyro_bias_walk_degph_rth"]) * degph / math.sqrt(3600.0),
     )
-    uncertainty = ModelUncertainty(soil_error_tolerance=float(p["soil_error_tolerance"]))
+    uncertainty = ModelUncertainty(
+        soil_error_tolerance=float(p["soil_error_tolerance"]),
+        set_point_change_probability=float(p["set_point_change_probability"]) if p["rim_speed_state"] else None,
+        set_point_settle_probability=float(p["set_point_settle_probability"]),
+        set_point_rate=float(p["set_point_rate_mps2"]),
+    )
     return {"noise": noise, "uncertainty": uncertainty, "fuse_gyro": bool(p["fuse_imu_yaw_rate"])}

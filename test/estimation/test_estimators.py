@@ -12,6 +12,8 @@ import pytest
 from rover_slip_loc.physics.config import load_rover, load_soil
 from rover_slip_loc.errors import ConfigError, FilterStepError, MeasurementError
 from rover_slip_loc.estimation.estimators import (
+    approach_set_point_rate,
+    filter_options,
     INITIAL_POSE_SIGMA,
     VELOCITY_FLOOR,
     DeadReckoning,
@@ -590,3 +592,24 @@ def test_a_preview_of_part_of_a_period_takes_its_white_noise_scaled():
     with pytest.raises(ConfigError, match="noise_scale"):
         estimator.preview(ms[1], noise_scale=0.5)
     assert estimator.covariance[2, 2] == before
+
+
+def test_no_estimator_constant_comes_from_a_scenario():
+    """Issue 20 item 4: what the filters assume of the rover's guidance is the node's parameters
+    (FILTER_PARAMETERS: the set-point rate too, its default the documented derivation of the
+    reference traverse's approach), one source of truth with ModelUncertainty's defaults; the
+    rest of ModelUncertainty is the baselines' (documented there). The localization study sets
+    the rate from each scenario's guidance (test_localization_study)."""
+    assert approach_set_point_rate(40.0 / 3600.0, 20.0) == pytest.approx(ModelUncertainty.set_point_rate, rel=1e-3)
+    assert approach_set_point_rate(2 * 40.0 / 3600.0, 20.0) == pytest.approx(4 * approach_set_point_rate(40.0 / 3600.0, 20.0))
+    with pytest.raises(ValueError, match="approach radius"):
+        approach_set_point_rate(0.01, 0.0)
+    values = {"soil_error_tolerance": 0.2, "rim_speed_state": True, "set_point_change_probability": 0.003,
+              "set_point_settle_probability": 0.3, "set_point_rate_mps2": 2e-5}
+    u = filter_options(values)["uncertainty"]
+    assert (u.soil_error_tolerance, u.set_point_change_probability, u.set_point_settle_probability, u.set_point_rate) == (0.2, 0.003, 0.3, 2e-5)
+    assert filter_options({**values, "rim_speed_state": False})["uncertainty"].set_point_change_probability is None
+    assert filter_options({})["uncertainty"] == ModelUncertainty()
+    set_by_node = {"soil_error_tolerance", "set_point_change_probability", "set_point_settle_probability", "set_point_rate"}
+    baselines_only = {"unmodelled_slip", "steering_yaw_scale"}  # dead reckoning's and steering odometry's
+    assert {f.name for f in dataclasses.fields(ModelUncertainty)} == set_by_node | baselines_only

@@ -244,3 +244,22 @@ def test_a_sensor_rate_study(tmp_path):
     assert streams["samples"]["imu/data"]["used"] == pytest.approx(2.0 * duration, abs=1)
     assert sum(streams["samples"]["imu/data"].values()) == streams["samples"]["imu/data"]["used"]
     assert 0.0 < results["summary"]["slip_corrected"]["final_error_pct_of_distance"]["median"] < 3.0
+
+
+def test_the_set_point_rate_is_the_scenario_guidance_s():
+    """The study's filters assume the set-point rate of the scenario's own guidance (its
+    proportional approach, Vd^2 / r): the reference traverse's is the estimators' default to 0.1 %,
+    a route at twice the speed gets four times it, a world its own guidance's."""
+    from rover_slip_loc.estimation.estimators import ModelUncertainty
+    from rover_sim.studies.localization_study import guidance_set_point_rate
+    from rover_sim.world.traverse import TraverseRun
+    from rover_sim.world.world_traverse import WorldRun
+    from rover_sim.world.worlds import load_world
+
+    cfg = TraverseConfig.load()
+    reference = guidance_set_point_rate(TraverseRun(cfg, None, None, None))
+    assert reference == pytest.approx(cfg.target_speed**2 / cfg.approach_radius) == pytest.approx(ModelUncertainty.set_point_rate, rel=1e-3)
+    fast = guidance_set_point_rate(TraverseRun(replace(cfg, target_speed=2 * cfg.target_speed), None, None, None))
+    assert fast == pytest.approx(4 * reference)
+    world = load_world("patches_flat")
+    assert guidance_set_point_rate(WorldRun(world, None)) == pytest.approx(world.guidance.target_speed**2 / world.guidance.approach_radius)
