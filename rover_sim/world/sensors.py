@@ -582,7 +582,7 @@ class _PinnedWhite:
     A period with fewer than two samples, or the stream's last (no sample after it), stays free.
     """
 
-    def __init__(self, stamps: _Stamps | None, nodes: np.ndarray, noises: dict[str, tuple[np.random.Generator, np.ndarray, np.ndarray]]) -> None:
+    def __init__(self, stamps: _Stamps, nodes: np.ndarray, noises: dict[str, tuple[np.random.Generator, np.ndarray, np.ndarray]]) -> None:
         self.stamps, self.nodes, self.noises = stamps, nodes, noises
         self.k = 0  # the next period to generate
         self.prev = math.nan  # the last generated sample's stamp
@@ -601,6 +601,7 @@ class _PinnedWhite:
         start = t0 if math.isnan(self.prev) else max(self.prev, t0)
         weights = np.diff(s, prepend=start) / T
         tail = 0.0 if nxt is None else (t1 - s[-1]) / T  # the next sample's share of this period
+        k_next = None if nxt is None else int(_period_index(self.nodes, np.array([nxt]), "left")[0])
         for name, (rng, sigma, pinned) in self.noises.items():
             w = sigma.shape[1]
             first = self.carry[name]
@@ -610,7 +611,7 @@ class _PinnedWhite:
             target = pinned[k]
             if nxt is not None and n >= 2 and np.all(np.isfinite(target)):
                 a = weights[1:]
-                free = weights[0] * values[0] + tail * sigma[_period_index(self.nodes, np.array([nxt]), "left")[0]] * self.carry[name]
+                free = weights[0] * values[0] + tail * sigma[k_next] * self.carry[name]
                 values[1:] += a[:, None] * ((target - free - a @ values[1:]) / (a @ a))
             self.buffer[name] = np.concatenate([self.buffer[name], values])
         self.buffer_s = np.concatenate([self.buffer_s, s])
