@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -72,9 +73,14 @@ class TraverseConfig:
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> TraverseConfig:
+        """The traverse scenario file ``path`` (default ``config/scenarios/reference_traverse.yaml``)."""
         path = Path(path) if path else config_path("scenarios", "reference_traverse.yaml")
-        d = load_yaml(path)
-        w = path.stem
+        return cls.from_mapping(load_yaml(path), path.stem)
+
+    @classmethod
+    def from_mapping(cls, d: Mapping[str, Any], w: str) -> TraverseConfig:
+        """A traverse scenario's keys as read from its YAML; ``w`` names it in errors (the file's stem).
+        Keys it does not read (e.g. a generated route's ``route`` record) are left alone."""
         if d.get("kind") != "traverse":
             raise ConfigError(f"{w}.kind = {d.get('kind')!r}: expected 'traverse'")
         for key in ("start", "target", "hazards"):
