@@ -3,6 +3,7 @@ world, fig10 is the world (:func:`world_figure`)."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import matplotlib
@@ -14,7 +15,7 @@ import numpy as np  # noqa: E402
 from rover_slip_loc.physics.config import MH, load_rover  # noqa: E402
 from rover_sim.studies.localization_metrics import heading_error_by_segment, nees_band  # noqa: E402
 from rover_sim.world.sensors import SensorNoise, sample_measurements  # noqa: E402
-from rover_sim.world.traverse import TraverseRun  # noqa: E402
+from rover_sim.world.traverse import TraverseConfig, TraverseRun  # noqa: E402
 from rover_sim.world.world_traverse import WorldRun  # noqa: E402
 
 LABELS = {"dead_reckoning": "gyro dead reckoning (WO + gyro)", "steering_odometry": "steering odometry (WO + steering)",
@@ -39,7 +40,7 @@ def _hazard_map(ax, truth: TraverseRun) -> None:
 
 
 def _traverse_figure(path: Path, truth: TraverseRun) -> Path:
-    """Paper Fig. 10: the reference traverse among its hazards."""
+    """Paper Fig. 10: the reference traverse (or a ``--scenario``'s) among its hazards."""
     tr = truth.trajectory
     fig, ax = plt.subplots(figsize=(6, 8))
     _hazard_map(ax, truth)
@@ -48,7 +49,9 @@ def _traverse_figure(path: Path, truth: TraverseRun) -> Path:
     ax.plot(truth.route[:, 0], truth.route[:, 1], "g--", lw=1, label="planned route")
     ax.plot(tr.x, tr.y, "k", lw=1.5, label="rover (truth)")
     ax.plot([tx], [ty], "r*", ms=12, label="target")
-    ax.set_title(f"Reference traverse: {tr.distance:.0f} m in {tr.t[-1] / 3600:.1f} h, drift soil")
+    reference = TraverseConfig.load()
+    name = "Reference traverse" if replace(truth.config, vehicle_model=reference.vehicle_model) == reference else "Traverse"
+    ax.set_title(f"{name}: {tr.distance:.0f} m in {tr.t[-1] / 3600:.1f} h, {truth.config.soil} soil")
     ax.legend(loc="lower right", fontsize=8)
     _save(fig, path)
     return path

@@ -17,6 +17,12 @@ assumes (the world's prevailing class, unless ``--assumed-soil`` names another):
 "assumed single soil" baseline. results.json then carries a ``world`` section and the p95 of the
 final error in % of distance.
 
+``--scenario PATH`` (issue 20) runs any traverse scenario file (``kind: traverse``, e.g. a route of
+:mod:`rover_sim.world.routes`) instead of the reference traverse: the same truth, guidance and
+hazards code, the slip-corrected estimator assuming the scenario's soil unless
+``--assumed-soil`` names another; study_config.json records the path (and the route's draws,
+if the file carries them).
+
 ``--sensor-rates J,I`` (issue 19 item 5) draws each seed's sensors as a rover stack publishes them,
 ``joint_states`` at J Hz and ``imu/data`` at I Hz with independent random phases and jittered
 stamps, and integrates them into the estimators' 60 s periods with the estimator's own
@@ -43,13 +49,13 @@ from rover_slip_loc.estimation.estimators import (DeadReckoning, Estimate, Model
                                                   approach_set_point_rate)
 from rover_slip_loc.estimation.soil_bank import EVIDENCE_LENGTH, SoilBankOdometry
 from rover_slip_loc.maps.soil_map import SoilMap
-from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil
+from rover_slip_loc.physics.config import Rover, Soil, load_rover, load_soil, load_yaml
 from rover_slip_loc.physics.rover_model import PAPER, VEHICLE_MODELS, wrap_angle
 from rover_sim.studies.localization_metrics import heading_error_by_segment, nees_band
 from rover_sim.world.orbital_map import OrbitalErrors, derive_orbital_map, truth_soil_map
 from rover_sim.world.sensor_rate_periods import sensor_rate_measurements
 from rover_sim.world.sensors import DEFAULT_SENSOR_SET, MAX_RATE_HZ, SensorNoise, load_sensor_set, sample_measurements
-from rover_sim.world.traverse import TraverseRun, run_traverse
+from rover_sim.world.traverse import TraverseConfig, TraverseRun, run_traverse
 from rover_sim.world.world_traverse import WorldRun, run_world, segment_shares
 from rover_sim.world.worlds import World, list_worlds, load_world
 
@@ -326,16 +332,18 @@ def guidance_set_point_rate(truth: TraverseRun | WorldRun) -> float:
 
 def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, executor: Executor | None = None, rover: Rover | None = None,
               truth_model: str = PAPER, world: World | None = None, soil_map: MapSetup | None = None,
-              uncertainty: ModelUncertainty | None = None,
-              sensor_rates: SensorRates | None = None) -> tuple[TraverseRun | WorldRun, list[SeedRun]]:
-    """The truth once (the reference traverse, or ``world``'s; simulated with the vehicle model
+              uncertainty: ModelUncertainty | None = None, sensor_rates: SensorRates | None = None,
+              scenario: TraverseConfig | None = None) -> tuple[TraverseRun | WorldRun, list[SeedRun]]:
+    """The truth once (the reference traverse, the traverse ``scenario`` or ``world``'s; simulated with the vehicle model
     ``truth_model``; the slip-corrected estimator keeps the ``paper`` model), then every seed (in
     ``executor``, default a process pool of the CPUs), with the soil bank on ``soil_map`` if given,
     every estimator with ``uncertainty`` (default :class:`ModelUncertainty`'s) and the set-point
     rate of the scenario's guidance (:func:`guidance_set_point_rate`), the sensors at
     ``sensor_rates`` if given (else the 60 s epochs)."""
+    if world is not None and scenario is not None:
+        raise ConfigError("run_study: both a world and a traverse scenario given; allowed is one of them (or neither: the reference traverse)")
     rover = rover or load_rover()
-    truth = run_traverse(rover, vehicle_model=truth_model) if world is None else run_world(world, rover, vehicle_model=truth_model)
+    truth = run_traverse(rover, scenario, vehicle_model=truth_model) if world is None else run_world(world, rover, vehicle_model=truth_model)
     uncertainty = replace(uncertainty or ModelUncertainty(), set_point_rate=guidance_set_point_rate(truth))
     own = executor is None
     executor = executor or ProcessPoolExecutor()
@@ -346,6 +354,13 @@ def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, execu
         if own:
             executor.shutdown()
     return truth, runs
+
+
+def scenario_record(path: Path) -> dict:
+    """What study_config.json says of ``--scenario``: its path and, for a generated route, the
+    generator's record (its ``route`` section: seed and draws)."""
+    route = load_yaml(path).get("route")
+    return {"scenario": str(path), **({"route": route} if isinstance(route, dict) else {})}
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -371,9 +386,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = _OneLineParser(
         prog="localization_study",
         description="Gyro dead reckoning and steering odometry against the model-based slip correction on the reference traverse "
-                    "(or a terrain world), over many noise seeds.",
+                    "(or a traverse scenario file, or a terrain world), over many noise seeds.",
     )
     parser.add_argument("--world", default=None, help=f"a terrain world of config/worlds ({', '.join(list_worlds())}); default: the reference traverse")
+    parser.add_argument("--scenario", type=Path, default=None, metavar="PATH",
+                        help="a traverse scenario file (kind: traverse, e.g. from `python -m rover_sim.world.routes`) instead of the "
+                             "reference traverse; not with --world")
     parser.add_argument("--soil-map", default=None, choices=MAP_KINDS,
                         help="with --world: also run the soil bank (estimator soil_map) on the world's true map, an orbital map derived from it, "
                              "or none (every soil equally likely); default: the single-soil estimators only")
@@ -389,7 +407,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--sensors", default=DEFAULT_SENSOR_SET, help=f"sensor set of config/sensor_sets.yaml (default {DEFAULT_SENSOR_SET}: no heading sensor)")
     parser.add_argument("--truth-model", default=PAPER, choices=VEHICLE_MODELS,
                         help="vehicle model of the simulated truth (default paper; per_wheel adds a structural model error: the estimator keeps paper)")
-    parser.add_argument("--assumed-soil", default=None, help="soil the slip-corrected estimator assumes (default drift; on a --world, its prevailing class)")
+    parser.add_argument("--assumed-soil", default=None,
+                        help="soil the slip-corrected estimator assumes (default drift; on a --scenario, its soil; on a --world, its prevailing class)")
     parser.add_argument("--soil-error", type=float, default=0.1, help="relative mis-modelling of the assumed soil: c up, phi and rho down (default 0.1)")
     parser.add_argument("--soil-tolerance", type=float, default=ModelUncertainty.soil_error_tolerance,
                         help="the soil error the slip-corrected estimators tolerate, 1-sigma relative per parameter, in (0, 0.9] "
@@ -417,6 +436,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         value = getattr(args, name)
         if value is not None and not 0.0 <= value <= 10.0:
             parser.error(f"--{name.replace('_', '-')} {value}: allowed range is [0, 10]")
+    if args.world is not None and args.scenario is not None:
+        parser.error(f"--scenario {args.scenario} with --world {args.world}: allowed is one of them (a traverse scenario file or a terrain world)")
+    args.scenario_config = None
+    if args.scenario is not None:
+        try:
+            args.scenario_config = TraverseConfig.load(args.scenario)
+            load_soil(args.scenario_config.soil)
+        except ConfigError as exc:
+            parser.error(f"--scenario: {exc}")
     args.world_config = None
     if args.world is not None:
         try:
@@ -440,7 +468,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         except ConfigError as exc:
             parser.error(f"--soil-map {args.soil_map}: {exc}")
     if args.assumed_soil is None:
-        args.assumed_soil = "drift" if args.world_config is None else args.world_config.assumed_soil
+        if args.world_config is not None:
+            args.assumed_soil = args.world_config.assumed_soil
+        else:
+            args.assumed_soil = "drift" if args.scenario_config is None else args.scenario_config.soil
     try:
         load_soil(args.assumed_soil)
     except ConfigError as exc:
@@ -479,13 +510,14 @@ def main(argv: list[str] | None = None) -> int:
         change = None if args.no_rim_speed_state else args.set_point_change_probability
         uncertainty = ModelUncertainty(soil_error_tolerance=args.soil_tolerance, set_point_change_probability=change)
         truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model, world=args.world_config,
-                                soil_map=args.map_setup, uncertainty=uncertainty, sensor_rates=args.rates)
+                                soil_map=args.map_setup, uncertainty=uncertainty, sensor_rates=args.rates, scenario=args.scenario_config)
     truth_model = args.truth_model
     results = summarise(truth, runs, sensor_set=noise.name, truth_model=truth_model, mismodel=mismodel, sensor_rates=args.rates)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     (args.out / "study_config.json").write_text(json.dumps({
         **({"world": args.world} if args.world else {}),
+        **(scenario_record(args.scenario) if args.scenario else {}),
         **({"soil_map": args.soil_map, "map_error": args.map_error, "map_shift_m": args.map_shift_m, "map_pixel_m": args.map_pixel_m,
             "map_stream": MAP_STREAM, "torque_evidence": not args.no_torque_evidence,
             "evidence_length_m": args.evidence_length} if args.soil_map else {}),
@@ -509,7 +541,7 @@ def main(argv: list[str] | None = None) -> int:
               + f"; slip_corrected assumes {args.assumed_soil} everywhere (no map)"
               + ("" if w["soil_map"] is None else f"; soil_map: the soil bank on the {w['soil_map']['kind']} map"
                  + (f" ({100 * w['soil_map']['misclassified_fraction_mean']:.1f} % misclassified, mean over the seeds)" if "misclassified_fraction_mean" in w["soil_map"] else "")))
-    print(f"traverse: {distance:.1f} m in {results['traverse']['duration_h']:.2f} h, target reached: {results['traverse']['target_reached']}; "
+    print(f"traverse{f' {args.scenario}' if args.scenario else ''}: {distance:.1f} m in {results['traverse']['duration_h']:.2f} h, target reached: {results['traverse']['target_reached']}; "
           f"sensors {noise.name}"
           + (f" at {args.rates.joint_states_hz:g} Hz (joint_states) / {args.rates.imu_hz:g} Hz (imu/data) integrated into the periods"
              if args.rates else "")

@@ -263,3 +263,42 @@ def test_the_set_point_rate_is_the_scenario_guidance_s():
     assert fast == pytest.approx(4 * reference)
     world = load_world("patches_flat")
     assert guidance_set_point_rate(WorldRun(world, None)) == pytest.approx(world.guidance.target_speed**2 / world.guidance.approach_radius)
+
+
+def test_a_route_study(tmp_path, capsys):
+    """``--scenario`` on a generated route (seed 389: about 200 m in about 4 h, the shortest
+    max_duration_h of seeds 1-999; 1 seed): the truth is the route's traverse (its length, hazards and target), the
+    slip-corrected estimator assumes the route's soil, and study_config.json records the file and
+    the route's draws."""
+    from rover_sim.world.routes import draw_route, write_route
+
+    spec = draw_route(389)
+    route = write_route(spec, tmp_path / "route_389.yaml")
+    out = tmp_path / "study"
+    assert main(["--scenario", str(route), "--seeds", "1", "--first-seed", "1", "--no-figures", "--workers", "1", "--out", str(out)]) == 0
+    results = json.loads((out / "results.json").read_text())
+    config = json.loads((out / "study_config.json").read_text())
+    truth = run_traverse(load_rover(), TraverseConfig.load(route))
+    assert results["traverse"]["length_m"] == pytest.approx(truth.trajectory.distance, rel=1e-9)
+    assert results["traverse"]["target_reached"] is True
+    assert results["traverse"]["duration_h"] == pytest.approx(truth.trajectory.t[-1] / 3600.0)
+    assert results["mismodel"]["assumed_soil"] == config["assumed_soil"] == spec.soil
+    assert config["scenario"] == str(route) and config["route"]["seed"] == 389 and config["hazard_seed"] == spec.hazard_seed
+    assert [r["seed"] for r in results["runs"]] == [1]
+    assert f"traverse {route}:" in capsys.readouterr().out
+
+
+def test_scenario_arguments_exit_2(tmp_path, capsys):
+    from rover_slip_loc.resources import config_path
+
+    bad_soil = tmp_path / "mud.yaml"
+    bad_soil.write_text(config_path("scenarios", "reference_traverse.yaml").read_text().replace("soil: drift", "soil: mud"))
+    for argv, word in ((["--scenario", str(config_path("scenarios", "reference_traverse.yaml")), "--world", "rolling"], "allowed is one of them"),
+                       (["--scenario", str(tmp_path / "none.yaml")], "cannot read config file"),
+                       (["--scenario", str(config_path("scenarios", "loop_cloddy.yaml"))], "expected 'traverse'"),
+                       (["--scenario", str(bad_soil)], "known soils")):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert word in err and err.count("\n") == 1, err
