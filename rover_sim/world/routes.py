@@ -397,7 +397,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"{args.out}: route {spec.seed}: {spec.soil}, target ({spec.target_m[0]:g}, {spec.target_m[1]:g}) m "
           f"({spec.distance_m:g} m at {spec.bearing_deg:g} deg), heading {spec.heading_deg:g} deg, {spec.turn_angle_deg:g} deg turn at "
           f"{spec.turn_steer_deg:g} deg, Vd {spec.target_speed_mh:g} m/h, soil error {spec.soil_error:g}, "
-          f"{spec.hazard_count} hazards (seed {spec.hazard_seed})")
+          f"{spec.hazard_count} hazards drawn (seed {spec.hazard_seed}) before clearing {spec.hazard_clearance_m:g} m around the route")
     return 0
 
 
