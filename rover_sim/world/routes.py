@@ -22,8 +22,8 @@ the left (``turn_steer_deg`` > 0), so the initial heading follows from the draws
 whose planned route (first leg, the no-slip arc of radius ``hypot(1/kappa, x_c)``, as
 :func:`~rover_sim.world.traverse.planned_route` draws it, then straight) turns by
 ``turn_angle_deg`` and ends at the target. Every other key (slope, vehicle model, steering, v_min,
-approach, tolerances, steering limit, control period, hazard radii, clearance and the rover's half
-width) is copied from ``config/scenarios/reference_traverse.yaml``.
+approach, tolerances, steering limit, control period, hazard radii and the rover's half width) is
+copied from ``config/scenarios/reference_traverse.yaml``.
 
 The hazard field covers the planned route's bounding box (start and target included) widened by
 :data:`HAZARD_MARGIN_M` and rounded out to whole metres; its count is the reference traverse's
@@ -139,15 +139,15 @@ def initial_heading(distance: float, bearing: float, turn_angle: float, radius: 
     ``distance`` [m] away at ``bearing`` [rad]. In the start's frame the turn ends at
     ``Q = (l + r sin a, r (1 - cos a))`` heading ``u = (cos a, sin a)``; the straight leg's length
     ``s >= 0`` solves ``|Q + s u| = distance``; the heading is the bearing minus that of ``Q + s u``.
-    A ConfigError when the target lies inside the turn (no such ``s``)."""
+    A ConfigError when the turn ends farther from the start than the target (no such ``s``)."""
     qx, qy = first_leg + radius * math.sin(turn_angle), radius * (1.0 - math.cos(turn_angle))
     ux, uy = math.cos(turn_angle), math.sin(turn_angle)
     qu = qx * ux + qy * uy
     disc = qu * qu - (qx * qx + qy * qy) + distance * distance
     s = -qu + math.sqrt(disc) if disc >= 0.0 else -1.0
     if s < 0.0:
-        raise ConfigError(f"target {distance:g} m away: inside the turn of radius {radius:g} m after a {first_leg:g} m leg; "
-                          f"allowed are targets the turn ends before")
+        raise ConfigError(f"target {distance:g} m from the start: the turn (radius {radius:g} m after a {first_leg:g} m leg) ends "
+                          f"{math.hypot(qx, qy):.1f} m from the start; allowed are targets farther than that")
     return bearing - math.atan2(qy + s * uy, qx + s * ux)
 
 

@@ -115,7 +115,7 @@ def test_the_ranges_leave_a_straight_leg_before_the_approach():
                 qx, qy = leg + radius * math.sin(angle), radius * (1.0 - math.cos(angle))  # the turn's end in the start's frame
                 ex, ey = qx * math.cos(psi0) - qy * math.sin(psi0), qx * math.sin(psi0) + qy * math.cos(psi0)
                 assert math.hypot(DISTANCE_M[0] - ex, -ey) > 2.0 * approach
-    with pytest.raises(ConfigError, match="inside the turn"):
+    with pytest.raises(ConfigError, match="allowed are targets farther than that"):
         initial_heading(50.0, 0.0, math.radians(120.0), 77.0, 50.0)
 
 
