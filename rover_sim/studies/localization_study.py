@@ -62,6 +62,7 @@ from rover_sim.world.worlds import World, list_worlds, load_world
 METHODS = ("dead_reckoning", "steering_odometry", "slip_corrected")
 NEES_POINTS = (0.25, 0.5, 0.75, 1.0)  # fractions of the traverse (by sample) where NEES is reported
 PAPER_SIGNS = (1.0, -1.0, -1.0)  # METHOD §7's mismodel: c up, phi and rho down
+DEFAULT_SOIL_ERROR = 0.1  # METHOD §7's soil mis-modelling of the slip-corrected estimator, relative
 SENSOR_RATE_STAMP_JITTER_S = 1e-3  # --sensor-rates: sigma of each stamp's jitter [s] (a driver's stamping, as test/sim/world/test_sensor_rate.py)
 MIN_SENSOR_RATE_HZ = 1.0  # --sensor-rates: the lowest rate [Hz]; every 60 s period then holds many samples of each stream
 
@@ -84,7 +85,7 @@ class Mismodel:
     and rho down). The signs come from ``numpy.random.default_rng([seed, 7])``."""
 
     assumed_soil: str = "drift"
-    soil_error: float = 0.1  # relative
+    soil_error: float = DEFAULT_SOIL_ERROR  # relative
     draw: bool = False
 
     def signs(self, seed: int) -> tuple[float, float, float]:
@@ -409,7 +410,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="vehicle model of the simulated truth (default paper; per_wheel adds a structural model error: the estimator keeps paper)")
     parser.add_argument("--assumed-soil", default=None,
                         help="soil the slip-corrected estimator assumes (default drift; on a --scenario, its soil; on a --world, its prevailing class)")
-    parser.add_argument("--soil-error", type=float, default=0.1, help="relative mis-modelling of the assumed soil: c up, phi and rho down (default 0.1)")
+    parser.add_argument("--soil-error", type=float, default=None,
+                        help=f"relative mis-modelling of the assumed soil: c up, phi and rho down (default {DEFAULT_SOIL_ERROR:g}; "
+                             "on a generated route --scenario, the route's soil_error)")
     parser.add_argument("--soil-tolerance", type=float, default=ModelUncertainty.soil_error_tolerance,
                         help="the soil error the slip-corrected estimators tolerate, 1-sigma relative per parameter, in (0, 0.9] "
                              f"(default {ModelUncertainty.soil_error_tolerance:g}, METHOD §7's 10 %%; e.g. smaller with --soil-error 0: soils known)")
@@ -430,8 +433,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error(f"--seeds {args.seeds}: must be at least 1")
-    if not -0.9 <= args.soil_error <= 0.9:
-        parser.error(f"--soil-error {args.soil_error}: allowed range is [-0.9, 0.9]")
     for name in ("slope_noise_deg", "slope_drift_deg"):
         value = getattr(args, name)
         if value is not None and not 0.0 <= value <= 10.0:
@@ -445,6 +446,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             load_soil(args.scenario_config.soil)
         except ConfigError as exc:
             parser.error(f"--scenario: {exc}")
+    if args.soil_error is None:
+        route = scenario_record(args.scenario).get("route", {}) if args.scenario is not None else {}
+        args.soil_error = float(route.get("soil_error", DEFAULT_SOIL_ERROR))
+    if not -0.9 <= args.soil_error <= 0.9:
+        parser.error(f"--soil-error {args.soil_error}: allowed range is [-0.9, 0.9]")
     args.world_config = None
     if args.world is not None:
         try:

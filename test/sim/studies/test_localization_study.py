@@ -268,8 +268,8 @@ def test_the_set_point_rate_is_the_scenario_guidance_s():
 def test_a_route_study(tmp_path, capsys):
     """``--scenario`` on a generated route (seed 389: about 200 m in about 4 h, the shortest
     max_duration_h of seeds 1-999; 1 seed): the truth is the route's traverse (its length, hazards and target), the
-    slip-corrected estimator assumes the route's soil, and study_config.json records the file and
-    the route's draws."""
+    slip-corrected estimator assumes the route's soil and its soil error, and study_config.json
+    records the file and the route's draws."""
     from rover_sim.world.routes import draw_route, write_route
 
     spec = draw_route(389)
@@ -283,6 +283,7 @@ def test_a_route_study(tmp_path, capsys):
     assert results["traverse"]["target_reached"] is True
     assert results["traverse"]["duration_h"] == pytest.approx(truth.trajectory.t[-1] / 3600.0)
     assert results["mismodel"]["assumed_soil"] == config["assumed_soil"] == spec.soil
+    assert results["mismodel"]["soil_error"] == config["soil_error"] == spec.soil_error != 0.1
     assert config["scenario"] == str(route) and config["route"]["seed"] == 389 and config["hazard_seed"] == spec.hazard_seed
     assert [r["seed"] for r in results["runs"]] == [1]
     assert f"traverse {route}:" in capsys.readouterr().out
