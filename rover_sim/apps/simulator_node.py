@@ -27,7 +27,8 @@ Sensor rate (``joint_states_rate_hz`` / ``imu_rate_hz`` > 0; both 0, the default
 contract above, bit for bit). The streams of :class:`~rover_sim.world.sensors.SensorStreamSampler`
 (each at its rate with its own random phase, ``stamp_jitter_s``, ``encoder_ticks_per_rev``,
 ``message_loss_probability``; per-sample noise so that the 60 s means keep METHOD §7's sigmas,
-``config/sensor_sets.yaml``; a stream at rate 0 stays at the contract's 60 s samples), drawn
+``config/sensor_sets.yaml``, each period's mean noise the 60 s contract's of the same ``seed``;
+a stream at rate 0 stays at the contract's 60 s samples), drawn
 one 60 s period at a time. All topics go out in stamp order, interleaved by stamp; ``/clock`` is
 published before every message stamped later than the last clock (monotonic, never behind a
 message); ``ground_truth/odom`` at every joint_states stamp and at every period end ``t_k`` (the
