@@ -7,6 +7,7 @@ from __future__ import annotations
 import array
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -25,6 +26,22 @@ the pose's z, roll and pitch and the twist's z, roll and pitch rates. Large, nev
 row order x, y, z, roll, pitch, yaw): a consumer that fuses the message (e.g.
 robot_localization) then ignores those rows instead of trusting them; diff_drive_controller's
 defaults use the same value."""
+
+_PLANAR_IN_6X6 = np.array([6 * row + col for row in (0, 1, 5) for col in (0, 1, 5)])
+"""Flat (row-major) indices of the planar rows and columns (x, y, yaw; u, v, r) in a 6x6 REP 105
+covariance."""
+
+_UNOBSERVED_6X6 = np.diag(np.full(6, UNOBSERVED_VARIANCE)).ravel()
+
+
+def _rep105_covariance(planar: Any) -> np.ndarray:
+    """The 36 row-major values of a 6x6 REP 105 covariance: the 3x3 ``planar`` on the (x, y, yaw)
+    rows and columns, :data:`UNOBSERVED_VARIANCE` on the rest of the diagonal. A float64
+    ndarray: a message's ``float64[36]`` field keeps it as it is (a list it checks element by
+    element, ~9 us of the ~100 us an Odometry took to build)."""
+    covariance = _UNOBSERVED_6X6.copy()
+    covariance[_PLANAR_IN_6X6] = np.asarray(planar, dtype=float).ravel()
+    return covariance
 
 
 def time_from_seconds(seconds: float) -> Time:
@@ -72,17 +89,11 @@ def odometry_from_estimate(
     msg.pose.pose.position.x = float(estimate.x)
     msg.pose.pose.position.y = float(estimate.y)
     msg.pose.pose.orientation = quaternion_from_euler(0.0, 0.0, float(estimate.psi))
-    planar = [0, 1, 5]  # x, y, yaw (pose) and u, v, r (twist) in the 6x6 REP 105 order
-    pose_cov = np.diag(np.full(6, UNOBSERVED_VARIANCE))
-    pose_cov[np.ix_(planar, planar)] = np.asarray(estimate.covariance, dtype=float)
-    msg.pose.covariance = [float(c) for c in pose_cov.ravel()]
+    msg.pose.covariance = _rep105_covariance(estimate.covariance)
     msg.twist.twist.linear.x = float(estimate.u)
     msg.twist.twist.linear.y = float(estimate.v)
     msg.twist.twist.angular.z = float(estimate.yaw_rate)
-    twist = np.diag(twist_variances) if twist_variances is not None else np.asarray(estimate.twist_covariance, dtype=float)
-    twist_cov = np.diag(np.full(6, UNOBSERVED_VARIANCE))
-    twist_cov[np.ix_(planar, planar)] = twist
-    msg.twist.covariance = [float(c) for c in twist_cov.ravel()]
+    msg.twist.covariance = _rep105_covariance(np.diag(twist_variances) if twist_variances is not None else estimate.twist_covariance)
     return msg
 
 
