@@ -38,6 +38,7 @@ setup(
             "bag_player = rover_slip_loc.ros.bag_player_entry:main",
             "reproduce = rover_sim.studies.reproduce:main",
             "localization_study = rover_sim.studies.localization_study:main",
+            "localization_campaign = rover_sim.studies.localization_campaign:main",
             "model_demo = rover_sim.apps.model_demo:main",
             "slip_estimator = rover_slip_loc.ros.slip_estimator_entry:main",
             "simulator = rover_sim.apps.simulator_entry:main",

@@ -14,8 +14,7 @@ campaign on a cluster (see docs/localization.md).
 truth (soil patches and slopes, :mod:`rover_sim.world.world_traverse`) is simulated once, and the same
 estimators run over it, the slip-corrected one with the single soil a rover without a map
 assumes (the world's prevailing class, unless ``--assumed-soil`` names another): the
-"assumed single soil" baseline. results.json then carries a ``world`` section and the p95 of the
-final error in % of distance.
+"assumed single soil" baseline. results.json then carries a ``world`` section.
 
 ``--scenario PATH`` (issue 20) runs any traverse scenario file (``kind: traverse``, e.g. a route of
 :mod:`rover_sim.world.routes`) instead of the reference traverse: the same truth, guidance and
@@ -267,6 +266,47 @@ def _map_summary(runs: list[SeedRun]) -> dict | None:
             **({"misclassified_fraction_mean": float(np.mean(fractions))} if fractions else {})}
 
 
+def run_metrics(truth: TraverseRun | WorldRun, run: SeedRun, method: str) -> dict:
+    """One run's measures for ``method``: :func:`errors` and the position and heading NEES at
+    :data:`NEES_POINTS` (lists of 4)."""
+    position, heading = nees(truth, run.tracks[method], run.covariances[method])
+    return {**errors(truth, run.tracks[method]), "nees_position": position.tolist(), "nees_heading": heading.tolist()}
+
+
+def pooled_summary(per_run: list[dict], distances_m: list[float], methods: tuple[str, ...]) -> dict:
+    """The summary of results.json over runs that may drive different distances: per method the
+    median and p95 of the final error [m] and of its share of each run's distance [%], of the
+    final heading error, the mean NEES at :data:`NEES_POINTS` and whether it is in the 95 % band of
+    that many runs; the improvement ratios (medians of dead reckoning and of steering odometry over
+    the slip correction's, of the share of distance: of metres when all distances are equal).
+    ``per_run``: per run ``{method: run_metrics(...)}``; ``distances_m``: each run's distance."""
+    n = len(per_run)
+    distance = np.asarray(distances_m, dtype=float)
+    pos_band, head_band = nees_band(n, 2), nees_band(n, 1)
+    summary: dict = {}
+    for method in methods:
+        finals = np.array([r[method]["final_error_m"] for r in per_run])
+        pct = 100.0 * finals / distance
+        headings = np.array([r[method]["final_heading_error_deg"] for r in per_run])
+        mean_pos = np.mean([r[method]["nees_position"] for r in per_run], axis=0)
+        mean_head = np.mean([r[method]["nees_heading"] for r in per_run], axis=0)
+        summary[method] = {
+            "final_error_m": {"median": float(np.median(finals)), "p95": float(np.percentile(finals, 95))},
+            "final_error_pct_of_distance": {"median": float(np.median(pct)), "p95": float(np.percentile(pct, 95))},
+            "final_heading_error_deg": {"median": float(np.median(headings)), "p95": float(np.percentile(headings, 95))},
+            "nees_position": {f"{int(100 * q)}%": float(v) for q, v in zip(NEES_POINTS, mean_pos)},
+            "nees_heading": {f"{int(100 * q)}%": float(v) for q, v in zip(NEES_POINTS, mean_head)},
+            "nees_position_in_band": bool(np.all((mean_pos >= pos_band[0]) & (mean_pos <= pos_band[1]))),
+            "nees_heading_in_band": bool(np.all((mean_head >= head_band[0]) & (mean_head <= head_band[1]))),
+        }
+    key = "final_error_m" if np.all(distance == distance[0]) else "final_error_pct_of_distance"
+    corrected = max(summary["slip_corrected"][key]["median"], 1e-12)
+    summary["improvement_ratio_median"] = float(summary["dead_reckoning"][key]["median"] / corrected)
+    summary["improvement_ratio_vs_steering_median"] = float(summary["steering_odometry"][key]["median"] / corrected)
+    summary["nees_band_95"] = {"position_2dof": list(pos_band), "heading_1dof": list(head_band), "seeds": n}
+    return summary
+
+
 def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set: str = DEFAULT_SENSOR_SET, truth_model: str = PAPER,
               mismodel: Mismodel | None = None, sensor_rates: SensorRates | None = None) -> dict:
     """The ``results.json`` structure (see the module's CLI help and docs/localization.md); the
@@ -275,35 +315,16 @@ def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set:
     distance = truth.trajectory.distance
     methods = tuple(runs[0].tracks)
     on_world = isinstance(truth, WorldRun)
-    per_run = [{"seed": r.seed, **{m: errors(truth, r.tracks[m]) for m in methods}} for r in runs]
-    pos_band, head_band = nees_band(len(runs), 2), nees_band(len(runs), 1)
-    summary: dict = {}
-    for method in methods:
-        finals = np.array([r[method]["final_error_m"] for r in per_run])
-        headings = np.array([r[method]["final_heading_error_deg"] for r in per_run])
-        pos, head = zip(*(nees(truth, r.tracks[method], r.covariances[method]) for r in runs))
-        mean_pos, mean_head = np.mean(pos, axis=0), np.mean(head, axis=0)
-        summary[method] = {
-            "final_error_m": {"median": float(np.median(finals)), "p95": float(np.percentile(finals, 95))},
-            "final_error_pct_of_distance": {"median": float(100.0 * np.median(finals) / distance),
-                                            **({"p95": float(100.0 * np.percentile(finals, 95) / distance)} if on_world else {})},
-            "final_heading_error_deg": {"median": float(np.median(headings)), "p95": float(np.percentile(headings, 95))},
-            "nees_position": {f"{int(100 * q)}%": float(v) for q, v in zip(NEES_POINTS, mean_pos)},
-            "nees_heading": {f"{int(100 * q)}%": float(v) for q, v in zip(NEES_POINTS, mean_head)},
-            "nees_position_in_band": bool(np.all((mean_pos >= pos_band[0]) & (mean_pos <= pos_band[1]))),
-            "nees_heading_in_band": bool(np.all((mean_head >= head_band[0]) & (mean_head <= head_band[1]))),
-        }
-        if on_world:
+    per_run = [{"seed": r.seed, **{m: run_metrics(truth, r, m) for m in methods}} for r in runs]
+    summary = pooled_summary(per_run, [distance] * len(runs), methods)
+    if on_world:
+        for method in methods:
             # Issue 13: the final heading error within 2 sigma of the estimator's own variance.
             within = [abs(wrap_angle(r.tracks[method][-1, 3] - truth.trajectory.psi[-1])) <= 2.0 * math.sqrt(r.covariances[method][-1, 2, 2]) for r in runs]
             summary[method]["final_heading_within_2sigma_share"] = float(np.mean(within))
     if on_world:
         for method, by_segment in heading_error_by_segment(truth, runs).items():
             summary[method]["heading_error_rate_degph_by_segment"] = by_segment
-    corrected = max(summary["slip_corrected"]["final_error_m"]["median"], 1e-12)
-    summary["improvement_ratio_median"] = float(summary["dead_reckoning"]["final_error_m"]["median"] / corrected)
-    summary["improvement_ratio_vs_steering_median"] = float(summary["steering_odometry"]["final_error_m"]["median"] / corrected)
-    summary["nees_band_95"] = {"position_2dof": list(pos_band), "heading_1dof": list(head_band), "seeds": len(runs)}
     tr = truth.trajectory
     mismodel = mismodel or Mismodel()
     return {

@@ -56,8 +56,9 @@ def test_published_study(tmp_path, capsys):
     for run in results["runs"]:
         assert set(run) == {"seed", *METHODS}
         for method in METHODS:
-            assert set(run[method]) == {"final_error_m", "rmse_m", "final_heading_error_deg"}
-            assert all(math.isfinite(v) for v in run[method].values())
+            assert set(run[method]) == {"final_error_m", "rmse_m", "final_heading_error_deg", "nees_position", "nees_heading"}
+            assert all(math.isfinite(v) for v in (*run[method]["nees_position"], *run[method]["nees_heading"]))
+            assert all(math.isfinite(run[method][k]) for k in ("final_error_m", "rmse_m", "final_heading_error_deg"))
     summary = results["summary"]
     for method, (median, p95, percent, heading) in PUBLISHED.items():
         s = summary[method]

@@ -1,0 +1,255 @@
+"""`localization_campaign` (issue 20, item 2): the localization study over many generated routes.
+
+For the route seeds ``A .. A+R-1`` (:func:`rover_sim.world.routes.draw_route`: a target 200–600 m
+away in any direction, a left turn, a speed, a soil of paper Table 2 and its error, a hazard
+field cleared around the route) each route's truth is simulated once and the three estimators of
+:mod:`rover_sim.studies.localization_study` run over the noise seeds ``B .. B+S-1``, exactly as
+``localization_study --scenario`` runs that route's file (the slip-corrected estimator assumes the
+route's soil with the route's drawn soil error, unless ``--soil-error`` sets one for all; the
+set-point rate is the route guidance's).
+
+``DIR/campaign.json`` holds
+
+* ``campaign``: what was run (route and noise seeds, sensors, soil error and tolerance, the
+  scheduler, the wall time);
+* ``summary``: the keys of the study's results.json ``summary``
+  (:func:`~rover_sim.studies.localization_study.pooled_summary`) over every run of every route:
+  medians and p95 of the final error in metres and in % of each run's distance, the mean NEES at
+  25/50/75/100 % of the distance against the 95 % band of that many runs, and the improvement
+  ratios as medians of the % of distance;
+* ``route_shares``: over the routes, the share whose median gain over dead reckoning is at least
+  10x and over steering odometry at least 4x, whose slip-corrected NEES is in its band, and whose
+  truth reached its target, and the smallest per-route gains;
+* ``routes``: per route its seed, scenario file, drawn parameters, traverse, mismodel and its own
+  ``summary`` (the study's, over its S seeds).
+
+``DIR/routes/route_<seed>.yaml`` is each route's scenario (``localization_study --scenario`` runs it
+alone) and ``DIR/routes/route_<seed>.json`` its full results.json. Figures:
+:mod:`rover_sim.studies.campaign_figures`.
+
+Routes run as tasks of one ``concurrent.futures.Executor``: a process pool here (``--scheduler
+local``) or a Dask distributed cluster (``--scheduler ADDRESS``, ``Client.get_executor()``); the
+results do not depend on which.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from rover_slip_loc.errors import ConfigError
+from rover_slip_loc.estimation.estimators import ModelUncertainty
+from rover_slip_loc.physics.config import load_rover
+from rover_sim.studies.localization_study import (METHODS, Mismodel, guidance_set_point_rate, pooled_summary, run_seed,
+                                                  summarise)
+from rover_sim.studies.progress import ProgressBar
+from rover_sim.world.routes import draw_route, route_config, route_yaml
+from rover_sim.world.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set
+from rover_sim.world.traverse import run_traverse
+
+PROG = "localization_campaign"
+LOCAL = "local"
+SCHEDULER_TIMEOUT_S = 30.0  # how long to try to reach a --scheduler before giving up [s]
+GAIN_OVER_DEAD_RECKONING = 10.0  # issue 20: every route's median gain over gyro dead reckoning at least this
+GAIN_OVER_STEERING = 4.0  # ... and over steering odometry at least this
+
+
+@dataclass(frozen=True)
+class CampaignSettings:
+    """What every route of a campaign shares: the sensors (their noise), the soil error (None:
+    each route's drawn one), the tolerance the slip-corrected estimator assumes and the rim-speed
+    IMM's change probability (None: no rim-speed state)."""
+
+    noise: SensorNoise
+    soil_error: float | None = None
+    soil_tolerance: float = ModelUncertainty.soil_error_tolerance
+    set_point_change_probability: float | None = ModelUncertainty.set_point_change_probability
+
+
+def run_route(route_seed: int, seeds: list[int], settings: CampaignSettings) -> dict:
+    """One route of the campaign: its spec, its truth once, every seed of ``seeds`` through the
+    three estimators, one after the other (the route is the unit of parallel work); returns
+    ``{"seed", "parameters", "results"}``, ``results`` the study's results.json of the route."""
+    spec = draw_route(route_seed)
+    rover = load_rover()
+    truth = run_traverse(rover, route_config(spec))
+    mismodel = Mismodel(spec.soil, spec.soil_error if settings.soil_error is None else settings.soil_error)
+    uncertainty = ModelUncertainty(soil_error_tolerance=settings.soil_tolerance,
+                                   set_point_change_probability=settings.set_point_change_probability,
+                                   set_point_rate=guidance_set_point_rate(truth))
+    runs = [run_seed(truth, rover, seed, settings.noise, mismodel, None, uncertainty) for seed in seeds]
+    return {"seed": route_seed, "parameters": asdict(spec), "results": summarise(truth, runs, sensor_set=settings.noise.name, mismodel=mismodel)}
+
+
+def route_shares(routes: list[dict]) -> dict:
+    """Over the routes' summaries: the share meeting issue 20's per-route gains and NEES bands
+    (slip-corrected), the share whose truth reached its target, and the smallest gains."""
+    def share(test) -> float:
+        return sum(bool(test(r)) for r in routes) / len(routes)
+
+    gains = [r["summary"]["improvement_ratio_median"] for r in routes]
+    steering = [r["summary"]["improvement_ratio_vs_steering_median"] for r in routes]
+    return {
+        f"gain_over_dead_reckoning_ge_{GAIN_OVER_DEAD_RECKONING:g}": share(lambda r: r["summary"]["improvement_ratio_median"] >= GAIN_OVER_DEAD_RECKONING),
+        f"gain_over_steering_ge_{GAIN_OVER_STEERING:g}": share(lambda r: r["summary"]["improvement_ratio_vs_steering_median"] >= GAIN_OVER_STEERING),
+        "nees_position_in_band": share(lambda r: r["summary"]["slip_corrected"]["nees_position_in_band"]),
+        "nees_heading_in_band": share(lambda r: r["summary"]["slip_corrected"]["nees_heading_in_band"]),
+        "target_reached": share(lambda r: r["traverse"]["target_reached"]),
+        "gain_over_dead_reckoning_min": min(gains),
+        "gain_over_steering_min": min(steering),
+    }
+
+
+def run_campaign(route_seeds: list[int], seeds: list[int], settings: CampaignSettings, executor: Executor,
+                 progress=None) -> list[dict]:
+    """Every route of ``route_seeds`` as one task of ``executor`` (:func:`run_route`), in route
+    order; ``progress(fraction)`` is called as routes finish."""
+    futures = {executor.submit(run_route, seed, seeds, settings): seed for seed in route_seeds}
+    done: dict[int, dict] = {}
+    for future in as_completed(futures):
+        done[futures[future]] = future.result()
+        if progress is not None:
+            progress(len(done) / len(futures))
+    return [done[seed] for seed in route_seeds]
+
+
+def campaign_json(routes: list[dict], meta: dict) -> dict:
+    """The campaign.json structure (module doc) from :func:`run_campaign`'s routes."""
+    per_run, distances, entries = [], [], []
+    for route in routes:
+        results = route["results"]
+        per_run += results["runs"]
+        distances += [results["traverse"]["length_m"]] * len(results["runs"])
+        entries.append({"seed": route["seed"], "scenario": f"routes/route_{route['seed']}.yaml", "parameters": route["parameters"],
+                        "traverse": results["traverse"], "mismodel": results["mismodel"], "summary": results["summary"]})
+    return {"campaign": meta, "summary": pooled_summary(per_run, distances, METHODS), "route_shares": route_shares(entries), "routes": entries}
+
+
+def open_executor(scheduler: str, workers: int | None) -> tuple[Executor, object | None]:
+    """The executor of ``--scheduler``: a process pool of ``workers`` for ``local``, else a Dask
+    distributed client's executor on the scheduler at that address (the client returned too, to
+    close). Raises ConfigError naming the address if it cannot be reached."""
+    if scheduler == LOCAL:
+        return ProcessPoolExecutor(max_workers=workers), None
+    from distributed import Client  # only a cluster run needs it
+
+    try:
+        client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError(f"--scheduler {scheduler}: no Dask scheduler reached there in {SCHEDULER_TIMEOUT_S:g} s ({exc}); "
+                          f"allowed is '{LOCAL}' or a scheduler's address such as tcp://host:8786") from exc
+    return client.get_executor(), client
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """Bad arguments: one line naming what is wrong and what is allowed, exit status 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = _OneLineParser(prog=PROG, description="The localization study over R generated routes x S noise seeds "
+                                                   "(gyro dead reckoning, steering odometry, slip correction).")
+    parser.add_argument("--routes", type=int, default=50, help="number of routes (default 50)")
+    parser.add_argument("--seeds", type=int, default=20, help="noise seeds per route (default 20)")
+    parser.add_argument("--first-route", type=int, default=1000,
+                        help="route seeds are first-route .. first-route+R-1 (default 1000; seeds < 1000 are kept for tuning)")
+    parser.add_argument("--first-seed", type=int, default=1000,
+                        help="noise seeds are first-seed .. first-seed+S-1 on every route (default 1000; seeds < 1000 are kept for tuning)")
+    parser.add_argument("--out", type=Path, default=Path("out/campaign"), help="output directory (default out/campaign)")
+    parser.add_argument("--sensors", default=DEFAULT_SENSOR_SET, help=f"sensor set of config/sensor_sets.yaml (default {DEFAULT_SENSOR_SET})")
+    parser.add_argument("--soil-error", type=float, default=None,
+                        help="relative mis-modelling of every route's soil, in [-0.9, 0.9] (default: each route's drawn soil_error)")
+    parser.add_argument("--soil-tolerance", type=float, default=ModelUncertainty.soil_error_tolerance,
+                        help=f"the soil error the slip-corrected estimator tolerates, in (0, 0.9] (default {ModelUncertainty.soil_error_tolerance:g})")
+    parser.add_argument("--scheduler", default=LOCAL, metavar="ADDRESS",
+                        help=f"'{LOCAL}' (default): a process pool on this machine; else a Dask distributed scheduler's address "
+                             "(e.g. tcp://host:8786), whose workers have this package installed")
+    parser.add_argument("--workers", type=int, default=None, help="--scheduler local: processes in the pool (default: the CPU count)")
+    parser.add_argument("--no-figures", action="store_true", help="write campaign.json and the routes' files only")
+    args = parser.parse_args(argv)
+    for name in ("routes", "seeds"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} {getattr(args, name)}: must be at least 1")
+    for name in ("first_route", "first_seed"):
+        if getattr(args, name) < 0:
+            parser.error(f"--{name.replace('_', '-')} {getattr(args, name)}: must be >= 0 (>= 1000 for evaluation)")
+    if args.soil_error is not None and not -0.9 <= args.soil_error <= 0.9:
+        parser.error(f"--soil-error {args.soil_error}: allowed range is [-0.9, 0.9]")
+    if not 0.0 < args.soil_tolerance <= 0.9:
+        parser.error(f"--soil-tolerance {args.soil_tolerance}: allowed range is (0, 0.9]")
+    if args.workers is not None and (args.workers < 1 or args.scheduler != LOCAL):
+        parser.error(f"--workers {args.workers}: allowed is a count >= 1, with --scheduler {LOCAL} only (a cluster has its own workers)")
+    try:
+        args.noise = load_sensor_set(args.sensors)
+    except ConfigError as exc:
+        parser.error(f"--sensors: {exc}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    route_seeds = list(range(args.first_route, args.first_route + args.routes))
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    settings = CampaignSettings(args.noise, args.soil_error, args.soil_tolerance)
+    try:
+        executor, client = open_executor(args.scheduler, args.workers)
+    except ConfigError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    started = time.perf_counter()
+    try:
+        with ProgressBar(f"{len(route_seeds)} routes x {len(seeds)} seeds") as bar:
+            routes = run_campaign(route_seeds, seeds, settings, executor, bar)
+    finally:
+        executor.shutdown()
+        if client is not None:
+            client.close()
+    elapsed = time.perf_counter() - started
+    meta = {"route_seeds": route_seeds, "seeds": seeds, "runs": len(route_seeds) * len(seeds), "sensor_set": args.noise.name,
+            "soil_error": "each route's" if args.soil_error is None else args.soil_error, "soil_tolerance": args.soil_tolerance,
+            "scheduler": args.scheduler, "elapsed_s": elapsed}
+    campaign = campaign_json(routes, meta)
+    route_dir = args.out / "routes"
+    route_dir.mkdir(parents=True, exist_ok=True)
+    for route in routes:
+        (route_dir / f"route_{route['seed']}.yaml").write_text(route_yaml(draw_route(route["seed"])))
+        (route_dir / f"route_{route['seed']}.json").write_text(json.dumps(route["results"], indent=2) + "\n")
+    (args.out / "campaign.json").write_text(json.dumps(campaign, indent=2) + "\n")
+    if not args.no_figures:
+        from rover_sim.studies.campaign_figures import write_campaign_figures
+
+        write_campaign_figures(args.out, campaign)
+    print_campaign(campaign)
+    print(f"campaign: {args.out / 'campaign.json'} ({elapsed:.1f} s)")
+    return 0
+
+
+def print_campaign(campaign: dict) -> None:
+    """The campaign's table: per method the pooled final errors and NEES, then the route shares."""
+    s, meta = campaign["summary"], campaign["campaign"]
+    lo, hi = s["nees_band_95"]["position_2dof"]
+    hlo, hhi = s["nees_band_95"]["heading_1dof"]
+    print(f"{len(meta['route_seeds'])} routes x {len(meta['seeds'])} seeds = {meta['runs']} runs, sensors {meta['sensor_set']}, "
+          f"soil error {meta['soil_error']}, tolerance {meta['soil_tolerance']:g}")
+    print(f"{'method':<18} {'median [m]':>10} {'p95 [m]':>8} {'median %':>9} {'p95 %':>6}   NEES pos 25/50/75/100 % [{lo:.2f}, {hi:.2f}]"
+          f"   heading [{hlo:.2f}, {hhi:.2f}]")
+    for method in METHODS:
+        e = s[method]
+        pos = " ".join(f"{v:5.2f}" for v in e["nees_position"].values())
+        head = " ".join(f"{v:5.2f}" for v in e["nees_heading"].values())
+        print(f"{method:<18} {e['final_error_m']['median']:>10.2f} {e['final_error_m']['p95']:>8.2f} "
+              f"{e['final_error_pct_of_distance']['median']:>9.2f} {e['final_error_pct_of_distance']['p95']:>6.2f}   {pos}   {head}")
+    shares = campaign["route_shares"]
+    print(f"improvement (median of % of distance): {s['improvement_ratio_median']:.2f}x over dead reckoning, "
+          f"{s['improvement_ratio_vs_steering_median']:.2f}x over steering odometry; per route: "
+          + ", ".join(f"{k} {v:.2f}" for k, v in shares.items()))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
