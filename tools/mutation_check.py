@@ -452,6 +452,14 @@ MUTATIONS: list[Mutation] = [
         "                pass\n",
         ("test/sim/studies/test_localization_study.py::test_sensor_rate_path_carries_the_epochs_noise_of_the_seed",),
     ),
+    Mutation(
+        "campaign-one-distance", "the campaign's pooled share of distance taken against the first run's distance for every run",
+        "rover_sim/studies/localization_study.py",
+        "        pct = 100.0 * finals / distance\n",
+        "        pct = 100.0 * finals / distance[0]\n",
+        ("test/sim/studies/test_localization_campaign.py::test_the_campaign_pools_every_run_of_every_route",
+         "test/sim/studies/test_localization_campaign.py::test_pooled_summary_takes_each_run_s_share_of_its_own_distance"),
+    ),
 ]
 
 

@@ -5,8 +5,9 @@ away in any direction, a left turn, a speed, a soil of paper Table 2 and its err
 field cleared around the route) each route's truth is simulated once and the three estimators of
 :mod:`rover_sim.studies.localization_study` run over the noise seeds ``B .. B+S-1``, exactly as
 ``localization_study --scenario`` runs that route's file (the slip-corrected estimator assumes the
-route's soil with the route's drawn soil error, unless ``--soil-error`` sets one for all; the
-set-point rate is the route guidance's).
+route's soil with the route's drawn soil error, unless ``--soil-error`` sets one for all, and
+tolerates ``--soil-tolerance``, or with ``--soil-tolerance route`` on each route the magnitude of
+its soil error; the set-point rate is the route guidance's).
 
 ``DIR/campaign.json`` holds
 
@@ -56,17 +57,21 @@ LOCAL = "local"
 SCHEDULER_TIMEOUT_S = 30.0  # how long to try to reach a --scheduler before giving up [s]
 GAIN_OVER_DEAD_RECKONING = 10.0  # issue 20: every route's median gain over gyro dead reckoning at least this
 GAIN_OVER_STEERING = 4.0  # ... and over steering odometry at least this
+ROUTE = "route"  # --soil-tolerance route: each route's tolerance is its soil error
+MIN_SOIL_TOLERANCE = 1e-3  # --soil-tolerance route: never below this (a route's soil_error is drawn to 3 decimals and may be 0)
 
 
 @dataclass(frozen=True)
 class CampaignSettings:
     """What every route of a campaign shares: the sensors (their noise), the soil error (None:
-    each route's drawn one), the tolerance the slip-corrected estimator assumes and the rim-speed
-    IMM's change probability (None: no rim-speed state)."""
+    each route's drawn one), the tolerance the slip-corrected estimator assumes (None: on each
+    route its soil error's magnitude, at least :data:`MIN_SOIL_TOLERANCE`: a rover whose engineers
+    know how far off their soil model is) and the rim-speed IMM's change probability (None: no
+    rim-speed state)."""
 
     noise: SensorNoise
     soil_error: float | None = None
-    soil_tolerance: float = ModelUncertainty.soil_error_tolerance
+    soil_tolerance: float | None = ModelUncertainty.soil_error_tolerance
     set_point_change_probability: float | None = ModelUncertainty.set_point_change_probability
 
 
@@ -78,11 +83,13 @@ def run_route(route_seed: int, seeds: list[int], settings: CampaignSettings) -> 
     rover = load_rover()
     truth = run_traverse(rover, route_config(spec))
     mismodel = Mismodel(spec.soil, spec.soil_error if settings.soil_error is None else settings.soil_error)
-    uncertainty = ModelUncertainty(soil_error_tolerance=settings.soil_tolerance,
+    tolerance = max(abs(mismodel.soil_error), MIN_SOIL_TOLERANCE) if settings.soil_tolerance is None else settings.soil_tolerance
+    uncertainty = ModelUncertainty(soil_error_tolerance=tolerance,
                                    set_point_change_probability=settings.set_point_change_probability,
                                    set_point_rate=guidance_set_point_rate(truth))
     runs = [run_seed(truth, rover, seed, settings.noise, mismodel, None, uncertainty) for seed in seeds]
-    return {"seed": route_seed, "parameters": asdict(spec), "results": summarise(truth, runs, sensor_set=settings.noise.name, mismodel=mismodel)}
+    return {"seed": route_seed, "parameters": asdict(spec), "soil_tolerance": tolerance,
+            "results": summarise(truth, runs, sensor_set=settings.noise.name, mismodel=mismodel)}
 
 
 def route_shares(routes: list[dict]) -> dict:
@@ -125,7 +132,8 @@ def campaign_json(routes: list[dict], meta: dict) -> dict:
         per_run += results["runs"]
         distances += [results["traverse"]["length_m"]] * len(results["runs"])
         entries.append({"seed": route["seed"], "scenario": f"routes/route_{route['seed']}.yaml", "parameters": route["parameters"],
-                        "traverse": results["traverse"], "mismodel": results["mismodel"], "summary": results["summary"]})
+                        "traverse": results["traverse"], "mismodel": {**results["mismodel"], "soil_tolerance": route["soil_tolerance"]},
+                        "summary": results["summary"]})
     return {"campaign": meta, "summary": pooled_summary(per_run, distances, METHODS), "route_shares": route_shares(entries), "routes": entries}
 
 
@@ -140,8 +148,8 @@ def open_executor(scheduler: str, workers: int | None) -> tuple[Executor, object
     try:
         client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
     except (OSError, TimeoutError, ValueError) as exc:
-        raise ConfigError(f"--scheduler {scheduler}: no Dask scheduler reached there in {SCHEDULER_TIMEOUT_S:g} s ({exc}); "
-                          f"allowed is '{LOCAL}' or a scheduler's address such as tcp://host:8786") from exc
+        raise ConfigError(f"--scheduler {scheduler}: no Dask scheduler reached there ({exc}); "
+                          f"allowed is '{LOCAL}' or the address of a running scheduler, such as tcp://host:8786") from exc
     return client.get_executor(), client
 
 
@@ -165,8 +173,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--sensors", default=DEFAULT_SENSOR_SET, help=f"sensor set of config/sensor_sets.yaml (default {DEFAULT_SENSOR_SET})")
     parser.add_argument("--soil-error", type=float, default=None,
                         help="relative mis-modelling of every route's soil, in [-0.9, 0.9] (default: each route's drawn soil_error)")
-    parser.add_argument("--soil-tolerance", type=float, default=ModelUncertainty.soil_error_tolerance,
-                        help=f"the soil error the slip-corrected estimator tolerates, in (0, 0.9] (default {ModelUncertainty.soil_error_tolerance:g})")
+    parser.add_argument("--soil-tolerance", default=str(ModelUncertainty.soil_error_tolerance), metavar="T",
+                        help="the soil error the slip-corrected estimator tolerates, in (0, 0.9], or 'route': on each route the magnitude of "
+                             f"its soil error (at least {MIN_SOIL_TOLERANCE:g}) (default {ModelUncertainty.soil_error_tolerance:g})")
     parser.add_argument("--scheduler", default=LOCAL, metavar="ADDRESS",
                         help=f"'{LOCAL}' (default): a process pool on this machine; else a Dask distributed scheduler's address "
                              "(e.g. tcp://host:8786), whose workers have this package installed")
@@ -181,8 +190,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             parser.error(f"--{name.replace('_', '-')} {getattr(args, name)}: must be >= 0 (>= 1000 for evaluation)")
     if args.soil_error is not None and not -0.9 <= args.soil_error <= 0.9:
         parser.error(f"--soil-error {args.soil_error}: allowed range is [-0.9, 0.9]")
-    if not 0.0 < args.soil_tolerance <= 0.9:
-        parser.error(f"--soil-tolerance {args.soil_tolerance}: allowed range is (0, 0.9]")
+    try:
+        args.tolerance = None if args.soil_tolerance == ROUTE else float(args.soil_tolerance)
+    except ValueError:
+        args.tolerance = -1.0
+    if args.tolerance is not None and not 0.0 < args.tolerance <= 0.9:
+        parser.error(f"--soil-tolerance {args.soil_tolerance}: allowed is a number in (0, 0.9] or '{ROUTE}'")
     if args.workers is not None and (args.workers < 1 or args.scheduler != LOCAL):
         parser.error(f"--workers {args.workers}: allowed is a count >= 1, with --scheduler {LOCAL} only (a cluster has its own workers)")
     try:
@@ -196,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     route_seeds = list(range(args.first_route, args.first_route + args.routes))
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    settings = CampaignSettings(args.noise, args.soil_error, args.soil_tolerance)
+    settings = CampaignSettings(args.noise, args.soil_error, args.tolerance)
     try:
         executor, client = open_executor(args.scheduler, args.workers)
     except ConfigError as exc:
@@ -212,7 +225,8 @@ def main(argv: list[str] | None = None) -> int:
             client.close()
     elapsed = time.perf_counter() - started
     meta = {"route_seeds": route_seeds, "seeds": seeds, "runs": len(route_seeds) * len(seeds), "sensor_set": args.noise.name,
-            "soil_error": "each route's" if args.soil_error is None else args.soil_error, "soil_tolerance": args.soil_tolerance,
+            "soil_error": "each route's" if args.soil_error is None else args.soil_error,
+            "soil_tolerance": "each route's soil error" if args.tolerance is None else args.tolerance,
             "scheduler": args.scheduler, "elapsed_s": elapsed}
     campaign = campaign_json(routes, meta)
     route_dir = args.out / "routes"
@@ -236,7 +250,7 @@ def print_campaign(campaign: dict) -> None:
     lo, hi = s["nees_band_95"]["position_2dof"]
     hlo, hhi = s["nees_band_95"]["heading_1dof"]
     print(f"{len(meta['route_seeds'])} routes x {len(meta['seeds'])} seeds = {meta['runs']} runs, sensors {meta['sensor_set']}, "
-          f"soil error {meta['soil_error']}, tolerance {meta['soil_tolerance']:g}")
+          f"soil error {meta['soil_error']}, tolerance {meta['soil_tolerance']}")
     print(f"{'method':<18} {'median [m]':>10} {'p95 [m]':>8} {'median %':>9} {'p95 %':>6}   NEES pos 25/50/75/100 % [{lo:.2f}, {hi:.2f}]"
           f"   heading [{hlo:.2f}, {hhi:.2f}]")
     for method in METHODS:
