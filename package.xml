@@ -33,12 +33,9 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- The progress bar of rover_sim's reproduce (rover_sim/studies/progress.py) -->
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- localization_campaign on a cluster (rover_sim/studies/localization_campaign.py): Dask
-       distributed. rosdistro's rosdep/python.yaml has no key for it yet: this is the Debian/Ubuntu
-       package's name; `pip install -r requirements.txt` installs it as well. -->
-  <exec_depend>python3-distributed</exec_depend>
   <!-- Bags (rover_slip_loc/bags): rosbags (key in rosdistro rosdep/python.yaml, a pip rule).
-       The `mcap` Python library has no rosdep key: README.md gives its pip install step. -->
+       The `mcap` Python library has no rosdep key: README.md gives its pip install step, as for
+       Dask's `distributed` (a localization_campaign on a cluster), which has none either. -->
   <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

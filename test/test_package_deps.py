@@ -22,7 +22,7 @@ ROSDEP_KEY = {
     "yaml": "python3-yaml", "matplotlib": "python3-matplotlib", "rosbags": "python3-rosbags-pip",
     "PIL": "python3-pil", "tqdm": "python3-tqdm",
 }
-PIP_ONLY = {"mcap": "mcap", "zstandard": "mcap"}
+PIP_ONLY = {"mcap": "mcap", "zstandard": "mcap", "distributed": "distributed"}
 """Module -> the README's pip package that provides it (no rosdep key exists)."""
 
 

@@ -277,8 +277,8 @@ def pooled_summary(per_run: list[dict], distances_m: list[float], methods: tuple
     """The summary of results.json over runs that may drive different distances: per method the
     median and p95 of the final error [m] and of its share of each run's distance [%], of the
     final heading error, the mean NEES at :data:`NEES_POINTS` and whether it is in the 95 % band of
-    that many runs; the improvement ratios (medians of dead reckoning and of steering odometry over
-    the slip correction's, of the share of distance: of metres when all distances are equal).
+    that many runs; the improvement ratios: the medians of dead reckoning's and of steering
+    odometry's share of distance over the slip correction's (over one route, of metres).
     ``per_run``: per run ``{method: run_metrics(...)}``; ``distances_m``: each run's distance."""
     n = len(per_run)
     distance = np.asarray(distances_m, dtype=float)
@@ -299,10 +299,10 @@ def pooled_summary(per_run: list[dict], distances_m: list[float], methods: tuple
             "nees_position_in_band": bool(np.all((mean_pos >= pos_band[0]) & (mean_pos <= pos_band[1]))),
             "nees_heading_in_band": bool(np.all((mean_head >= head_band[0]) & (mean_head <= head_band[1]))),
         }
-    key = "final_error_m" if np.all(distance == distance[0]) else "final_error_pct_of_distance"
-    corrected = max(summary["slip_corrected"][key]["median"], 1e-12)
-    summary["improvement_ratio_median"] = float(summary["dead_reckoning"][key]["median"] / corrected)
-    summary["improvement_ratio_vs_steering_median"] = float(summary["steering_odometry"][key]["median"] / corrected)
+    medians = {method: summary[method]["final_error_pct_of_distance"]["median"] for method in methods}
+    corrected = max(medians["slip_corrected"], 1e-12)
+    summary["improvement_ratio_median"] = float(medians["dead_reckoning"] / corrected)
+    summary["improvement_ratio_vs_steering_median"] = float(medians["steering_odometry"] / corrected)
     summary["nees_band_95"] = {"position_2dof": list(pos_band), "heading_1dof": list(head_band), "seeds": n}
     return summary
 
@@ -322,7 +322,6 @@ def summarise(truth: TraverseRun | WorldRun, runs: list[SeedRun], *, sensor_set:
             # Issue 13: the final heading error within 2 sigma of the estimator's own variance.
             within = [abs(wrap_angle(r.tracks[method][-1, 3] - truth.trajectory.psi[-1])) <= 2.0 * math.sqrt(r.covariances[method][-1, 2, 2]) for r in runs]
             summary[method]["final_heading_within_2sigma_share"] = float(np.mean(within))
-    if on_world:
         for method, by_segment in heading_error_by_segment(truth, runs).items():
             summary[method]["heading_error_rate_degph_by_segment"] = by_segment
     tr = truth.trajectory

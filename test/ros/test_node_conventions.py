@@ -32,7 +32,7 @@ from test_measurement_stream import measurements  # noqa: E402 - the stream test
 
 BIN = Path(sys.executable).parent
 EXECUTABLES = ("slip_estimator", "simulator", "bag_recorder", "bag_player", "demo", "evaluate", "reproduce",
-               "localization_study", "model_demo", "wheel_forces", "orbital_map", "localization_sweep")
+               "localization_study", "localization_campaign", "model_demo", "wheel_forces", "orbital_map", "localization_sweep")
 TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
 ARRAY_TYPES = {float: ParameterType.PARAMETER_DOUBLE_ARRAY, str: ParameterType.PARAMETER_STRING_ARRAY}

@@ -87,7 +87,7 @@ def test_the_campaign_on_a_dask_cluster_equals_the_local_one(local_campaign, tmp
 
 def test_pooled_summary_takes_each_run_s_share_of_its_own_distance():
     """Runs of 100 m and 400 m: the medians are of each run's share of its distance, the gains of
-    those shares; over equal distances the gains are of metres, as the single-route study's."""
+    those shares; over equal distances the gains are those of metres, as the single-route study's."""
     def run(error_m: float) -> dict:
         return {"final_error_m": error_m, "rmse_m": error_m, "final_heading_error_deg": 1.0, "nees_position": [2.0] * 4, "nees_heading": [1.0] * 4}
 
