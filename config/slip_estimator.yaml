@@ -107,7 +107,7 @@ slip_estimator:
     gyro_sigma_degps: 0.013         # white noise of the 60 s mean yaw rate [deg/s], [1e-6, 10]
     wheel_rim_sigma_mps: 0.0025     # wheel-rate noise as rim speed at 0.0779 rad/s, proportional to the rate [m/s], [0, 1]
     tilt_noise_deg: 0.1             # white tilt noise of the accelerometer, per axis [deg], [0, 10]
-    tilt_drift_deg: 0.1             # amplitude of its slow drift [deg], [1e-6, 10] (a Gauss-Markov bias state)
+    tilt_drift_deg: 0.1             # amplitude of its slow drift [deg], [1e-6, 10] (an oscillating slope error in an unknown direction)
     tilt_drift_period_h: 6.0        # period of that drift [h], [1e-3, 1000]
     # The soil error the slip correction tolerates: 1-sigma, relative, per c, phi and rho, [1e-6, 0.9].
     soil_error_tolerance: 0.1
