@@ -48,7 +48,7 @@ from rover_slip_loc.physics.config import load_rover
 from rover_sim.studies.localization_study import (METHODS, Mismodel, guidance_set_point_rate, pooled_summary, run_seed,
                                                   summarise)
 from rover_sim.studies.progress import ProgressBar
-from rover_sim.world.routes import draw_route, route_config, route_yaml
+from rover_sim.world.routes import RouteSpec, draw_route, route_config, route_yaml
 from rover_sim.world.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set
 from rover_sim.world.traverse import run_traverse
 
@@ -190,12 +190,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             parser.error(f"--{name.replace('_', '-')} {getattr(args, name)}: must be >= 0 (>= 1000 for evaluation)")
     if args.soil_error is not None and not -0.9 <= args.soil_error <= 0.9:
         parser.error(f"--soil-error {args.soil_error}: allowed range is [-0.9, 0.9]")
+    bad_tolerance = f"--soil-tolerance {args.soil_tolerance}: allowed is a number in (0, 0.9] or '{ROUTE}'"
     try:
         args.tolerance = None if args.soil_tolerance == ROUTE else float(args.soil_tolerance)
     except ValueError:
-        args.tolerance = -1.0
+        parser.error(bad_tolerance)
     if args.tolerance is not None and not 0.0 < args.tolerance <= 0.9:
-        parser.error(f"--soil-tolerance {args.soil_tolerance}: allowed is a number in (0, 0.9] or '{ROUTE}'")
+        parser.error(bad_tolerance)
     if args.workers is not None and (args.workers < 1 or args.scheduler != LOCAL):
         parser.error(f"--workers {args.workers}: allowed is a count >= 1, with --scheduler {LOCAL} only (a cluster has its own workers)")
     try:
@@ -232,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
     route_dir = args.out / "routes"
     route_dir.mkdir(parents=True, exist_ok=True)
     for route in routes:
-        (route_dir / f"route_{route['seed']}.yaml").write_text(route_yaml(draw_route(route["seed"])))
+        (route_dir / f"route_{route['seed']}.yaml").write_text(route_yaml(RouteSpec(**route["parameters"])))  # the spec that ran, not drawn again
         (route_dir / f"route_{route['seed']}.json").write_text(json.dumps(route["results"], indent=2) + "\n")
     (args.out / "campaign.json").write_text(json.dumps(campaign, indent=2) + "\n")
     if not args.no_figures:
