@@ -52,6 +52,7 @@ ROVER = load_rover()
 LOADS = ROVER.static_wheel_load() * np.array([1.2, 1.2, 1.0, 1.0, 0.8, 0.8])  # N, wheels 1L..3R
 SLIPS = np.array([0.05, 0.12, 0.2, 0.35, -0.1, 0.6])
 SIDESLIPS = np.radians([2.0, -3.0, 0.5, -8.0, 12.0, -1.0])
+WHICH = np.zeros(6, dtype=np.intp)  # every wheel on the one model
 
 
 def interleaved_medians(functions: dict[str, Callable[[], object]], rounds: int, calls_per_round: dict[str, int]) -> dict[str, tuple[float, float]]:
@@ -100,7 +101,7 @@ def run(soil_name: str, options: ContactOptions, repeats: int, reference_repeats
         return model.solve(LOADS * wiggle, SLIPS * wiggle, SIDESLIPS * wiggle)
 
     def kernel() -> np.ndarray:
-        return terramechanics_kernel.solve_wheels(LOADS, SLIPS, SIDESLIPS, model._parameters, model._rule,
+        return terramechanics_kernel.solve_wheels(LOADS, SLIPS, SIDESLIPS, model._parameter_rows, WHICH, model._rule,
                                                   model._coarse_rule, ENTRY_ANGLE_RTOL, ENTRY_ANGLE_MAX_ITER)
 
     reference_model = new_model()

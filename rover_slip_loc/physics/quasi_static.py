@@ -9,12 +9,13 @@ fast, with a backtracking line search), warm-started from the previous solution.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from rover_slip_loc.physics.config import Rover
-from rover_slip_loc.physics.rover_model import PAPER, RoverModel, WheelState
+from rover_slip_loc.physics.rover_model import PAPER, RoverModel, WheelState, batch_accelerations
 
 # m/s^2 (and rad/s^2 for dr/dt): Newton stops when no acceleration is larger. With force
 # gradients of ~400 1/s per unit velocity this is a velocity error of ~3e-10 m/s (3e-8 of the speed: 15 µm over a 13 h traverse).
@@ -25,7 +26,8 @@ BICYCLE_WHEELS = np.array([0, 1, 4, 5])  # front and rear wheels: the axles of t
 
 def kinematic_velocity(rover: Rover, omega: np.ndarray, delta: np.ndarray, vehicle_model: str = PAPER) -> np.ndarray:
     """Body velocity (u, v, r) [m/s, m/s, rad/s] of the rover rolling without slip, shape (3,),
-    for wheel rates ``omega`` [rad/s] (scalar or (6,)) and steering ``delta`` [rad] (6,).
+    for wheel rates ``omega`` [rad/s] (scalar or (6,)) and steering ``delta`` [rad] (6,); for
+    ``omega`` and ``delta`` of shape (B, 6), the (B, 3) of each row.
 
     Its direction is the bicycle model of METHOD §4: the rigid motion per unit forward speed
     whose front and rear wheels have the least sideslip (least squares over their lateral
@@ -35,34 +37,39 @@ def kinematic_velocity(rover: Rover, omega: np.ndarray, delta: np.ndarray, vehic
     the vehicle model's slip is zero (Eq. 5): ``paper``, ``hypot(u, v) = R mean(omega)``;
     ``per_wheel``, the least-squares fit of the six rim speeds to ``R omega``.
     """
+    delta = np.asarray(delta, dtype=float)
     return _kinematic_velocity(rover, omega, np.cos(delta), np.sin(delta), vehicle_model)
 
 
 def _kinematic_velocity(rover: Rover, omega, c: np.ndarray, s: np.ndarray, vehicle_model: str) -> np.ndarray:
-    """:func:`kinematic_velocity` from the cosines ``c`` and sines ``s`` of the steering angles."""
+    """:func:`kinematic_velocity` from the cosines ``c`` and sines ``s`` (..., 6) of the steering angles."""
     x, y = rover.wheel_x, rover.wheel_y
-    rim = rover.wheel_radius * np.broadcast_to(np.asarray(omega, dtype=float), (6,))
+    rim = rover.wheel_radius * np.broadcast_to(np.asarray(omega, dtype=float), c.shape)
     # v_lat = -s (u - r y) + c (v + r x) = 0 at u = 1, for (v, r):  c v + (s y + c x) r = s.
     k = BICYCLE_WHEELS
-    v, r = np.linalg.lstsq(np.column_stack([c[k], s[k] * y[k] + c[k] * x[k]]), s[k], rcond=None)[0]
-    direction = np.array([1.0, v, r])
+    a = np.stack([c[..., k], s[..., k] * y[k] + c[..., k] * x[k]], axis=-1)  # (..., 4, 2)
+    v, r = np.moveaxis(np.linalg.pinv(a) @ s[..., k, None], -2, 0)[..., 0]  # least squares, as lstsq
+    direction = np.stack([np.ones_like(v), v, r], axis=-1)
     if vehicle_model == PAPER:
-        return direction * (float(np.mean(rim)) / math.hypot(1.0, v))
+        return direction * (np.mean(rim, axis=-1) / np.hypot(1.0, v))[..., None]
     # v_long = c (u - r y) + s (v + r x) per unit forward speed, fitted to the rim speeds.
-    along = c * (1.0 - r * y) + s * (v + r * x)
-    return direction * (float(along @ rim) / float(along @ along))
+    along = c * (1.0 - r[..., None] * y) + s * (v[..., None] + r[..., None] * x)
+    return direction * (np.sum(along * rim, axis=-1) / np.sum(along * along, axis=-1))[..., None]
 
 
 def rigid_wheel_rates(rover: Rover, omega: np.ndarray, delta: np.ndarray, vehicle_model: str = PAPER) -> np.ndarray:
     """The wheel rates (6,) [rad/s] nearest to ``omega`` that the vehicle model drives a rover
     rolling without slip or sideslip with: ``paper``, one rate for all, their mean (Eq. 13);
     ``per_wheel``, the rim speeds of :func:`kinematic_velocity`'s motion over R. Noisy encoder
-    rates projected this way no longer make the model's wheels fight."""
+    rates projected this way no longer make the model's wheels fight. ``omega`` and ``delta``
+    (B, 6): (B, 6)."""
+    delta = np.asarray(delta, dtype=float)
+    omega = np.broadcast_to(np.asarray(omega, dtype=float), delta.shape)
     if vehicle_model == PAPER:
-        return np.full(6, float(np.mean(np.broadcast_to(np.asarray(omega, dtype=float), (6,)))))
+        return np.repeat(np.mean(omega, axis=-1, keepdims=True), 6, axis=-1)
     c, s = np.cos(delta), np.sin(delta)
-    u, v, r = _kinematic_velocity(rover, omega, c, s, vehicle_model)
-    v_long = c * (u - r * rover.wheel_y) + s * (v + r * rover.wheel_x)
+    u, v, r = np.moveaxis(_kinematic_velocity(rover, omega, c, s, vehicle_model), -1, 0)
+    v_long = c * (u[..., None] - r[..., None] * rover.wheel_y) + s * (v[..., None] + r[..., None] * rover.wheel_x)
     return v_long / rover.wheel_radius
 
 
@@ -80,7 +87,8 @@ class QuasiStaticState:
 
 
 class QuasiStaticSolver:
-    """Solves Eqs. 10–11 for the steady (u, v, r) of given wheel rates, steering and gravity."""
+    """Solves Eqs. 10–11 for the steady (u, v, r) of given wheel rates, steering and gravity;
+    many solvers at once (each its own model and warm start): :func:`solve_batch`."""
 
     def __init__(self, model: RoverModel, *, max_iter: int = 40) -> None:
         self.model = model
@@ -102,33 +110,18 @@ class QuasiStaticSolver:
         """Start the next :meth:`solve` from what :meth:`warm_start` returned."""
         self._jacobian, self._last, self._last_omega_sum = start
 
-    def _residual(self, x: np.ndarray, omega: np.ndarray, delta: np.ndarray, gravity_body: np.ndarray) -> tuple[np.ndarray, WheelState]:
-        """(du/dt, dv/dt, dr/dt) at ``x = (u, v, r)`` (Eqs. 10–11) and the wheel state."""
-        return self.model.accelerations(x[0], x[1], x[2], omega, delta, gravity_body)
-
-    def _fd_jacobian(self, x, f, args) -> np.ndarray:
-        jac = np.empty((3, 3))
-        for k in range(3):
-            step = np.zeros(3)
-            step[k] = FD_STEP
-            jac[:, k] = (self._residual(x + step, *args)[0] - f) / FD_STEP
-        return jac
-
     def solve(self, omega, delta, gravity_body) -> QuasiStaticState:
         """Balanced (u, v, r) for wheel rates ``omega`` [rad/s] (scalar or (6,)), steering
-        ``delta`` [rad] (6,) and body-frame gravity [m/s^2] (3,). Never NaN: if Newton fails to
-        converge, the best iterate is returned with ``converged=False``. The first call (and the
-        first after :meth:`reset`, or after the wheels reversed or stopped) starts from
-        :func:`kinematic_velocity`: the wheels' direction of travel at their speed on the bicycle
-        model's turn, a guess from which Newton cannot reach a root of the other direction (the over-constrained rover's no-sideslip rows cannot all hold, and a guess that
-        insists on them is near standstill); later calls start from the previous solution.
+        ``delta`` [rad] (6,) and body-frame gravity [m/s^2] (3,): the batch of one of
+        :func:`solve_batch`, which says how."""
+        omega = np.broadcast_to(np.asarray(omega, dtype=float), (6,))
+        return solve_batch([self], omega[None, :], np.asarray(delta, dtype=float)[None, :],
+                           np.asarray(gravity_body, dtype=float)[None, :])[0]
 
-        Newton–chord: the Jacobian is kept between iterations and calls while each step at
-        least divides the residual by ten, and refreshed (3 extra force evaluations) when it does not.
-        """
-        omega = np.broadcast_to(np.asarray(omega, dtype=float), (6,)).copy()
-        delta = np.asarray(delta, dtype=float)
-        args = (omega, delta, np.asarray(gravity_body, dtype=float))
+    def _newton(self, omega: np.ndarray, delta: np.ndarray):
+        """The Newton–chord iteration of one solve as a generator: it yields the velocities (k, 3)
+        whose residuals (Eqs. 10–11) it needs and is sent ``(accelerations (k, 3), wheels, first)``,
+        the wheel states of those points being ``wheels.point(first + j)``; it returns the state."""
         # Forces depend on slip and sideslip only (ratios of speeds), so the balance is
         # homogeneous: velocities scale with the wheel rates and the Jacobian inversely. A scale
         # that is not positive (the wheels reversed, or stopped, since the last call) has no
@@ -142,14 +135,17 @@ class QuasiStaticSolver:
         else:
             self._jacobian = None
             x = kinematic_velocity(self.model.rover, omega, delta, self.model.vehicle_model)
-        f, wheels = self._residual(x, *args)
+        acc, wheels, first = yield x[None, :]
+        f, at = acc[0], (wheels, first)
         norm = float(np.max(np.abs(f)))
         fresh = False
         for _ in range(self.max_iter):
             if norm <= ACCELERATION_TOL:
                 break
             if self._jacobian is None:
-                self._jacobian = self._fd_jacobian(x, f, args)
+                steps = x + FD_STEP * np.eye(3)  # row k: x nudged in component k
+                acc_fd = (yield steps)[0]
+                self._jacobian = ((acc_fd - f) / FD_STEP).T
                 fresh = True
             try:
                 dx = -np.linalg.solve(self._jacobian, f)
@@ -162,17 +158,19 @@ class QuasiStaticSolver:
                 continue
             step = 1.0
             x_new = x + dx
-            f_new, wheels_new = self._residual(x_new, *args)
+            acc, wheels, first = yield x_new[None, :]
+            f_new, at_new = acc[0], (wheels, first)
             norm_new = float(np.max(np.abs(f_new)))
             # A fresh Jacobian that overshoots: backtrack along the Newton direction.
             while fresh and not norm_new < norm and step > 1e-3:
                 step *= 0.5
                 x_new = x + step * dx
-                f_new, wheels_new = self._residual(x_new, *args)
+                acc, wheels, first = yield x_new[None, :]
+                f_new, at_new = acc[0], (wheels, first)
                 norm_new = float(np.max(np.abs(f_new)))
             if norm_new < norm:
                 contraction = norm_new / norm
-                x, f, wheels, norm = x_new, f_new, wheels_new, norm_new
+                x, f, at, norm = x_new, f_new, at_new, norm_new
                 if contraction > 0.1:
                     self._jacobian = None  # converging too slowly: refresh
                 fresh = False
@@ -182,7 +180,48 @@ class QuasiStaticSolver:
                 self._jacobian = None  # stale Jacobian: refresh and retry from the same point
         self._last = x.copy()
         self._last_omega_sum = float(np.sum(omega))
-        return QuasiStaticState(x[0], x[1], x[2], omega, wheels, norm, norm <= ACCELERATION_TOL)
+        return QuasiStaticState(x[0], x[1], x[2], omega.copy(), at[0].point(at[1]), norm, norm <= ACCELERATION_TOL)
+
+
+def solve_batch(solvers: Sequence[QuasiStaticSolver], omega: np.ndarray, delta: np.ndarray,
+                gravity_body: np.ndarray) -> list[QuasiStaticState]:
+    """Balanced (u, v, r) of B problems, problem ``b`` by ``solvers[b]`` (its model, its warm
+    start) for wheel rates ``omega[b]`` [rad/s] (6,), steering ``delta[b]`` [rad] (6,) and
+    body-frame gravity ``gravity_body[b]`` [m/s^2] (3,). Every problem runs its own iteration
+    (each iterate is the one it would be alone); each round's residuals of all of them are one
+    call of :func:`batch_accelerations` (one kernel call for all their wheels).
+
+    Never NaN: if Newton fails to converge, the best iterate is returned with
+    ``converged=False``. A solver's first call (and the first after :meth:`QuasiStaticSolver.reset`,
+    or after the wheels reversed or stopped) starts from :func:`kinematic_velocity`: the wheels'
+    direction of travel at their speed on the bicycle model's turn, a guess from which Newton
+    cannot reach a root of the other direction (the over-constrained rover's no-sideslip rows
+    cannot all hold, and a guess that insists on them is near standstill); later calls start
+    from the previous solution.
+
+    Newton–chord: the Jacobian is kept between iterations and calls while each step at least
+    divides the residual by ten, and refreshed (3 extra force evaluations) when it does not.
+    """
+    models = [solver.model for solver in solvers]
+    running = {b: solver._newton(omega[b], delta[b]) for b, solver in enumerate(solvers)}
+    wanted = {b: next(iteration) for b, iteration in running.items()}
+    done: dict[int, QuasiStaticState] = {}
+    while wanted:
+        order = list(wanted)
+        points = np.concatenate([wanted[b] for b in order])
+        counts = [len(wanted[b]) for b in order]
+        which = np.repeat(order, counts)
+        acc, wheels = batch_accelerations(models, which, points[:, 0], points[:, 1], points[:, 2], omega[which],
+                                          delta[which], gravity_body[which])
+        first = 0
+        for b, count in zip(order, counts):
+            try:
+                wanted[b] = running[b].send((acc[first:first + count], wheels, first))
+            except StopIteration as result:
+                done[b] = result.value
+                del wanted[b]
+            first += count
+    return [done[b] for b in range(len(solvers))]
 
 
 def solve_for_speed(

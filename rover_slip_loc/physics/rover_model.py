@@ -19,14 +19,15 @@ specific force an accelerometer at rest reads. That is how the estimator feeds a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.physics.config import Rover, Soil, check_choice
 from rover_slip_loc.physics.steering import ALL, STEERED_AXLES, Turn
-from rover_slip_loc.physics.terramechanics import ContactModel, ContactOptions, ContactSolution
+from rover_slip_loc.physics.terramechanics import ContactModel, ContactOptions, ContactSolution, solve_contacts
 
 SPEED_EPS = 1e-6  # m/s: regularises slip and sideslip at standstill (1e-4 of the rover's speed)
 PAPER, PER_WHEEL = "paper", "per_wheel"
@@ -80,22 +81,28 @@ def slip_ratio(rim_speed: np.ndarray, wheel_speed: np.ndarray) -> np.ndarray:
     return np.clip((rim_speed - wheel_speed) / np.hypot(scale, SPEED_EPS), -1.0, 1.0)
 
 
-def rover_speed(u: float, v: float) -> float:
+def rover_speed(u, v):
     """The rover's speed V of Eq. 5 [m/s]: ``hypot(u, v)`` of the centre of mass, negative when
     it moves backwards (``u < 0``), so that wheels turning forwards on a rover sliding back
-    have a driving slip (clipped at 1), as in the per-wheel model, not a small one."""
-    return math.copysign(math.hypot(u, v), u)
+    have a driving slip (clipped at 1), as in the per-wheel model, not a small one. Scalars or
+    arrays of one shape."""
+    return np.copysign(np.hypot(u, v), u)
 
 
-def wheel_slips(vehicle_model: str, rim_speed: np.ndarray, u: float, v: float, v_long: np.ndarray) -> np.ndarray:
-    """Longitudinal slip of the six wheels, shape (6,) (Eq. 5; the one place the two vehicle
+def wheel_slips(vehicle_model: str, rim_speed: np.ndarray, u, v, v_long: np.ndarray) -> np.ndarray:
+    """Longitudinal slip of the six wheels, shape (..., 6) (Eq. 5; the one place the two vehicle
     models differ in slip). ``paper``: one slip for all, :func:`slip_ratio` of the mean rim
     speed ``R Omega`` [m/s] (the commanded rate; measured rates are averaged) against the
     rover's speed :func:`rover_speed`. ``per_wheel``: each wheel's rim speed against its own
-    centre's speed ``v_long`` along its heading."""
-    rim_speed = np.broadcast_to(np.asarray(rim_speed, dtype=float), (6,))
+    centre's speed ``v_long`` (..., 6) along its heading. ``u``, ``v``: scalars or arrays of
+    ``v_long``'s leading shape; ``rim_speed``: scalar, (6,) or ``v_long``'s shape."""
+    v_long = np.asarray(v_long, dtype=float)
+    rim_speed = np.asarray(rim_speed, dtype=float)
+    if rim_speed.shape != v_long.shape:
+        rim_speed = np.broadcast_to(rim_speed, v_long.shape)
     if vehicle_model == PAPER:
-        return np.full(6, float(slip_ratio(np.mean(rim_speed), rover_speed(u, v))))
+        one = slip_ratio(rim_speed.mean(axis=-1), rover_speed(np.asarray(u, dtype=float), np.asarray(v, dtype=float)))
+        return np.repeat(np.asarray(one)[..., None], v_long.shape[-1], axis=-1)
     return slip_ratio(rim_speed, v_long)
 
 
@@ -105,15 +112,24 @@ def sideslip_angle(v_long: np.ndarray, v_lat: np.ndarray) -> np.ndarray:
     return np.arctan2(v_lat, np.hypot(v_long, SPEED_EPS))
 
 
+CONTACT_FIELDS = tuple(f.name for f in fields(ContactSolution))
+
+
 @dataclass(frozen=True)
 class WheelState:
-    """Per-wheel kinematics and contact, arrays of shape (6,)."""
+    """Per-wheel kinematics and contact, arrays of shape (6,) (or (P, 6) for P points of
+    :func:`batch_accelerations`; :meth:`point` is one of them)."""
 
     v_long: np.ndarray  # wheel-centre speed along the wheel heading [m/s]
     v_lat: np.ndarray  # ... to the wheel's left [m/s]
     slip: np.ndarray  # longitudinal slip s [-]
     sideslip: np.ndarray  # sideslip alpha [rad]
     contact: ContactSolution
+
+    def point(self, k: int) -> WheelState:
+        """The wheels of point ``k`` of a batch: every field (6,)."""
+        contact = ContactSolution(*(getattr(self.contact, name)[k] for name in CONTACT_FIELDS))
+        return WheelState(self.v_long[k], self.v_lat[k], self.slip[k], self.sideslip[k], contact)
 
 
 class RoverModel:
@@ -137,24 +153,19 @@ class RoverModel:
         return turn.wheel_rate_ratios(self.rover)
 
     def wheel_loads(self, gravity_body: np.ndarray) -> np.ndarray:
-        """W = m g cos(i) / n_w on every wheel [N], shape (6,) (METHOD §2: no load transfer)."""
-        return np.full(6, self.rover.mass * max(-float(gravity_body[2]), 0.0) / 6.0)
+        """W = m g cos(i) / n_w on every wheel [N], shape (6,) (METHOD §2: no load transfer);
+        for gravities (P, 3), shape (P, 6)."""
+        g_z = np.asarray(gravity_body, dtype=float)[..., 2]
+        return np.repeat(self.rover.mass * np.maximum(-g_z, 0.0)[..., None] / 6.0, 6, axis=-1)
 
     def wheel_state(self, u: float, v: float, r: float, omega: np.ndarray, delta: np.ndarray, loads: np.ndarray) -> WheelState:
         """Wheel kinematics and contact, shapes (6,): the centre velocity ``(u - r y, v + r x)``
         [m/s] rotated by the steering ``delta`` [rad] into the wheel frame, slip and sideslip
         (Eq. 5, :func:`wheel_slips`) for wheel rates ``omega`` [rad/s] (scalar or (6,)), and the contact solution
         (Eqs. 1–9) under ``loads`` [N]."""
-        return self._wheel_state(u, v, r, omega, np.cos(delta), np.sin(delta), loads)
-
-    def _wheel_state(self, u, v, r, omega, cos_d, sin_d, loads) -> WheelState:
-        vx = u - r * self.wheel_y
-        vy = v + r * self.wheel_x
-        v_long = cos_d * vx + sin_d * vy
-        v_lat = -sin_d * vx + cos_d * vy
-        slip = wheel_slips(self.vehicle_model, self.rover.wheel_radius * np.asarray(omega, dtype=float), u, v, v_long)
-        sideslip = sideslip_angle(v_long, v_lat)
-        return WheelState(v_long, v_lat, slip, sideslip, self.contact.solve(loads, slip, sideslip))
+        one = [np.array([x], dtype=float) for x in (u, v, r)]
+        delta = np.asarray(delta, dtype=float)[None, :]
+        return _wheel_states((self,), ONE_POINT, *one, _one_point(omega), np.cos(delta), np.sin(delta), _one_point(loads)).point(0)
 
     def accelerations(
         self, u: float, v: float, r: float, omega: np.ndarray, delta: np.ndarray, gravity_body: np.ndarray
@@ -162,17 +173,64 @@ class RoverModel:
         """(du/dt, dv/dt, dr/dt) of Eqs. 10–11 [m/s^2, m/s^2, rad/s^2], shape (3,), and the wheel state.
 
         ``omega``: wheel angular rates [rad/s], shape (6,) (or scalar); ``delta``: steering
-        angles [rad], shape (6,); ``gravity_body``: see :func:`gravity_in_body`.
+        angles [rad], shape (6,); ``gravity_body``: see :func:`gravity_in_body`. The batch of one
+        point of :func:`batch_accelerations`.
         """
-        cos_d, sin_d = np.cos(delta), np.sin(delta)
-        wheels = self._wheel_state(u, v, r, omega, cos_d, sin_d, self.wheel_loads(gravity_body))
-        fx, fy, mz = wheels.contact.fx, wheels.contact.fy, wheels.contact.mz
-        m = self.rover.mass
-        du = v * r + gravity_body[0] + (fx * cos_d - fy * sin_d).sum() / m
-        dv = -u * r + gravity_body[1] + (fx * sin_d + fy * cos_d).sum() / m
-        yaw_moment = fx * (-self.wheel_y * cos_d + self.wheel_x * sin_d) + fy * (self.wheel_y * sin_d + self.wheel_x * cos_d) + mz
-        dr = yaw_moment.sum() / self.rover.yaw_inertia
-        return np.array([du, dv, dr]), wheels
+        one = [np.array([x], dtype=float) for x in (u, v, r)]
+        acc, wheels = batch_accelerations((self,), ONE_POINT, *one, _one_point(omega),
+                                          np.asarray(delta, dtype=float)[None, :], np.asarray(gravity_body, dtype=float)[None, :])
+        return acc[0], wheels.point(0)
+
+
+ONE_POINT = np.zeros(1, dtype=np.intp)  # ``which`` of a batch of one point (never modified)
+ONE_POINT.flags.writeable = False
+
+
+def _one_point(values) -> np.ndarray:
+    """A wheel quantity given as a scalar or (6,) as the (1, 6) of a batch of one point."""
+    values = np.asarray(values, dtype=float)
+    return values.reshape(1, 6) if values.size == 6 else np.full((1, 6), float(values))
+
+
+def batch_accelerations(models: Sequence[RoverModel], which: np.ndarray, u: np.ndarray, v: np.ndarray, r: np.ndarray,
+                        omega: np.ndarray, delta: np.ndarray, gravity_body: np.ndarray) -> tuple[np.ndarray, WheelState]:
+    """:meth:`RoverModel.accelerations` at P points at once, point ``k`` on ``models[which[k]]``
+    (the models of one rover and vehicle model, each on its own soil): ``u, v, r`` (P,) [m/s,
+    m/s, rad/s], ``omega`` (P, 6) [rad/s], ``delta`` (P, 6) [rad], ``gravity_body`` (P, 3)
+    [m/s^2]; returns the accelerations (P, 3) and the wheel state, fields (P, 6). Every wheel of
+    every point is one call of the contact kernel."""
+    first = models[0]
+    if any(m.rover is not first.rover or m.vehicle_model != first.vehicle_model for m in models[1:]):
+        raise ConfigError("batch_accelerations: the models must share one rover and one vehicle model")
+    cos_d, sin_d = np.cos(delta), np.sin(delta)
+    loads = first.wheel_loads(gravity_body)
+    wheels = _wheel_states(models, which, u, v, r, omega, cos_d, sin_d, loads)
+    fx, fy, mz = wheels.contact.fx, wheels.contact.fy, wheels.contact.mz
+    rover = first.rover
+    x, y = first.wheel_x, first.wheel_y
+    acc = np.empty((len(u), 3))
+    acc[:, 0] = v * r + gravity_body[:, 0] + (fx * cos_d - fy * sin_d).sum(axis=-1) / rover.mass
+    acc[:, 1] = -u * r + gravity_body[:, 1] + (fx * sin_d + fy * cos_d).sum(axis=-1) / rover.mass
+    yaw_moment = fx * (-y * cos_d + x * sin_d) + fy * (y * sin_d + x * cos_d) + mz
+    acc[:, 2] = yaw_moment.sum(axis=-1) / rover.yaw_inertia
+    return acc, wheels
+
+
+def _wheel_states(models, which, u, v, r, omega, cos_d, sin_d, loads) -> WheelState:
+    """The wheel states (fields (P, 6)) of P points (``u, v, r`` (P,), the rest (P, 6)), point
+    ``k`` on ``models[which[k]]``: kinematics, slip (Eq. 5) and one kernel call for the contacts."""
+    first = models[0]
+    vx = u[:, None] - r[:, None] * first.wheel_y
+    vy = v[:, None] + r[:, None] * first.wheel_x
+    v_long = cos_d * vx + sin_d * vy
+    v_lat = -sin_d * vx + cos_d * vy
+    slip = wheel_slips(first.vehicle_model, first.rover.wheel_radius * omega, u, v, v_long)
+    sideslip = sideslip_angle(v_long, v_lat)
+    shape = v_long.shape
+    flat = [np.ascontiguousarray(a, dtype=float).ravel() for a in (loads, slip, sideslip)]
+    contact = solve_contacts([m.contact for m in models], np.repeat(np.asarray(which, dtype=np.intp), shape[1]), *flat)
+    contact = ContactSolution(*(getattr(contact, name).reshape(shape) for name in CONTACT_FIELDS))
+    return WheelState(v_long, v_lat, slip, sideslip, contact)
 
 
 def wrap_angle(angle: float) -> float:

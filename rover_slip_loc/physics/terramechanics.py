@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,6 +130,7 @@ class ContactModel:
             bulldozing_sideslip=self.options.bulldozing_sideslip_rad,
             janosi=self.options.shear_displacement == "janosi",
         )
+        self._parameter_rows = self._parameters[None, :]  # the kernel's (k, N_PARAMETERS) form, k = 1
         self._rule = _rule(self.options.nodes)
         self._coarse_rule = _rule(kernel.COARSE_NODES)
 
@@ -146,9 +148,22 @@ class ContactModel:
 
         Inputs broadcast to one shape (m,); non-finite or out-of-range values are clipped so
         that the result is always finite (a non-finite load counts as 0, slip is clipped to
-        [-1, 1] and sideslip to (-pi/2, pi/2), NaN to 0).
+        [-1, 1] and sideslip to (-pi/2, pi/2), NaN to 0). One model's wheels: :func:`solve_contacts`.
         """
         load, slip, sideslip = _wheel_arrays(load, slip, sideslip)
-        out = kernel.solve_wheels(load, slip, sideslip, self._parameters, self._rule, self._coarse_rule,
-                                  ENTRY_ANGLE_RTOL, ENTRY_ANGLE_MAX_ITER)
-        return ContactSolution(*out)  # the kernel's rows (OUT_*) are in the order of the fields
+        return solve_contacts((self,), np.zeros(load.size, dtype=np.intp), load, slip, sideslip)
+
+
+def solve_contacts(models: Sequence[ContactModel], which: np.ndarray, load: np.ndarray, slip: np.ndarray,
+                   sideslip: np.ndarray) -> ContactSolution:
+    """:meth:`ContactModel.solve` of many models' wheels in one kernel call: wheel ``i`` (inputs
+    float64 arrays of shape (m,), as :meth:`ContactModel.solve` sanitises them) on
+    ``models[which[i]]`` (``which`` (m,) integers). The models must share their quadrature
+    (``ContactOptions.nodes``): a ConfigError otherwise."""
+    first = models[0]
+    if any(model.options.nodes != first.options.nodes for model in models):
+        raise ConfigError("solve_contacts: the models' ContactOptions.nodes differ; allowed: one quadrature for all")
+    rows = first._parameter_rows if len(models) == 1 else np.stack([model._parameters for model in models])
+    out = kernel.solve_wheels(load, slip, sideslip, rows, np.asarray(which, dtype=np.intp), first._rule,
+                              first._coarse_rule, ENTRY_ANGLE_RTOL, ENTRY_ANGLE_MAX_ITER)
+    return ContactSolution(*out)  # the kernel's rows (OUT_*) are in the order of the fields

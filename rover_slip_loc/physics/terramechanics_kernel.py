@@ -430,17 +430,20 @@ def _solve_wheel(load, slip, sideslip, p, rule, coarse, rtol, max_iter):
 
 
 @compiled
-def solve_wheels(load, slip, sideslip, p, rule, coarse, rtol, max_iter):
+def solve_wheels(load, slip, sideslip, parameters, which, rule, coarse, rtol, max_iter):
     """Contact solution of every wheel: array (7, m) with rows theta0, theta1, sinkage, Fx, Fy, Mz, T
-    (the ``OUT_*`` indices) for inputs of shape (m,), sanitised per wheel: a non-finite load is 0;
-    slip NaN -> 0, clipped to [-1, 1]; sideslip NaN -> 0, clipped to ``±SIDESLIP_LIMIT``."""
+    (the ``OUT_*`` indices) for inputs of shape (m,), wheel ``i`` on the soil of the parameter
+    row ``parameters[which[i]]`` (``parameters`` (k, N_PARAMETERS): one row per model, so that
+    the wheels of many models, e.g. a batch of filters each on its own soil, are one call),
+    sanitised per wheel: a non-finite load is 0; slip NaN -> 0, clipped to [-1, 1]; sideslip
+    NaN -> 0, clipped to ``±SIDESLIP_LIMIT``."""
     m = load.size
     out = np.empty((N_OUT, m))
     for i in range(m):
         w = load[i] if math.isfinite(load[i]) else 0.0
         s = 0.0 if math.isnan(slip[i]) else min(max(slip[i], -1.0), 1.0)
         a = 0.0 if math.isnan(sideslip[i]) else min(max(sideslip[i], -SIDESLIP_LIMIT), SIDESLIP_LIMIT)
-        theta0, theta1, sinkage, fx, fy, mz, torque = _solve_wheel(w, s, a, p, rule, coarse, rtol, max_iter)
+        theta0, theta1, sinkage, fx, fy, mz, torque = _solve_wheel(w, s, a, parameters[which[i]], rule, coarse, rtol, max_iter)
         out[OUT_THETA0, i] = theta0
         out[OUT_THETA1, i] = theta1
         out[OUT_SINKAGE, i] = sinkage

@@ -9,7 +9,7 @@ import pytest
 from scipy.optimize import brentq
 
 from rover_slip_loc.physics.config import load_rover, load_soil
-from rover_slip_loc.physics.quasi_static import ACCELERATION_TOL, QuasiStaticSolver, kinematic_velocity, solve_for_speed
+from rover_slip_loc.physics.quasi_static import ACCELERATION_TOL, QuasiStaticSolver, kinematic_velocity, solve_batch, solve_for_speed
 from rover_slip_loc.physics.rover_model import RoverModel, gravity_in_body
 from rover_slip_loc.physics.steering import Turn, front_rear_turn, front_turn
 from rover_slip_loc.physics.terramechanics_reference import reference_solve
@@ -159,3 +159,28 @@ def test_a_warm_start_across_a_reversal_reaches_the_cold_start_balance():
         assert warm.converged and cold.converged, rate
         np.testing.assert_allclose([warm.u, warm.v, warm.r], [cold.u, cold.v, cold.r], atol=1e-9)
         assert rate == 0.0 or np.sign(warm.u) == np.sign(rate)
+
+
+def test_a_batch_of_solvers_takes_each_solvers_own_iterates():
+    """solve_batch: every problem runs its own Newton–chord iteration from its own warm start
+    (some start cold, some warm, on other soils): each answer and each warm start left behind is
+    that of the solver called alone, to rounding."""
+    cases = list(CASES.values())
+    def problem(case):
+        soil, turn, slope, heading, _ = case
+        model = RoverModel(ROVER, load_soil(soil))
+        omega = NOMINAL_RATE * model.rate_ratios(turn)
+        return model, omega, turn.wheel_angles(ROVER), gravity_in_body(math.radians(slope), math.radians(heading), ROVER.gravity)
+    problems = [problem(c) for c in cases]
+    alone = [QuasiStaticSolver(p[0]) for p in problems]
+    batch = [QuasiStaticSolver(p[0]) for p in problems]
+    for rate_scale in (1.0, 1.01, 0.97):  # the second and third calls start warm
+        expected = [s.solve(p[1] * rate_scale, p[2], p[3]) for s, p in zip(alone, problems)]
+        got = solve_batch(batch, np.array([p[1] * rate_scale for p in problems]), np.array([p[2] for p in problems]),
+                          np.array([p[3] for p in problems]))
+        for e, g in zip(expected, got):
+            np.testing.assert_allclose([g.u, g.v, g.r], [e.u, e.v, e.r], rtol=1e-12, atol=1e-15)
+            assert g.converged and e.converged
+            np.testing.assert_allclose(g.wheels.slip, e.wheels.slip, rtol=1e-12, atol=1e-15)
+    for a, b in zip(alone, batch):
+        np.testing.assert_allclose(a.warm_start()[1], b.warm_start()[1], rtol=1e-12, atol=1e-15)

@@ -11,7 +11,7 @@ import pytest
 
 from rover_slip_loc.physics.config import load_rover, load_soil
 from rover_slip_loc.physics.quasi_static import kinematic_velocity
-from rover_slip_loc.physics.rover_model import SPEED_EPS, RoverModel, gravity_in_body, sideslip_angle, slip_ratio, world_velocity
+from rover_slip_loc.physics.rover_model import SPEED_EPS, RoverModel, batch_accelerations, gravity_in_body, sideslip_angle, slip_ratio, world_velocity
 from rover_slip_loc.physics.steering import Turn, bicycle_rates, front_rear_turn, front_turn
 
 ROVER = load_rover()
@@ -283,3 +283,27 @@ def test_lateral_forces_resist_a_sideways_slide_and_a_spin():
     assert dr < 0.0
     (_, dv, dr), _ = model.accelerations(SPEED, 0.0, 0.0, own_rates(SPEED, 0.0), straight, flat)
     assert dv == 0.0 and dr == 0.0
+
+
+@pytest.mark.parametrize("vehicle_model", ["paper", "per_wheel"])
+def test_a_batch_of_points_on_many_soils_is_each_point_alone(vehicle_model):
+    """batch_accelerations (one kernel call for every wheel of every point, each point on its own
+    model's soil) gives each point's RoverModel.accelerations: the same arithmetic, wheel by wheel."""
+    models = [RoverModel(ROVER, load_soil(name), vehicle_model=vehicle_model) for name in ("drift", "cloddy", "mixed")]
+    rng = np.random.default_rng(7)
+    n = 7
+    which = rng.integers(0, len(models), n)
+    u, v, r = 0.011 * (1 + 0.1 * rng.standard_normal(n)), 1e-4 * rng.standard_normal(n), 1e-4 * rng.standard_normal(n)
+    omega = 0.08 * (1 + 0.05 * rng.standard_normal((n, 6)))
+    delta = np.radians(5.0) * rng.standard_normal((n, 6))
+    gravity = np.array([gravity_in_body(math.radians(s), math.radians(h), ROVER.gravity)
+                        for s, h in zip(rng.uniform(0, 20, n), rng.uniform(-180, 180, n))])
+    acc, wheels = batch_accelerations(models, which, u, v, r, omega, delta, gravity)
+    assert acc.shape == (n, 3) and wheels.slip.shape == (n, 6)
+    for k in range(n):
+        alone, alone_wheels = models[which[k]].accelerations(u[k], v[k], r[k], omega[k], delta[k], gravity[k])
+        np.testing.assert_allclose(acc[k], alone, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(wheels.point(k).contact.fx, alone_wheels.contact.fx, rtol=1e-13, atol=1e-12)
+    # A point on another soil is another answer (the rows do select the models).
+    other = (which + 1) % len(models)
+    assert not np.allclose(batch_accelerations(models, other, u, v, r, omega, delta, gravity)[0], acc, rtol=1e-6)
