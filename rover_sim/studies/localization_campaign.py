@@ -45,7 +45,7 @@ from pathlib import Path
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimation.estimators import ModelUncertainty
 from rover_slip_loc.physics.config import load_rover
-from rover_sim.studies.localization_study import (METHODS, Mismodel, guidance_set_point_rate, pooled_summary, run_seed,
+from rover_sim.studies.localization_study import (METHODS, Mismodel, guidance_set_point_rate, pooled_summary, run_seeds,
                                                   summarise)
 from rover_sim.studies.progress import ProgressBar
 from rover_sim.world.routes import RouteSpec, draw_route, route_config, route_yaml
@@ -73,11 +73,12 @@ class CampaignSettings:
     soil_error: float | None = None
     soil_tolerance: float | None = ModelUncertainty.soil_error_tolerance
     set_point_change_probability: float | None = ModelUncertainty.set_point_change_probability
+    batched: bool = True  # a route's seeds stepped as one batch of each estimator (False: one at a time; the same numbers)
 
 
 def run_route(route_seed: int, seeds: list[int], settings: CampaignSettings) -> dict:
     """One route of the campaign: its spec, its truth once, every seed of ``seeds`` through the
-    three estimators, one after the other (the route is the unit of parallel work); returns
+    three estimators, as one batch of each (the route is the unit of parallel work); returns
     ``{"seed", "parameters", "results"}``, ``results`` the study's results.json of the route."""
     spec = draw_route(route_seed)
     rover = load_rover()
@@ -87,7 +88,7 @@ def run_route(route_seed: int, seeds: list[int], settings: CampaignSettings) -> 
     uncertainty = ModelUncertainty(soil_error_tolerance=tolerance,
                                    set_point_change_probability=settings.set_point_change_probability,
                                    set_point_rate=guidance_set_point_rate(truth))
-    runs = [run_seed(truth, rover, seed, settings.noise, mismodel, None, uncertainty) for seed in seeds]
+    runs = run_seeds(truth, rover, seeds, settings.noise, mismodel, None, uncertainty, batched=settings.batched)
     return {"seed": route_seed, "parameters": asdict(spec), "soil_tolerance": tolerance,
             "results": summarise(truth, runs, sensor_set=settings.noise.name, mismodel=mismodel)}
 

@@ -35,8 +35,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
+from collections.abc import Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -117,13 +119,16 @@ class SeedRun:
     streams: dict | None = None  # --sensor-rates: the streams' record (sensor_rate_measurements), else None
 
 
-def make_estimators(rover: Rover, pose, noise: SensorNoise, assumed_soil: Soil, uncertainty: ModelUncertainty | None = None) -> dict:
+def make_estimators(rover: Rover, pose, noise: SensorNoise, assumed_soil: Soil | Sequence[Soil],
+                    uncertainty: ModelUncertainty | None = None) -> dict:
     """The three estimators, each assuming the sensor set's specification (and ``uncertainty``,
-    default :class:`ModelUncertainty`'s)."""
+    default :class:`ModelUncertainty`'s): for one ``assumed_soil`` a batch of one; for a list of
+    soils a batch of one run per soil (the slip-corrected runs each on its own)."""
     fn = noise.filter_noise()
+    batch = 1 if isinstance(assumed_soil, Soil) else len(assumed_soil)
     return {
-        "dead_reckoning": DeadReckoning(rover, pose, noise=fn, uncertainty=uncertainty),
-        "steering_odometry": SteeringOdometry(rover, pose, noise=fn, uncertainty=uncertainty),
+        "dead_reckoning": DeadReckoning(rover, pose, noise=fn, uncertainty=uncertainty, batch=batch),
+        "steering_odometry": SteeringOdometry(rover, pose, noise=fn, uncertainty=uncertainty, batch=batch),
         "slip_corrected": SlipCorrectedOdometry(rover, assumed_soil, pose, noise=fn, uncertainty=uncertainty),
     }
 
@@ -178,32 +183,53 @@ class MapSetup:
 def run_seed(truth: TraverseRun | WorldRun, rover: Rover, seed: int, noise: SensorNoise, mismodel: Mismodel,
              soil_map: MapSetup | None = None, uncertainty: ModelUncertainty | None = None,
              sensor_rates: SensorRates | None = None) -> SeedRun:
-    """Sample the sensors with ``seed`` (the 60 s epochs, or at ``sensor_rates`` integrated into
+    """:func:`run_seeds` of one seed."""
+    return run_seeds(truth, rover, [seed], noise, mismodel, soil_map, uncertainty, sensor_rates)[0]
+
+
+def run_seeds(truth: TraverseRun | WorldRun, rover: Rover, seeds: Sequence[int], noise: SensorNoise, mismodel: Mismodel,
+              soil_map: MapSetup | None = None, uncertainty: ModelUncertainty | None = None,
+              sensor_rates: SensorRates | None = None, *, batched: bool = True) -> list[SeedRun]:
+    """Sample the sensors with each seed (the 60 s epochs, or at ``sensor_rates`` integrated into
     the periods) and run every estimator one measurement at a time (with ``soil_map``, also the
     soil bank reading it, as ``soil_map``), every estimator with ``uncertainty`` (default
-    :class:`ModelUncertainty`'s)."""
+    :class:`ModelUncertainty`'s). The seeds whose periods share their stamps (every seed of the
+    60 s epochs) are one batch of each estimator, stepped together (``batched=False``: a batch
+    of one per seed, the same numbers); the soil bank runs a batch of one per seed."""
     trajectory = truth.trajectory
-    streams = None
-    if sensor_rates is None:
-        measurements = sample_measurements(trajectory, noise, seed, rover.wheel_radius, rover.gravity)
-    else:
-        measurements, streams = sensor_rate_measurements(
-            trajectory, noise, seed, rover.wheel_radius, rover.gravity, joint_rate_hz=sensor_rates.joint_states_hz,
-            imu_rate_hz=sensor_rates.imu_hz, stamp_jitter_s=sensor_rates.stamp_jitter_s)
+    sampled = []
+    for seed in seeds:
+        if sensor_rates is None:
+            sampled.append((sample_measurements(trajectory, noise, seed, rover.wheel_radius, rover.gravity), None))
+        else:
+            sampled.append(sensor_rate_measurements(
+                trajectory, noise, seed, rover.wheel_radius, rover.gravity, joint_rate_hz=sensor_rates.joint_states_hz,
+                imu_rate_hz=sensor_rates.imu_hz, stamp_jitter_s=sensor_rates.stamp_jitter_s))
     pose = (float(trajectory.x[0]), float(trajectory.y[0]), float(trajectory.psi[0]))
-    tracks, yaw_rates, covariances = {}, {}, {}
-    estimators = make_estimators(rover, pose, noise, mismodel.soil(seed), uncertainty)
-    map_record = None
-    if soil_map is not None:
-        estimators["soil_map"], map_record = soil_map.estimator(rover, pose, noise, mismodel, seed, uncertainty)
-    for name, estimator in estimators.items():
-        rows: list[Estimate] = [estimator.step(m) for m in measurements]
-        tracks[name] = np.array([(e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v)) for e in rows])
-        yaw_rates[name] = np.array([e.yaw_rate for e in rows])
-        covariances[name] = np.array([e.covariance for e in rows])
-    gyro = np.array([m.yaw_rate for m in measurements])
-    wheel_speed = np.array([rover.wheel_radius * float(np.mean(m.wheel_rates)) for m in measurements])
-    return SeedRun(seed, tracks, yaw_rates, covariances, gyro, wheel_speed, mismodel.signs(seed), map_record, streams)
+    stamps = [tuple(m.stamp for m in measurements) for measurements, _ in sampled]
+    together = batched and all(s == stamps[0] for s in stamps)
+    groups = [list(range(len(seeds)))] if together else [[k] for k in range(len(seeds))]
+    rows: list[dict[str, list[Estimate]]] = [{} for _ in seeds]
+    for group in groups:
+        estimators = make_estimators(rover, pose, noise, [mismodel.soil(seeds[k]) for k in group], uncertainty)
+        for name, estimator in estimators.items():
+            steps = [estimator.step_batch(period) for period in zip(*(sampled[k][0] for k in group))]
+            for j, k in enumerate(group):
+                rows[k][name] = [step[j] for step in steps]
+    runs = []
+    for k, seed in enumerate(seeds):
+        measurements, streams = sampled[k]
+        map_record = None
+        if soil_map is not None:
+            bank, map_record = soil_map.estimator(rover, pose, noise, mismodel, seed, uncertainty)
+            rows[k]["soil_map"] = [bank.step(m) for m in measurements]
+        tracks = {name: np.array([(e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v)) for e in es]) for name, es in rows[k].items()}
+        yaw_rates = {name: np.array([e.yaw_rate for e in es]) for name, es in rows[k].items()}
+        covariances = {name: np.array([e.covariance for e in es]) for name, es in rows[k].items()}
+        gyro = np.array([m.yaw_rate for m in measurements])
+        wheel_speed = np.array([rover.wheel_radius * float(np.mean(m.wheel_rates)) for m in measurements])
+        runs.append(SeedRun(seed, tracks, yaw_rates, covariances, gyro, wheel_speed, mismodel.signs(seed), map_record, streams))
+    return runs
 
 
 def errors(truth: TraverseRun, track: np.ndarray) -> dict[str, float]:
@@ -369,8 +395,11 @@ def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, execu
     own = executor is None
     executor = executor or ProcessPoolExecutor()
     try:
-        futures = [executor.submit(run_seed, truth, rover, seed, noise, mismodel, soil_map, uncertainty, sensor_rates) for seed in seeds]
-        runs = [f.result() for f in futures]
+        # One batch of seeds per CPU (a batch's runs are stepped together: run_seeds).
+        chunks = np.array_split(np.asarray(seeds, dtype=int), max(min(os.cpu_count() or 1, len(seeds)), 1))
+        futures = [executor.submit(run_seeds, truth, rover, [int(s) for s in chunk], noise, mismodel, soil_map, uncertainty, sensor_rates)
+                   for chunk in chunks if len(chunk)]
+        runs = [run for f in futures for run in f.result()]
     finally:
         if own:
             executor.shutdown()

@@ -30,7 +30,7 @@ guidance holds its set point (a two-mode IMM, :meth:`PlanarKalmanFilter._step_mo
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -38,8 +38,8 @@ import numpy as np
 
 from rover_slip_loc.errors import ConfigError, FilterStepError, MeasurementError, StaleMeasurementError
 from rover_slip_loc.physics.config import Rover, Soil
-from rover_slip_loc.physics.quasi_static import QuasiStaticSolver, kinematic_velocity, rigid_wheel_rates
-from rover_slip_loc.physics.rover_model import RoverModel, wrap_angle
+from rover_slip_loc.physics.quasi_static import QuasiStaticSolver, kinematic_velocity, rigid_wheel_rates, solve_batch
+from rover_slip_loc.physics.rover_model import RoverModel, batch_accelerations, wrap_angle
 from rover_slip_loc.physics.terramechanics import ContactOptions
 
 
@@ -227,19 +227,35 @@ class Bias:
 
 @dataclass(frozen=True)
 class VelocityPrior:
-    """The model's body velocity over one period: mean (3,), white covariance (3, 3), sensitivity to
-    the bias states (3, m), and the wheel slip (6,) it implies."""
+    """The model's body velocity over one period, for each run of a batch of B: mean (B, 3),
+    white covariance (B, 3, 3), sensitivity to the bias states (B, 3, m), and the wheel slip
+    (B, 6) it implies; ``refused``: run -> why the model has no velocity for it this period
+    (its step is refused, not guessed). :meth:`run` is one run's, arrays without the batch axis."""
 
     mean: np.ndarray
     noise: np.ndarray
     bias_jacobian: np.ndarray
     slip: np.ndarray
+    refused: Mapping[int, str] = field(default_factory=dict)
+
+    def run(self, b: int) -> VelocityPrior:
+        """Run ``b``'s prior: mean (3,), noise (3, 3), bias_jacobian (3, m), slip (6,)."""
+        return VelocityPrior(self.mean[b], self.noise[b], self.bias_jacobian[b], self.slip[b])
+
+    @staticmethod
+    def stack(priors: Sequence[VelocityPrior]) -> VelocityPrior:
+        """The batch of single-run priors (each as :meth:`run` gives them)."""
+        return VelocityPrior(*(np.stack([getattr(p, name) for p in priors]) for name in ("mean", "noise", "bias_jacobian", "slip")))
 
 
 class PlanarKalmanFilter:
-    """The EKF shared by the estimators (docs/localization.md, "The filter").
+    """The EKF shared by the estimators (docs/localization.md, "The filter"), for a batch of B
+    runs stepped together: states (B, n), covariances (B, n, n). A batch's runs share the
+    filter's configuration and their measurements' stamps (as a route's noise seeds do); each
+    run is exactly the filter it would be alone. The node's filter is the batch of one, which
+    :meth:`step`, :attr:`state`, :attr:`covariance` and :attr:`estimate` address directly.
 
-    Subclasses give :attr:`biases` and :meth:`velocity_prior`; ``fuses_gyro`` says whether the
+    Subclasses give :attr:`biases` and :meth:`velocity_priors`; ``fuses_gyro`` says whether the
     gyro is a measurement of the model's yaw rate (else the model may use it as its yaw rate).
     """
 
@@ -255,8 +271,12 @@ class PlanarKalmanFilter:
         *,
         noise: FilterNoise | None = None,
         uncertainty: ModelUncertainty | None = None,
+        batch: int = 1,
     ) -> None:
+        if not (isinstance(batch, int) and batch >= 1):
+            raise ConfigError(f"batch = {batch!r}: the number of runs stepped together, an integer >= 1")
         self.rover = rover
+        self.batch = batch
         self.initial_pose = tuple(float(p) for p in initial_pose)
         self.noise = noise or FilterNoise()
         self.uncertainty = uncertainty or ModelUncertainty()
@@ -279,162 +299,233 @@ class PlanarKalmanFilter:
             biases.append(Bias("gyro_bias", self.noise.gyro_bias_sigma, walk=self.noise.gyro_bias_walk))
         return biases
 
-    def velocity_prior(self, m: Measurement, previous: Measurement, bias: np.ndarray) -> VelocityPrior:
-        """The period's (u, v, r) model at the current bias estimate ``bias`` (m,)."""
+    def velocity_priors(self, ms: Sequence[Measurement], previous: Sequence[Measurement], bias: np.ndarray) -> VelocityPrior:
+        """Each run's (u, v, r) model of the period ``(previous[b], ms[b]]`` at its current bias
+        estimate ``bias[b]`` (bias (B, m))."""
         raise NotImplementedError
 
-    def period_wheel_rates(self, m: Measurement) -> tuple[np.ndarray, float]:
-        """The period's wheel rates (6,) [rad/s] the velocity models use, and the relative
-        variance [-] of their common scale (the only part of their noise the models propagate).
+    def velocity_prior(self, m: Measurement, previous: Measurement, bias: np.ndarray) -> VelocityPrior:
+        """The period's (u, v, r) model at the bias estimate ``bias`` (m,) of a batch of one:
+        :meth:`velocity_priors` of one run; raises FilterStepError where it has none."""
+        priors = self.velocity_priors([m], [previous], np.asarray(bias, dtype=float)[None, :])
+        if priors.refused:
+            raise FilterStepError(priors.refused[0])
+        return priors.run(0)
+
+    def period_wheel_rates(self, ms: Sequence[Measurement]) -> tuple[np.ndarray, np.ndarray]:
+        """Each run's period wheel rates (B, 6) [rad/s] the velocity models use, and the relative
+        variance (B,) [-] of their common scale (the only part of their noise the models propagate).
 
         With a rim-speed state (``uncertainty.set_point_change_probability``): the measured rates
         rescaled so that their mean is the state's rate, and 0 (the rate's error is the state's,
         coupled in by :meth:`rim_speed_column`). Otherwise the encoders' rates, whose mean has
-        the relative variance of :func:`_mean_rate_variance`; where a commanded rate is configured
-        (``noise.commanded_rate_sigma``) and measured, the rates are rescaled to the inverse-variance weighted mean of the encoders' mean and the
-        command (both measure the period's mean rate), with the fused variance."""
-        rates = np.asarray(m.wheel_rates, dtype=float)
+        the relative variance of :func:`_mean_rate_variance`; where a commanded rate is
+        configured (``noise.commanded_rate_sigma``) and measured, the rates are rescaled to the
+        inverse-variance weighted mean of the encoders' mean and the command (both measure the
+        period's mean rate), with the fused variance."""
+        rates = np.array([m.wheel_rates for m in ms], dtype=float)
+        mean = rates.mean(axis=1)
         if "rim_speed" in self._bias_index:  # the state's rate; its error is a state, not white
-            mean = float(np.mean(rates))
-            rim = self.state[self._bias_index["rim_speed"]] / self.rover.wheel_radius
+            rim = self.states[:, self._bias_index["rim_speed"]] / self.rover.wheel_radius
             with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
                 scale = rim / mean
             # A mean so small that the ratio overflows (a subnormal) carries no direction: one rate.
-            return (rates * scale if math.isfinite(scale) else np.full(6, rim)), 0.0
+            usable = np.isfinite(scale)[:, None]
+            return np.where(usable, rates * np.where(usable[:, 0], scale, 0.0)[:, None], rim[:, None]), np.zeros(len(ms))
         encoder_var = _mean_rate_variance(self.noise, rates, self.rover.wheel_radius)
         sigma = self.noise.commanded_rate_sigma
-        mean = float(np.mean(rates))
-        if sigma is None or m.commanded_wheel_rate is None or mean == 0.0 or encoder_var == 0.0:
+        command = np.array([math.nan if m.commanded_wheel_rate is None else float(m.commanded_wheel_rate) for m in ms])
+        if sigma is None:
             return rates, encoder_var
+        fuse = np.isfinite(command) & (mean != 0.0) & (encoder_var != 0.0)
         command_var = max(sigma, 1e-12) ** 2  # relative, like encoder_var
-        ratio = float(m.commanded_wheel_rate) / mean
-        fused = (1.0 / encoder_var + ratio / command_var) / (1.0 / encoder_var + 1.0 / command_var)  # in units of mean
-        return rates * fused, 1.0 / (1.0 / encoder_var + 1.0 / command_var)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = command / mean
+            fused = (1.0 / encoder_var + ratio / command_var) / (1.0 / encoder_var + 1.0 / command_var)  # in units of mean
+            fused_var = 1.0 / (1.0 / encoder_var + 1.0 / command_var)
+        return np.where(fuse[:, None], rates * np.where(fuse, fused, 1.0)[:, None], rates), np.where(fuse, fused_var, encoder_var)
 
     def rim_speed_column(self, jac: np.ndarray, mean: np.ndarray, rows: tuple[int, ...]) -> None:
-        """With a rim-speed state, write ``dw/dVbar`` into ``jac`` (3, m): the rows ``rows`` of
-        ``mean`` are proportional to the wheel rate (the models are homogeneous of degree one in
-        it), so their derivative is ``mean / Vbar``."""
+        """With a rim-speed state, write ``dw/dVbar`` into ``jac`` (B, 3, m): the rows ``rows`` of
+        ``mean`` (B, 3) are proportional to the wheel rate (the models are homogeneous of degree
+        one in it), so their derivative is ``mean / Vbar`` (0 in a run whose ``Vbar`` is 0)."""
         i = self._bias_index.get("rim_speed")
-        if i is None or self.state[i] == 0.0:
+        if i is None:
             return
+        rim = self.states[:, i]
         for k in rows:
-            jac[k, i - 3] = mean[k] / self.state[i]
+            jac[:, k, i - 3] = np.divide(mean[:, k], rim, out=np.zeros(len(rim)), where=rim != 0.0)
 
-    def _rim_speed_variance(self, rim: float) -> float:
-        """Variance [m^2/s^2] of the six encoders' mean as rim speed at the rim speed ``rim``
+    def _rim_speed_variance(self, rim: np.ndarray) -> np.ndarray:
+        """Variance [m^2/s^2] of the six encoders' mean as rim speed at the rim speeds ``rim``
         (each wheel's sigma proportional to its rate, METHOD §7), never below a floor."""
         k = self.noise.wheel_rim_sigma / (self.rover.wheel_radius * self.noise.nominal_wheel_rate)
-        return max((k * rim) ** 2 / 6.0, VELOCITY_FLOOR[0] ** 2)
+        return np.maximum((k * rim) ** 2 / 6.0, VELOCITY_FLOOR[0] ** 2)
 
-    def _start_rim_speed(self, m: Measurement) -> None:
-        """The rim-speed state from ``m``'s encoders alone, uncorrelated with the rest."""
+    def _encoder_rim_speed(self, ms: Sequence[Measurement]) -> np.ndarray:
+        """Each run's encoders' mean as rim speed (B,) [m/s] (Eq. 13's one rate)."""
+        return self.rover.wheel_radius * np.array([m.wheel_rates for m in ms], dtype=float).mean(axis=1)
+
+    def _start_rim_speed(self, ms: Sequence[Measurement]) -> None:
+        """The rim-speed state from the encoders alone, uncorrelated with the rest."""
         i = self._bias_index["rim_speed"]
-        self.state[i] = self.rover.wheel_radius * float(np.mean(m.wheel_rates))
-        self.covariance[i, :] = self.covariance[:, i] = 0.0
-        self.covariance[i, i] = self._rim_speed_variance(self.state[i])
+        self.states[:, i] = self._encoder_rim_speed(ms)
+        self.covariances[:, i, :] = self.covariances[:, :, i] = 0.0
+        self.covariances[:, i, i] = self._rim_speed_variance(self.states[:, i])
 
-    def _rim_speed_update(self, m: Measurement) -> float:
+    def _rim_speed_update(self, ms: Sequence[Measurement]) -> np.ndarray:
         """Fold the period's encoders' mean rim speed (Eq. 13's one rate, whatever the vehicle
-        model) and, where fused, the command into the rim-speed state; return the log-likelihood
-        of the encoders' innovation (the IMM's mode likelihood)."""
+        model) and, where fused, the command into the rim-speed state; return each run's
+        log-likelihood (B,) of the encoders' innovation (the IMM's mode likelihood)."""
         i = self._bias_index["rim_speed"]
-        h = np.zeros(len(self.state))
+        h = np.zeros(self.states.shape[1])
         h[i] = 1.0
-        innovation = self.rover.wheel_radius * float(np.mean(m.wheel_rates)) - self.state[i]
-        var = self._noise_scale * self._rim_speed_variance(self.state[i])
-        s = self.covariance[i, i] + var
-        self.state, self.covariance = _scalar_update(self.state, self.covariance, h, innovation, var)
-        if self.noise.commanded_rate_sigma is not None and m.commanded_wheel_rate is not None:
-            command = self.rover.wheel_radius * float(m.commanded_wheel_rate)
-            var = max((self.noise.commanded_rate_sigma * self.state[i]) ** 2, VELOCITY_FLOOR[0] ** 2)
-            self.state, self.covariance = _scalar_update(self.state, self.covariance, h, command - self.state[i], var)
-        return -0.5 * (math.log(2.0 * math.pi * s) + innovation**2 / s)
+        innovation = self._encoder_rim_speed(ms) - self.states[:, i]
+        var = self._noise_scale * self._rim_speed_variance(self.states[:, i])
+        s = self.covariances[:, i, i] + var
+        self.states, self.covariances = _scalar_update(self.states, self.covariances, h, innovation, var)
+        commanded = np.array([m.commanded_wheel_rate is not None for m in ms])
+        if self.noise.commanded_rate_sigma is not None and commanded.any():
+            command = self.rover.wheel_radius * np.array([m.commanded_wheel_rate or 0.0 for m in ms])
+            var = np.maximum((self.noise.commanded_rate_sigma * self.states[:, i]) ** 2, VELOCITY_FLOOR[0] ** 2)
+            states, covariances = _scalar_update(self.states, self.covariances, h, command - self.states[:, i], var)
+            self.states = np.where(commanded[:, None], states, self.states)
+            self.covariances = np.where(commanded[:, None, None], covariances, self.covariances)
+        return -0.5 * (np.log(2.0 * math.pi * s) + innovation**2 / s)
 
-    def _step_modes(self, m: Measurement, previous: Measurement, dt: float) -> Estimate:
+    def _step_modes(self, ms: Sequence[Measurement], previous: Sequence[Measurement], dt: float) -> list[Estimate]:
         """One period of the interacting multiple-model filter (IMM, Bar-Shalom et al. 2001,
         §11.6.6) over the rim speed's two modes: *held* (the set point holds, Eq. 12 keeps the
         speed there: ``Vbar`` constant) and *changing* (the guidance moves the set point:
         ``Vbar`` walks by ``set_point_rate * dt`` per period). Mixing by the mode transition
         matrix, each mode's full filter step (the encoders, the velocity prior, the gyro, the
         propagation), the modes weighed by their encoder likelihoods, the output their moment
-        match."""
+        match; every run with its own mode probabilities."""
         u = self.uncertainty
         i = self._bias_index["rim_speed"]
         p, q = u.set_point_change_probability, u.set_point_settle_probability
         trans = np.array([[1.0 - p, p], [q, 1.0 - q]])  # trans[a, b] = P(mode b now | mode a before)
-        prob = np.asarray(self._mode_prob)
-        c = trans.T @ prob
+        prob = self._mode_prob  # (B, 2)
+        c = prob @ trans  # (B, 2): the predicted mode probabilities
         results = []
         for j, walk_var in enumerate((0.0, (u.set_point_rate * dt) ** 2)):
-            w = trans[:, j] * prob / c[j]
-            x0 = sum(wk * xk for wk, (xk, _) in zip(w, self._modes))
-            p0 = sum(wk * (pk + np.outer(xk - x0, xk - x0)) for wk, (xk, pk) in zip(w, self._modes))
-            p0[i, i] += walk_var
-            self.state, self.covariance = x0, p0
-            loglik = self._rim_speed_update(m)
-            estimate = self._advance(m, dt, self.velocity_prior(m, previous, self.state[3:]), self.fuses_gyro)
-            results.append((math.log(max(c[j], 1e-300)) + loglik, self.state, self.covariance, estimate))
-        logs = np.array([r[0] for r in results])
-        prob = np.exp(logs - logs.max())
-        self._mode_prob = prob / prob.sum()
+            w = trans[:, j] * prob / c[:, j:j + 1]  # (B, 2): P(mode a before | mode j now)
+            x0 = sum(w[:, k, None] * xk for k, (xk, _) in enumerate(self._modes))
+            p0 = sum(w[:, k, None, None] * (pk + _outer(xk - x0, xk - x0)) for k, (xk, pk) in enumerate(self._modes))
+            p0[:, i, i] += walk_var
+            self.states, self.covariances = x0, p0
+            loglik = self._rim_speed_update(ms)
+            step = self._advance(ms, dt, self.velocity_priors(ms, previous, self.states[:, 3:]), self.fuses_gyro)
+            results.append((np.log(np.maximum(c[:, j], 1e-300)) + loglik, self.states, self.covariances, step))
+        logs = np.stack([r[0] for r in results], axis=1)  # (B, 2)
+        prob = np.exp(logs - logs.max(axis=1, keepdims=True))
+        self._mode_prob = prob / prob.sum(axis=1, keepdims=True)
         self._modes = [(r[1], r[2]) for r in results]
-        return self._merge_modes([r[3] for r in results])
+        return self._merge_modes(ms, [r[3] for r in results])
 
-    def _merge_modes(self, estimates: list[Estimate]) -> Estimate:
-        """Moment match of the modes into ``state``/``covariance`` and the published estimate."""
+    def _merge_modes(self, ms: Sequence[Measurement], steps: list[_Twist]) -> list[Estimate]:
+        """Moment match of the modes into the states and covariances, and the published estimates."""
         prob = self._mode_prob
-        x = sum(pj * xj for pj, (xj, _) in zip(prob, self._modes))
-        cov = sum(pj * (pj_cov + np.outer(xj - x, xj - x)) for pj, (xj, pj_cov) in zip(prob, self._modes))
-        self.state, self.covariance = x, 0.5 * (cov + cov.T)
-        twists = np.array([[e.u, e.v, e.yaw_rate] for e in estimates])
-        twist = prob @ twists
-        twist_cov = sum(pj * (e.twist_covariance + np.outer(t - twist, t - twist)) for pj, e, t in zip(prob, estimates, twists))
-        best = estimates[int(np.argmax(prob))]
-        self._estimate = Estimate(
-            best.stamp, float(x[0]), float(x[1]), float(x[2]), float(twist[0]), float(twist[1]), float(twist[2]),
-            self.covariance[:3, :3].copy(), best.slip, 0.5 * (twist_cov + twist_cov.T),
-        )
-        return self._estimate
+        x = sum(prob[:, j, None] * xj for j, (xj, _) in enumerate(self._modes))
+        cov = sum(prob[:, j, None, None] * (pj + _outer(xj - x, xj - x)) for j, (xj, pj) in enumerate(self._modes))
+        self.states, self.covariances = x, _symmetric(cov)
+        twist = sum(prob[:, j, None] * s.twist for j, s in enumerate(steps))
+        twist_cov = sum(prob[:, j, None, None] * (s.covariance + _outer(s.twist - twist, s.twist - twist)) for j, s in enumerate(steps))
+        best = np.argmax(prob, axis=1)
+        slip = np.where((best == 0)[:, None], steps[0].slip, steps[1].slip)
+        return self._publish(ms, _Twist(twist, _symmetric(twist_cov), slip))
+
+    def _publish(self, ms: Sequence[Measurement], twist: _Twist) -> list[Estimate]:
+        """The runs' estimates at ``ms`` from the states and the period's twist."""
+        x, cov = self.states, self.covariances
+        self._estimates = [
+            Estimate(m.stamp, float(x[b, 0]), float(x[b, 1]), float(x[b, 2]), float(twist.twist[b, 0]), float(twist.twist[b, 1]),
+                     float(twist.twist[b, 2]), cov[b, :3, :3].copy(), twist.slip[b], twist.covariance[b])
+            for b, m in enumerate(ms)
+        ]
+        return self._estimates
 
     # -- state --------------------------------------------------------------------------------
 
     def reset(self) -> None:
         """Back to the known initial pose and the bias priors, before any measurement."""
         n = 3 + len(self.biases)
-        self.state = np.zeros(n)
-        self.state[:3] = self.initial_pose
-        self.covariance = np.diag(np.concatenate([np.square(INITIAL_POSE_SIGMA), [b.sigma**2 for b in self.biases]]))
-        self._last: Measurement | None = None
-        self._modes: list[tuple[np.ndarray, np.ndarray]] = []  # the rim-speed IMM's (state, covariance) per mode
-        self._mode_prob = np.zeros(0)
+        self.states = np.zeros((self.batch, n))
+        self.states[:, :3] = self.initial_pose
+        p0 = np.diag(np.concatenate([np.square(INITIAL_POSE_SIGMA), [b.sigma**2 for b in self.biases]]))
+        self.covariances = np.repeat(p0[None], self.batch, axis=0)
+        self._last: list[Measurement] | None = None
+        self._modes: list[tuple[np.ndarray, np.ndarray]] = []  # the rim-speed IMM's (states, covariances) per mode
+        self._mode_prob = np.zeros((self.batch, 0))
+        self._refused: dict[int, str] = {}  # the runs of the step being taken whose velocity model refused it
         x, y, psi = self.initial_pose
-        self._estimate = Estimate(math.nan, x, y, psi, 0.0, 0.0, 0.0, self.covariance[:3, :3].copy())
+        self._estimates = [Estimate(math.nan, x, y, psi, 0.0, 0.0, 0.0, p0[:3, :3].copy()) for _ in range(self.batch)]
+
+    def _one(self, what: str) -> int:
+        """0, the run of a batch of one; a ConfigError naming ``what`` for a larger batch."""
+        if self.batch != 1:
+            raise ConfigError(f"{what} is that of a batch of one; this filter steps {self.batch} runs: use the batch's "
+                              f"{what}s / step_batch")
+        return 0
+
+    @property
+    def state(self) -> np.ndarray:
+        """The state (n,) of a batch of one (a view: writing it writes the filter's)."""
+        return self.states[self._one("state")]
+
+    @state.setter
+    def state(self, value: np.ndarray) -> None:
+        self.states[self._one("state")] = value
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The state covariance (n, n) of a batch of one (a view, as :attr:`state`)."""
+        return self.covariances[self._one("covariance")]
+
+    @covariance.setter
+    def covariance(self, value: np.ndarray) -> None:
+        self.covariances[self._one("covariance")] = value
 
     @property
     def estimate(self) -> Estimate:
-        return self._estimate
+        return self._estimates[self._one("estimate")]
 
-    def bias(self, name: str) -> tuple[float, float]:
-        """(estimate, sigma) of a bias state by name."""
+    @property
+    def estimates(self) -> list[Estimate]:
+        """The runs' last estimates."""
+        return list(self._estimates)
+
+    def bias(self, name: str, run: int = 0) -> tuple[float, float]:
+        """(estimate, sigma) of a bias state by name, of run ``run``."""
         i = self._bias_index[name]
-        return float(self.state[i]), float(math.sqrt(self.covariance[i, i]))
+        return float(self.states[run, i]), float(math.sqrt(self.covariances[run, i, i]))
 
-    # The attributes one step changes (:meth:`_guarded`); subclasses add theirs.
-    _step_state: tuple[str, ...] = ("state", "covariance", "_last", "_modes", "_mode_prob", "_estimate")
+    def tilt_states(self) -> tuple[list[int], np.ndarray]:
+        """The tilt-drift states' indices in the bias vector (2,) and each run's (B, 2, 2) map
+        from them to the body's (roll, pitch) errors at its current heading: the identity for
+        the body-axis Gauss–Markov model, :func:`_slope_error_to_body` for the world-fixed
+        oscillator."""
+        if "tilt_roll" in self._bias_index:
+            return [self._bias_index["tilt_roll"] - 3, self._bias_index["tilt_pitch"] - 3], np.repeat(np.eye(2)[None], self.batch, axis=0)
+        return [self._bias_index["tilt_x"] - 3, self._bias_index["tilt_y"] - 3], _slope_error_to_body(self.states[:, 2])
 
-    def _solvers(self) -> list[Any]:
-        """The quasi-static solvers whose warm start a refused step leaves behind (none here)."""
-        return []
+    # The attributes one step changes (:meth:`_guarded`); subclasses add theirs. Each is a list
+    # or an array over the runs (index 0 the batch's first run), or the batch's as a whole.
+    _step_state: tuple[str, ...] = ("states", "covariances", "_last", "_modes", "_mode_prob", "_estimates")
+    _per_run_state: tuple[str, ...] = ("states", "covariances", "_last", "_mode_prob", "_estimates")
+
+    def _solvers(self) -> list[list[Any]]:
+        """Each run's quasi-static solvers, whose warm start a refused step leaves behind (none here)."""
+        return [[] for _ in range(self.batch)]
 
     _noise_scale = 1.0
     """The factor on the period's white-noise variances in the step being taken: 1 for a period of
     ``T``; ``T / tau`` in :meth:`preview` of a part ``tau`` of a period."""
 
     def preview(self, m: Measurement, noise_scale: float = 1.0) -> Estimate:
-        """The estimate :meth:`step` would give for ``m``, with the filter left exactly as it was
-        (its state, the steps' bookkeeping and its solvers' warm starts), so that the next
-        :meth:`step` gives what it gives without the preview, bit for bit.
+        """The estimate :meth:`step` would give for ``m`` (a batch of one), with the filter left
+        exactly as it was (its state, the steps' bookkeeping and its solvers' warm starts), so
+        that the next :meth:`step` gives what it gives without the preview, bit for bit.
 
         For the part ``(t_k, t_k + tau]`` of an open period (``m`` its means so far, stamped
         ``t_k + tau``): ``noise_scale = T / tau`` (>= 1). METHOD §7's sigmas are those of a mean
@@ -442,179 +533,256 @@ class PlanarKalmanFilter:
         every white variance of the step (the velocity prior's, the gyro's, the encoders' mean)
         is scaled by it; the model's own white terms with them, which errs on the side of caution.
         Raises like :meth:`step`."""
+        self._one("preview")
         m.validate()
         if not (math.isfinite(noise_scale) and noise_scale >= 1.0):
             raise ConfigError(f"noise_scale = {noise_scale!r}: must be finite and >= 1 (T / tau of a part tau of a period)")
         self._noise_scale = noise_scale
         try:
-            return self._guarded(self._step, m, commit=False)
+            return self._guarded(self._step, [m], commit=False)[0]
         finally:
             self._noise_scale = 1.0
 
-    def _guarded(self, advance: Any, m: Measurement, *, commit: bool = True) -> Estimate:
-        """Run one step ``advance(m)`` as a transaction: if it raises or leaves a state that
-        :meth:`check` refuses, every attribute of :attr:`_step_state` is restored (the previous
-        estimate is kept), the solvers forget their warm start, and FilterStepError is raised.
-        ``commit=False`` (:meth:`preview`): restored in every case, the solvers' warm starts too."""
+    def _guarded(self, advance: Any, ms: list[Measurement], *, commit: bool = True) -> list[Estimate]:
+        """Run one step ``advance(ms)`` of every run as a transaction: a run whose step
+        :meth:`check` refuses (or whose velocity model refused it) gets every attribute of
+        :attr:`_step_state` back (its previous estimate is kept) and its solvers forget their
+        warm start; the others keep their step; then FilterStepError names the refused runs.
+        A step that raises is undone for every run. ``commit=False`` (:meth:`preview`): restored
+        in every case, the solvers' warm starts too."""
         saved = {name: _copied(getattr(self, name)) for name in self._step_state}
-        warm = None if commit else [solver.warm_start() for solver in self._solvers()]
+        warm = [[solver.warm_start() for solver in run] for run in self._solvers()]
+        self._refused: dict[int, str] = {}
         try:
-            estimate = advance(m)
-            self.check(estimate)
+            estimates = advance(ms)
+            refused = {**self._refused, **self.check(estimates)}
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
-            self._restore(saved, warm)
+            self._restore(saved, warm if not commit else None)
             if isinstance(exc, (FilterStepError, MeasurementError)):
                 raise
             raise FilterStepError(f"{type(exc).__name__}: {exc}") from exc
         if not commit:
             self._restore(saved, warm)
-        return estimate
+        elif refused:
+            self._restore_runs(saved, sorted(refused))
+        if refused:
+            raise FilterStepError("; ".join(refused[b] if self.batch == 1 else f"run {b}: {refused[b]}" for b in sorted(refused)))
+        return estimates
 
-    def _restore(self, saved: dict[str, Any], warm: list[Any] | None) -> None:
+    def _restore(self, saved: dict[str, Any], warm: list[list[Any]] | None) -> None:
         """The attributes ``saved`` back; the solvers' warm starts ``warm`` back, or forgotten (None)."""
         for name, value in saved.items():
             setattr(self, name, value)
-        if warm is None:
-            for solver in self._solvers():
-                solver.reset()
-        else:
-            for solver, start in zip(self._solvers(), warm, strict=True):
-                solver.restore_warm_start(start)
+        for b, solvers in enumerate(self._solvers()):
+            for k, solver in enumerate(solvers):
+                if warm is None:
+                    solver.reset()
+                else:
+                    solver.restore_warm_start(warm[b][k])
 
-    def check(self, estimate: Estimate) -> None:
-        """Raise FilterStepError unless the state and ``estimate`` are finite, the state
-        covariance symmetric PSD (to :data:`PSD_TOLERANCE`) and the published pose and twist
-        covariances symmetric positive definite."""
-        p = self.covariance
-        if not (np.all(np.isfinite(self.state)) and np.all(np.isfinite(p))):
-            raise FilterStepError(f"non-finite state or covariance at {estimate.stamp:.3f} s")
-        if not np.array_equal(p, p.T):
-            raise FilterStepError(f"asymmetric covariance at {estimate.stamp:.3f} s")
-        eig = np.linalg.eigvalsh(p)
-        if eig[0] < -PSD_TOLERANCE * max(eig[-1], 0.0):
-            raise FilterStepError(f"covariance not positive semi-definite at {estimate.stamp:.3f} s "
-                                  f"(eigenvalues {eig[0]:.3g} .. {eig[-1]:.3g})")
-        if not estimate_is_finite(estimate):
-            raise FilterStepError(f"non-finite estimate at {estimate.stamp:.3f} s")
-        for name, block in (("pose", estimate.covariance), ("twist", estimate.twist_covariance)):
-            if not (np.array_equal(block, block.T) and np.linalg.eigvalsh(block)[0] > 0.0):
-                raise FilterStepError(f"{name} covariance at {estimate.stamp:.3f} s is not symmetric positive definite")
+    def _restore_runs(self, saved: dict[str, Any], runs: list[int]) -> None:
+        """The runs ``runs`` of a batch back to ``saved`` (their solvers forget their warm
+        start); the others keep their step. All of them, the batch's bookkeeping with them, where
+        every run is refused or the step changed that bookkeeping's form (the first step)."""
+        if len(runs) == self.batch or saved["_last"] is None or len(saved["_modes"]) != len(self._modes):
+            self._restore(saved, None)
+            return
+        for name in self._per_run_state:
+            current = getattr(self, name)
+            for b in runs:
+                current[b] = saved[name][b]
+        for (x, p), (x0, p0) in zip(self._modes, saved["_modes"]):
+            x[runs], p[runs] = x0[runs], p0[runs]
+        for b in runs:
+            for solver in self._solvers()[b]:
+                solver.reset()
+
+    def check(self, estimates: Sequence[Estimate]) -> dict[int, str]:
+        """Each run whose state or estimate is refused, and why: unless the state and estimate are
+        finite, the state covariance symmetric PSD (to :data:`PSD_TOLERANCE`) and the published
+        pose and twist covariances symmetric positive definite."""
+        refused: dict[int, str] = {}
+        x, p = self.states, self.covariances
+        finite = np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(p), axis=(1, 2))
+        symmetric = np.all(p == np.swapaxes(p, 1, 2), axis=(1, 2))
+        eig = np.linalg.eigvalsh(np.where(finite[:, None, None], p, 0.0))
+        for b, e in enumerate(estimates):
+            stamp = e.stamp
+            if not finite[b]:
+                refused[b] = f"non-finite state or covariance at {stamp:.3f} s"
+            elif not symmetric[b]:
+                refused[b] = f"asymmetric covariance at {stamp:.3f} s"
+            elif eig[b, 0] < -PSD_TOLERANCE * max(eig[b, -1], 0.0):
+                refused[b] = (f"covariance not positive semi-definite at {stamp:.3f} s "
+                              f"(eigenvalues {eig[b, 0]:.3g} .. {eig[b, -1]:.3g})")
+            elif not estimate_is_finite(e):
+                refused[b] = f"non-finite estimate at {stamp:.3f} s"
+            else:
+                for name, block in (("pose", e.covariance), ("twist", e.twist_covariance)):
+                    if not (np.array_equal(block, block.T) and np.linalg.eigvalsh(block)[0] > 0.0):
+                        refused[b] = f"{name} covariance at {stamp:.3f} s is not symmetric positive definite"
+                        break
+        return refused
 
     def step(self, m: Measurement) -> Estimate:
-        """Fold in one measurement. A repeated stamp returns the current estimate unchanged; an
-        older one raises :class:`StaleMeasurementError`; a bad one :class:`MeasurementError`
-        (the state is untouched in every case). A dropped measurement is bridged: the next
-        period is simply longer. A step whose outcome :meth:`check` refuses raises
-        :class:`FilterStepError` and leaves the previous estimate in place."""
-        m.validate()
-        return self._guarded(self._step, m)
+        """Fold in one measurement (a batch of one). A repeated stamp returns the current estimate
+        unchanged; an older one raises :class:`StaleMeasurementError`; a bad one
+        :class:`MeasurementError` (the state is untouched in every case). A dropped measurement
+        is bridged: the next period is simply longer. A step whose outcome :meth:`check` refuses
+        raises :class:`FilterStepError` and leaves the previous estimate in place."""
+        self._one("step")
+        return self.step_batch([m])[0]
 
-    def _step(self, m: Measurement) -> Estimate:
+    def step_batch(self, ms: Sequence[Measurement]) -> list[Estimate]:
+        """Fold in one measurement of every run (``ms[b]`` run ``b``'s; one stamp for all), as
+        :meth:`step` does for each: bad measurements raise MeasurementError naming the run and
+        leave every run untouched; runs whose step is refused keep their previous estimate
+        and are named by the FilterStepError, the other runs' steps stand."""
+        ms = self._checked(ms)
+        return self._guarded(self._step, ms)
+
+    def _checked(self, ms: Sequence[Measurement]) -> list[Measurement]:
+        """``ms`` validated as one measurement per run sharing one stamp (MeasurementError otherwise)."""
+        ms = list(ms)
+        if len(ms) != self.batch:
+            raise MeasurementError(f"{len(ms)} measurements for a batch of {self.batch} runs: one per run")
+        for b, m in enumerate(ms):
+            try:
+                m.validate()
+            except MeasurementError as exc:
+                raise MeasurementError(str(exc) if self.batch == 1 else f"run {b}: {exc}") from None
+        if any(m.stamp != ms[0].stamp for m in ms):
+            raise MeasurementError(f"a batch's measurements share one stamp; got {sorted({m.stamp for m in ms})}")
+        return ms
+
+    def _step(self, ms: list[Measurement]) -> list[Estimate]:
         if self._last is None:
-            self._last = m
+            self._last = ms
             if "rim_speed" in self._bias_index:
-                self._start_rim_speed(m)
+                self._start_rim_speed(ms)
                 p = self.uncertainty.set_point_change_probability
-                self._modes = [(self.state.copy(), self.covariance.copy()) for _ in range(2)]
-                self._mode_prob = np.array([1.0 - p, p])
-            e = self._estimate
-            self._estimate = replace(e, stamp=m.stamp, yaw_rate=m.yaw_rate)
-            return self._estimate
+                self._modes = [(self.states.copy(), self.covariances.copy()) for _ in range(2)]
+                self._mode_prob = np.repeat([[1.0 - p, p]], self.batch, axis=0)
+            self._estimates = [replace(e, stamp=m.stamp, yaw_rate=m.yaw_rate) for e, m in zip(self._estimates, ms)]
+            return self._estimates
         previous = self._last
-        dt = m.stamp - previous.stamp
+        dt = ms[0].stamp - previous[0].stamp
         if dt == 0.0:
-            return self._estimate
+            return self._estimates
         if dt < 0.0:
-            raise StaleMeasurementError(f"measurement stamped {m.stamp:.3f} s is older than the last one ({previous.stamp:.3f} s)")
+            raise StaleMeasurementError(f"measurement stamped {ms[0].stamp:.3f} s is older than the last one ({previous[0].stamp:.3f} s)")
         if "rim_speed" in self._bias_index:
-            return self._step_modes(m, previous, dt)
-        return self._advance(m, dt, self.velocity_prior(m, previous, self.state[3:]), self.fuses_gyro)
+            return self._step_modes(ms, previous, dt)
+        return self._publish(ms, self._advance(ms, dt, self.velocity_priors(ms, previous, self.states[:, 3:]), self.fuses_gyro))
 
     def hold(self, m: Measurement) -> Estimate:
-        """Fold in ``m`` after a gap too long to bridge: the rates of ``m`` describe its own
-        sample period only, not the gap, so no model velocity is integrated. The pose is held
-        with a velocity of zero mean and the largest the rover can have, ``v_max`` on u and v,
-        and the gyro's noise on r, as white noise over the gap (position variance grows by about
-        ``(v_max gap)^2``); the biases evolve as usual; a heading, where fused, corrects it.
-        Raises like :meth:`step`; the next period starts at ``m``."""
-        m.validate()
-        if self._last is None or m.stamp <= self._last.stamp:
+        """Fold in ``m`` (a batch of one) after a gap too long to bridge: the rates of ``m``
+        describe its own sample period only, not the gap, so no model velocity is integrated.
+        The pose is held with a velocity of zero mean and the largest the rover can have,
+        ``v_max`` on u and v, and the gyro's noise on r, as white noise over the gap (position
+        variance grows by about ``(v_max gap)^2``); the biases evolve as usual; a heading, where
+        fused, corrects it. Raises like :meth:`step`; the next period starts at ``m``."""
+        self._one("hold")
+        ms = self._checked([m])
+        if self._last is None or m.stamp <= self._last[0].stamp:
             return self.step(m)
-        return self._guarded(self._hold, m)
+        return self._guarded(self._hold, ms)[0]
 
-    def _hold(self, m: Measurement) -> Estimate:
-        dt = m.stamp - self._last.stamp
-        v_max = self.rover.v_max
-        held = VelocityPrior(np.zeros(3), np.diag([v_max**2, v_max**2, self.noise.gyro_sigma**2]),
-                             np.zeros((3, len(self.biases))), np.zeros(6))
-        if "rim_speed" not in self._bias_index:
-            return self._advance(m, dt, held, False)
-        # After the gap the set point may be anything: the rim speed starts afresh from this
-        # period's encoders (as at the first measurement) and both modes from the merged estimate.
-        estimate = self._advance(m, dt, held, False)
-        self._start_rim_speed(m)
-        self._modes = [(self.state.copy(), self.covariance.copy()) for _ in range(2)]
-        return estimate
+    def _hold(self, ms: list[Measurement]) -> list[Estimate]:
+        dt = ms[0].stamp - self._last[0].stamp
+        v_max, n_b = self.rover.v_max, len(self.biases)
+        held = VelocityPrior(np.zeros((self.batch, 3)), np.repeat(np.diag([v_max**2, v_max**2, self.noise.gyro_sigma**2])[None], self.batch, axis=0),
+                             np.zeros((self.batch, 3, n_b)), np.zeros((self.batch, 6)))
+        estimates = self._publish(ms, self._advance(ms, dt, held, False))
+        if "rim_speed" in self._bias_index:
+            # After the gap the set point may be anything: the rim speed starts afresh from this
+            # period's encoders (as at the first measurement) and both modes from the merged estimate.
+            self._start_rim_speed(ms)
+            self._modes = [(self.states.copy(), self.covariances.copy()) for _ in range(2)]
+        return estimates
 
-    def _advance(self, m: Measurement, dt: float, prior: VelocityPrior, fuse_gyro: bool) -> Estimate:
-        """Steps 1-4 of the filter (docs/localization.md) over ``dt`` with the velocity ``prior``."""
-        n = len(self.state)
+    def _advance(self, ms: Sequence[Measurement], dt: float, prior: VelocityPrior, fuse_gyro: bool) -> _Twist:
+        """Steps 1-4 of the filter (docs/localization.md) over ``dt`` with the velocity ``prior``,
+        every run at once; returns the period's twist (the published estimates: :meth:`_publish`)."""
+        self._refused.update(prior.refused)
+        x, cov0 = self.states, self.covariances
+        batch, n = x.shape
         # 1. Augment the state with the period's velocity w = mean + B (b - b_hat) + white.
-        g = np.zeros((3, n))
-        g[:, 3:] = prior.bias_jacobian
-        z = np.concatenate([self.state, prior.mean])
-        p = np.empty((n + 3, n + 3))
-        p[:n, :n] = self.covariance
-        p[n:, :n] = g @ self.covariance
-        p[:n, n:] = p[n:, :n].T
-        p[n:, n:] = g @ self.covariance @ g.T + self._noise_scale * prior.noise + np.diag(np.square(VELOCITY_FLOOR))
+        g = np.zeros((batch, 3, n))
+        g[:, :, 3:] = prior.bias_jacobian
+        z = np.concatenate([x, prior.mean], axis=1)
+        p = np.empty((batch, n + 3, n + 3))
+        p[:, :n, :n] = cov0
+        gp = g @ cov0
+        p[:, n:, :n] = gp
+        p[:, :n, n:] = np.swapaxes(gp, 1, 2)
+        p[:, n:, n:] = gp @ np.swapaxes(g, 1, 2) + self._noise_scale * prior.noise + np.diag(np.square(VELOCITY_FLOOR))
         # 2. The gyro measures the period's yaw rate: z_g = r + b_g + noise.
         if fuse_gyro:
             h = np.zeros(n + 3)
             h[n + 2] = 1.0
             if "gyro_bias" in self._bias_index:
                 h[self._bias_index["gyro_bias"]] = 1.0
-            z, p = _scalar_update(z, p, h, m.yaw_rate - h @ z, self._noise_scale * self.noise.gyro_sigma**2, self.consider_states)
+            yaw_rate = np.array([m.yaw_rate for m in ms])
+            z, p = _scalar_update(z, p, h, yaw_rate - z @ h, self._noise_scale * self.noise.gyro_sigma**2, self.consider_states)
         # 3. Propagate the pose over the period (Eq. 11, trapezoidal rule) and the biases.
-        u, v, r = z[n:]
-        psi0 = z[2]
+        u, v, r = z[:, n], z[:, n + 1], z[:, n + 2]
+        psi0 = z[:, 2]
         psi1 = psi0 + r * dt
-        c0, s0, c1, s1 = math.cos(psi0), math.sin(psi0), math.cos(psi1), math.sin(psi1)
-        new = z[:n].copy()
-        new[0] += 0.5 * dt * (u * (c0 + c1) - v * (s0 + s1))
-        new[1] += 0.5 * dt * (u * (s0 + s1) + v * (c0 + c1))
-        new[2] = psi1
-        f = np.zeros((n, n + 3))
-        f[:n, :n] = np.eye(n)
-        f[0, 2] = -0.5 * dt * (u * (s0 + s1) + v * (c0 + c1))
-        f[1, 2] = 0.5 * dt * (u * (c0 + c1) - v * (s0 + s1))
-        f[0, n:] = 0.5 * dt * np.array([c0 + c1, -(s0 + s1), dt * (-u * s1 - v * c1)])
-        f[1, n:] = 0.5 * dt * np.array([s0 + s1, c0 + c1, dt * (u * c1 - v * s1)])
-        f[2, n + 2] = dt
+        c0, s0, c1, s1 = np.cos(psi0), np.sin(psi0), np.cos(psi1), np.sin(psi1)
+        new = z[:, :n].copy()
+        new[:, 0] += 0.5 * dt * (u * (c0 + c1) - v * (s0 + s1))
+        new[:, 1] += 0.5 * dt * (u * (s0 + s1) + v * (c0 + c1))
+        new[:, 2] = psi1
+        f = np.zeros((batch, n, n + 3))
+        f[:, :n, :n] = np.eye(n)
+        f[:, 0, 2] = -0.5 * dt * (u * (s0 + s1) + v * (c0 + c1))
+        f[:, 1, 2] = 0.5 * dt * (u * (c0 + c1) - v * (s0 + s1))
+        f[:, 0, n:] = 0.5 * dt * np.stack([c0 + c1, -(s0 + s1), dt * (-u * s1 - v * c1)], axis=1)
+        f[:, 1, n:] = 0.5 * dt * np.stack([s0 + s1, c0 + c1, dt * (u * c1 - v * s1)], axis=1)
+        f[:, 2, n + 2] = dt
         q = np.zeros(n)
         for i, b in enumerate(self.biases):
             phi, var = b.transition(dt)
-            f[3 + i, 3 + i] = phi
-            new[3 + i] *= phi
+            f[:, 3 + i, 3 + i] = phi
+            new[:, 3 + i] *= phi
             q[3 + i] = var
         for i, b in enumerate(self.biases):
             if b.frequency > 0.0:  # an oscillator's two states rotate by frequency * dt
                 a, c, s = 3 + i, math.cos(b.frequency * dt), math.sin(b.frequency * dt)
-                f[a:a + 2, a:a + 2] = [[c, s], [-s, c]]
-                new[a], new[a + 1] = c * z[a] + s * z[a + 1], -s * z[a] + c * z[a + 1]
-        cov = f @ p @ f.T + np.diag(q)
+                f[:, a:a + 2, a:a + 2] = [[c, s], [-s, c]]
+                new[:, a], new[:, a + 1] = c * z[:, a] + s * z[:, a + 1], -s * z[:, a] + c * z[:, a + 1]
+        cov = f @ p @ np.swapaxes(f, 1, 2) + np.diag(q)
         # 4. An absolute heading, only where one is configured and measured.
-        if self.noise.heading_sigma is not None and m.heading is not None:
+        headed = np.array([m.heading is not None for m in ms])
+        if self.noise.heading_sigma is not None and headed.any():
             h = np.zeros(n)
             h[2] = 1.0
-            new, cov = _scalar_update(new, cov, h, wrap_angle(m.heading - new[2]), self.noise.heading_sigma**2, self.consider_states)
-        self.state, self.covariance = new, 0.5 * (cov + cov.T)
-        self._last = m
-        self._estimate = Estimate(
-            m.stamp, float(new[0]), float(new[1]), float(new[2]), float(u), float(v), float(r),
-            self.covariance[:3, :3].copy(), prior.slip, 0.5 * (p[n:, n:] + p[n:, n:].T),
-        )
-        return self._estimate
+            innovation = np.array([wrap_angle(m.heading - psi) if m.heading is not None else 0.0 for m, psi in zip(ms, new[:, 2])])
+            updated, updated_cov = _scalar_update(new, cov, h, innovation, self.noise.heading_sigma**2, self.consider_states)
+            new, cov = np.where(headed[:, None], updated, new), np.where(headed[:, None, None], updated_cov, cov)
+        self.states, self.covariances = new, _symmetric(cov)
+        self._last = list(ms)
+        return _Twist(z[:, n:], _symmetric(p[:, n:, n:]), prior.slip)
+
+
+@dataclass(frozen=True)
+class _Twist:
+    """A period's body velocity of every run: (u, v, r) (B, 3), its covariance (B, 3, 3), slip (B, 6)."""
+
+    twist: np.ndarray
+    covariance: np.ndarray
+    slip: np.ndarray
+
+
+def _outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Each run's outer product (B, n, n) of ``a`` and ``b`` (B, n)."""
+    return a[:, :, None] * b[:, None, :]
+
+
+def _symmetric(p: np.ndarray) -> np.ndarray:
+    """``(P + P^T) / 2`` over the last two axes: every covariance the filters hold is exactly symmetric."""
+    return 0.5 * (p + np.swapaxes(p, -1, -2))
 
 
 def estimate_is_finite(estimate: Estimate) -> bool:
@@ -640,9 +808,11 @@ def _copied(value: Any) -> Any:
     return value
 
 
-def _scalar_update(x: np.ndarray, p: np.ndarray, h: np.ndarray, innovation: float, variance: float,
+def _scalar_update(x: np.ndarray, p: np.ndarray, h: np.ndarray, innovation, variance,
                    consider: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
-    """Kalman update with one scalar measurement ``h x + noise``.
+    """Kalman update with one scalar measurement ``h x + noise``, of one state ``x`` (N,) with
+    covariance ``p`` (N, N) or of each run's (B, N) and (B, N, N) (``innovation``, ``variance``
+    scalars or (B,); ``h`` (N,) the same row for all).
 
     Joseph's form ``P+ = (I - K h) P (I - K h)^T + K R K^T`` is the covariance of the posterior
     error ``(I - K h) e - K n`` for *any* gain: a congruence of a PSD matrix plus a PSD one, so
@@ -650,21 +820,22 @@ def _scalar_update(x: np.ndarray, p: np.ndarray, h: np.ndarray, innovation: floa
     gain, a difference of nearly equal terms) loses definiteness to round-off, and it stays
     exact where the ``consider`` states' gain rows are zeroed (Schmidt–Kalman). Returned
     symmetrised, so that every covariance the filters hold is exactly symmetric."""
+    variance = np.asarray(variance, dtype=float)
     ph = p @ h
-    gain = ph / (h @ ph + variance)
+    gain = ph / (ph @ h + variance)[..., None]
     if consider:
-        gain[list(consider)] = 0.0
-    i_kh = np.eye(len(x)) - np.outer(gain, h)
-    p = i_kh @ p @ i_kh.T + variance * np.outer(gain, gain)
-    return x + gain * innovation, 0.5 * (p + p.T)
+        gain[..., list(consider)] = 0.0
+    i_kh = np.eye(len(h)) - gain[..., :, None] * h
+    p = i_kh @ p @ np.swapaxes(i_kh, -1, -2) + variance[..., None, None] * (gain[..., :, None] * gain[..., None, :])
+    return x + gain * np.asarray(innovation, dtype=float)[..., None], _symmetric(p)
 
 
-def _mean_rate_variance(noise: FilterNoise, rates: np.ndarray, wheel_radius: float) -> float:
-    """Relative variance of the mean of the six measured wheel rates (independent noise)."""
-    total = float(np.sum(np.abs(rates)))
-    if total <= 0.0:
-        return 0.0
-    return float(np.sum(noise.wheel_rate_sigma(rates, wheel_radius) ** 2)) / total**2
+def _mean_rate_variance(noise: FilterNoise, rates: np.ndarray, wheel_radius: float) -> np.ndarray:
+    """Relative variance (B,) of the mean of each run's six measured wheel rates (B, 6)
+    (independent noise); 0 where they are all 0."""
+    total = np.sum(np.abs(rates), axis=-1)
+    sigma2 = np.sum(noise.wheel_rate_sigma(rates, wheel_radius) ** 2, axis=-1)
+    return np.divide(sigma2, total**2, out=np.zeros_like(total), where=total > 0.0)
 
 
 class DeadReckoning(PlanarKalmanFilter):
@@ -676,22 +847,22 @@ class DeadReckoning(PlanarKalmanFilter):
     def _biases(self):
         return [Bias("speed_scale", self.uncertainty.unmodelled_slip), *super()._biases()]
 
-    def velocity_prior(self, m, previous, bias):
-        rates, rel_var = self.period_wheel_rates(m)
-        kin = kinematic_velocity(self.rover, rates, m.steer)
-        scale = 1.0 + bias[0]
-        mean = np.array([kin[0] * scale, kin[1] * scale, m.yaw_rate])
-        jac = np.zeros((3, len(bias)))
-        jac[:2, 0] = kin[:2]
+    def velocity_priors(self, ms, previous, bias):
+        rates, rel_var = self.period_wheel_rates(ms)
+        kin = kinematic_velocity(self.rover, rates, np.array([m.steer for m in ms], dtype=float))
+        scale = 1.0 + bias[:, 0]
+        mean = np.stack([kin[:, 0] * scale, kin[:, 1] * scale, np.array([m.yaw_rate for m in ms])], axis=1)
+        jac = np.zeros((len(ms), 3, bias.shape[1]))
+        jac[:, :2, 0] = kin[:, :2]
         self.rim_speed_column(jac, mean, (0, 1))
         if "gyro_bias" in self._bias_index:
-            mean[2] -= bias[self._bias_index["gyro_bias"] - 3]
-            jac[2, self._bias_index["gyro_bias"] - 3] = -1.0
-        noise = np.zeros((3, 3))
-        noise[:2, :2] = rel_var * np.outer(mean[:2], mean[:2])
-        noise[1, 1] += (self.uncertainty.unmodelled_slip * kin[0]) ** 2  # the sideslip it does not model
-        noise[2, 2] = self.noise.gyro_sigma**2
-        return VelocityPrior(mean, noise, jac, np.zeros(6))
+            mean[:, 2] -= bias[:, self._bias_index["gyro_bias"] - 3]
+            jac[:, 2, self._bias_index["gyro_bias"] - 3] = -1.0
+        noise = np.zeros((len(ms), 3, 3))
+        noise[:, :2, :2] = rel_var[:, None, None] * _outer(mean[:, :2], mean[:, :2])
+        noise[:, 1, 1] += (self.uncertainty.unmodelled_slip * kin[:, 0]) ** 2  # the sideslip it does not model
+        noise[:, 2, 2] = self.noise.gyro_sigma**2
+        return VelocityPrior(mean, noise, jac, np.zeros((len(ms), 6)))
 
 
 class SteeringOdometry(PlanarKalmanFilter):
@@ -703,25 +874,29 @@ class SteeringOdometry(PlanarKalmanFilter):
         u = self.uncertainty
         return [Bias("speed_scale", u.unmodelled_slip), Bias("yaw_scale", u.steering_yaw_scale), *self._rate_biases()]
 
-    def velocity_prior(self, m, previous, bias):
-        rates, rel_var = self.period_wheel_rates(m)
-        kin = kinematic_velocity(self.rover, rates, m.steer)
-        scale, yaw_scale = 1.0 + bias[0], 1.0 + bias[1]
-        mean = kin * scale
-        mean[2] *= yaw_scale
-        jac = np.zeros((3, len(bias)))
-        jac[:, 0] = kin * np.array([1.0, 1.0, yaw_scale])
-        jac[2, 1] = kin[2] * scale
+    def velocity_priors(self, ms, previous, bias):
+        rates, rel_var = self.period_wheel_rates(ms)
+        kin = kinematic_velocity(self.rover, rates, np.array([m.steer for m in ms], dtype=float))
+        scale, yaw_scale = 1.0 + bias[:, 0], 1.0 + bias[:, 1]
+        mean = kin * scale[:, None]
+        mean[:, 2] *= yaw_scale
+        jac = np.zeros((len(ms), 3, bias.shape[1]))
+        jac[:, :, 0] = kin * np.stack([np.ones(len(ms)), np.ones(len(ms)), yaw_scale], axis=1)
+        jac[:, 2, 1] = kin[:, 2] * scale
         self.rim_speed_column(jac, mean, (0, 1, 2))
-        noise = rel_var * np.outer(mean, mean)
-        noise[1, 1] += (self.uncertainty.unmodelled_slip * kin[0]) ** 2  # the sideslip it does not model
-        return VelocityPrior(mean, noise, jac, np.zeros(6))
+        noise = rel_var[:, None, None] * _outer(mean, mean)
+        noise[:, 1, 1] += (self.uncertainty.unmodelled_slip * kin[:, 0]) ** 2  # the sideslip it does not model
+        return VelocityPrior(mean, noise, jac, np.zeros((len(ms), 6)))
 
 
 SOIL_PARAMETERS = ("c", "phi", "rho")  # the soil error's components (METHOD §7 mis-models these)
 FD_REL = 1e-4  # relative finite-difference step of the soil sensitivities
 FD_VELOCITY = 1e-8  # [m/s, rad/s] finite-difference step of the balance Jacobian
 FD_GRAVITY = 1e-4  # [m/s^2] finite-difference step in the vertical gravity (the wheel loads)
+# The force evaluations of a velocity prior, per run, as rows of one batch: at the balance, the
+# balance nudged in u, v, r, the gravity nudged in z, and the balance on each nudged soil.
+_AT_BALANCE, _NUDGED_W, _NUDGED_GZ, _NUDGED_SOIL = 0, (1, 2, 3), 4, (5, 6, 7)
+_PRIOR_POINTS = 8
 
 
 class SlipCorrectedOdometry(PlanarKalmanFilter):
@@ -735,12 +910,16 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
     wheel-rate scale, the tilt and the soil parameters come from the implicit function theorem,
     ``dw/dp = -A^-1 dF/dp`` with ``A = dF/dw`` at the balance. ``fuse_gyro=False`` leaves the
     gyro out (the yaw rate is the model's alone).
+
+    ``assumed_soil``: one soil (a batch of one), or one per run (a batch of that many: each run
+    assumes its own soil, as the noise seeds of a study draw their soil errors); every run's
+    balances and sensitivities of a period are one kernel call.
     """
 
     def __init__(
         self,
         rover: Rover,
-        assumed_soil: Soil,
+        assumed_soil: Soil | Sequence[Soil],
         initial_pose: tuple[float, float, float],
         *,
         contact_options: ContactOptions | None = None,
@@ -748,15 +927,21 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         uncertainty: ModelUncertainty | None = None,
         fuse_gyro: bool = True,
     ) -> None:
+        soils = [assumed_soil] if isinstance(assumed_soil, Soil) else list(assumed_soil)
+        if not soils:
+            raise ConfigError("assumed_soil: no soil given; allowed: one Soil, or one per run of the batch")
         self.fuses_gyro = bool(fuse_gyro)
-        self.model = RoverModel(rover, assumed_soil, contact_options)
-        self.solver = QuasiStaticSolver(self.model)
-        # The soil-error sensitivities: the same model with one soil parameter nudged.
-        self._soil_models = [
-            RoverModel(rover, replace(assumed_soil, **{k: getattr(assumed_soil, k) * (1.0 + FD_REL)}), contact_options)
-            for k in SOIL_PARAMETERS
+        self.models = [RoverModel(rover, soil, contact_options) for soil in soils]
+        self.model = self.models[0]
+        self.solvers = [QuasiStaticSolver(model) for model in self.models]
+        self.solver = self.solvers[0]
+        # Per run: its model, then the same model with one soil parameter nudged (the soil-error
+        # sensitivities), rows 4 b .. 4 b + 3 of one batch of models.
+        self._prior_models = [
+            m for soil, model in zip(soils, self.models) for m in (model, *(
+                RoverModel(rover, replace(soil, **{k: getattr(soil, k) * (1.0 + FD_REL)}), contact_options) for k in SOIL_PARAMETERS))
         ]
-        super().__init__(rover, initial_pose, noise=noise, uncertainty=uncertainty)
+        super().__init__(rover, initial_pose, noise=noise, uncertainty=uncertainty, batch=len(soils))
 
     def _biases(self):
         n, u = self.noise, self.uncertainty
@@ -773,88 +958,94 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
 
     def reset(self) -> None:
         super().reset()
-        self.solver.reset()
+        for solver in self.solvers:
+            solver.reset()
 
     def _solvers(self):
-        return [self.solver]
+        return [[solver] for solver in self.solvers]
 
-    def model_wheel_rates(self, m: Measurement) -> np.ndarray:
-        """The wheel rates the model is driven with (6,): the noisy encoder rates projected onto
-        what the vehicle model drives (``paper``: one rate, their mean, Eq. 13), so that the noise
-        does not make the model's wheels fight (which would bias the predicted speed low); scaled
-        to the commanded rate where one is fused (:meth:`period_wheel_rates`)."""
-        return rigid_wheel_rates(self.rover, self.period_wheel_rates(m)[0], m.steer, self.model.vehicle_model)
+    def model_wheel_rates(self, ms: Sequence[Measurement]) -> np.ndarray:
+        """The wheel rates (B, 6) each run's model is driven with: the noisy encoder rates
+        projected onto what the vehicle model drives (``paper``: one rate, their mean, Eq. 13),
+        so that the noise does not make the model's wheels fight (which would bias the predicted
+        speed low); scaled to the commanded rate where one is fused (:meth:`period_wheel_rates`)."""
+        steer = np.array([m.steer for m in ms], dtype=float)
+        return rigid_wheel_rates(self.rover, self.period_wheel_rates(ms)[0], steer, self.model.vehicle_model)
 
-    def tilt_states(self) -> tuple[list[int], np.ndarray]:
-        """The tilt-drift states' indices in the bias vector (2,) and the (2, 2) map from them to
-        the body's (roll, pitch) errors at the current heading: the identity for the body-axis
-        Gauss–Markov model, :func:`_slope_error_to_body` for the world-fixed oscillator."""
-        if "tilt_roll" in self._bias_index:
-            return [self._bias_index["tilt_roll"] - 3, self._bias_index["tilt_pitch"] - 3], np.eye(2)
-        return [self._bias_index["tilt_x"] - 3, self._bias_index["tilt_y"] - 3], _slope_error_to_body(self.state[2])
-
-    def velocity_prior(self, m, previous, bias):
-        rates = self.model_wheel_rates(m)
-        steer = np.asarray(m.steer, dtype=float)
+    def velocity_priors(self, ms, previous, bias):
+        batch = len(ms)
+        rates = self.model_wheel_rates(ms)
+        steer = np.array([m.steer for m in ms], dtype=float)
         # Gravity: the mean of the period's two ends, rotated back by the tilt-bias estimate.
-        measured = -0.5 * (np.asarray(previous.specific_force, dtype=float) + np.asarray(m.specific_force, dtype=float))
-        tilt_axes = _tilt_axes(measured)  # (3, 2): d gravity / d (roll, pitch) error
+        measured = -0.5 * (np.array([m.specific_force for m in previous], dtype=float) + np.array([m.specific_force for m in ms], dtype=float))
+        tilt_axes = _tilt_axes(measured)  # (B, 3, 2): d gravity / d (roll, pitch) error
         i_tilt, to_body = self.tilt_states()
-        gravity = measured - tilt_axes @ (to_body @ bias[i_tilt])
-        state = self.solver.solve(rates, steer, gravity)
-        if not state.converged:  # no velocity model this period: the step is refused, not guessed
-            raise FilterStepError(f"the force balance (Eqs. 10-11) did not converge at {m.stamp:.3f} s "
-                                  f"(residual {state.residual:.3g} m/s^2, mean wheel rate {np.mean(rates):.6g} rad/s)")
-        w0 = np.array([state.u, state.v, state.r])
-        accel = self.model.accelerations
-        f0 = accel(*w0, rates, steer, gravity)[0]
-        a = np.empty((3, 3))
-        for k in range(3):
-            dw = np.zeros(3)
-            dw[k] = FD_VELOCITY
-            a[:, k] = (accel(*(w0 + dw), rates, steer, gravity)[0] - f0) / FD_VELOCITY
+        body_tilt = np.einsum("bij,bj->bi", to_body, bias[:, i_tilt])
+        gravity = measured - np.einsum("bij,bj->bi", tilt_axes, body_tilt)
+        states = solve_batch(self.solvers, rates, steer, gravity)
+        # No velocity model for a run whose balance did not converge: its step is refused, not guessed.
+        refused = {b: f"the force balance (Eqs. 10-11) did not converge at {ms[b].stamp:.3f} s (residual "
+                      f"{s.residual:.3g} m/s^2, mean wheel rate {np.mean(rates[b]):.6g} rad/s)"
+                   for b, s in enumerate(states) if not s.converged}
+        w0 = np.array([[s.u, s.v, s.r] for s in states])
+        # Every run's force evaluations of the sensitivities: one batch (rows _PRIOR_POINTS per run).
+        points = np.repeat(w0[:, None, :], _PRIOR_POINTS, axis=1)
+        points[:, _NUDGED_W, :] += FD_VELOCITY * np.eye(3)
+        grav = np.repeat(gravity[:, None, :], _PRIOR_POINTS, axis=1)
+        grav[:, _NUDGED_GZ, 2] += FD_GRAVITY
+        which = 4 * np.arange(batch)[:, None] + np.array([0, 0, 0, 0, 0, 1, 2, 3])
+        acc = batch_accelerations(self._prior_models, which.ravel(), *points.reshape(-1, 3).T,
+                                  np.repeat(rates, _PRIOR_POINTS, axis=0), np.repeat(steer, _PRIOR_POINTS, axis=0),
+                                  grav.reshape(-1, 3))[0].reshape(batch, _PRIOR_POINTS, 3)
+        f0 = acc[:, _AT_BALANCE]
+        a = np.swapaxes(acc[:, _NUDGED_W] - f0[:, None], 1, 2) / FD_VELOCITY  # (B, 3, 3): dF/dw, column k per w_k
         # dF/dp columns: tilt roll, tilt pitch, soil c, phi, rho. Gravity enters du/dt and dv/dt
         # as g_x and g_y themselves (Eq. 10) and the forces through the loads, W = -m g_z / 6.
-        dfdp = np.zeros((3, 5))
-        dfdg_z = (accel(*w0, rates, steer, gravity + np.array([0.0, 0.0, FD_GRAVITY]))[0] - f0) / FD_GRAVITY
+        dfdp = np.zeros((batch, 3, 5))
+        dfdg_z = (acc[:, _NUDGED_GZ] - f0) / FD_GRAVITY
         for k in range(2):
-            dfdp[:2, k] = -tilt_axes[:2, k]
-            dfdp[:, k] -= dfdg_z * tilt_axes[2, k]
-        for k, model in enumerate(self._soil_models):
-            dfdp[:, 2 + k] = (model.accelerations(*w0, rates, steer, gravity)[0] - f0) / FD_REL
+            dfdp[:, :2, k] = -tilt_axes[:, :2, k]
+            dfdp[:, :, k] -= dfdg_z * tilt_axes[:, 2, k, None]
+        dfdp[:, :, 2:] = np.swapaxes(acc[:, _NUDGED_SOIL] - f0[:, None], 1, 2) / FD_REL
         try:
-            sens = -np.linalg.solve(a, dfdp)  # (3, 5): dw/dp by the implicit function theorem
-        except np.linalg.LinAlgError:
-            sens = np.zeros((3, 5))
+            sens = -np.linalg.solve(a, dfdp)  # (B, 3, 5): dw/dp by the implicit function theorem
+        except np.linalg.LinAlgError:  # 0 in the runs where A is singular
+            sens = np.zeros((batch, 3, 5))
+            for b in range(batch):
+                try:
+                    sens[b] = -np.linalg.solve(a[b], dfdp[b])
+                except np.linalg.LinAlgError:
+                    sens[b] = 0.0
         # The forces depend on slip and sideslip only (ratios of speeds), so the balance is
         # homogeneous of degree one in the wheel rates: dw/d(rate scale) = w.
         rate_sens = w0
-        jac = np.zeros((3, len(bias)))
+        jac = np.zeros((batch, 3, bias.shape[1]))
         i_soil = [self._bias_index[f"soil_{k}"] - 3 for k in SOIL_PARAMETERS]
-        jac[:, i_soil] = sens[:, 2:]
-        jac[:, i_tilt] = sens[:, :2] @ to_body
-        mean = w0 + sens[:, 2:] @ bias[i_soil]  # first order in the soil-error estimate
+        jac[:, :, i_soil] = sens[:, :, 2:]
+        jac[:, :, i_tilt] = sens[:, :, :2] @ to_body
+        mean = w0 + np.einsum("bij,bj->bi", sens[:, :, 2:], bias[:, i_soil])  # first order in the soil-error estimate
         self.rim_speed_column(jac, mean, (0, 1, 2))
-        rate_var = self.period_wheel_rates(m)[1]
+        rate_var = self.period_wheel_rates(ms)[1]
         tilt_white = 0.5 * self.noise.tilt_sigma**2  # the mean of two independent samples
-        noise = rate_var * np.outer(rate_sens, rate_sens) + tilt_white * sens[:, :2] @ sens[:, :2].T
-        return VelocityPrior(mean, noise, jac, state.wheels.slip)
+        noise = rate_var[:, None, None] * _outer(rate_sens, rate_sens) + tilt_white * sens[:, :, :2] @ np.swapaxes(sens[:, :, :2], 1, 2)
+        return VelocityPrior(mean, noise, jac, np.array([s.wheels.slip for s in states]), refused)
 
 
-def _slope_error_to_body(psi: float) -> np.ndarray:
-    """(2, 2): body (roll, pitch) errors per radian of a slope error rising towards world +X
-    and +Y (columns) at heading ``psi``: the first-order change of :func:`gravity_in_body`
+def _slope_error_to_body(psi: np.ndarray) -> np.ndarray:
+    """(..., 2, 2): body (roll, pitch) errors per radian of a slope error rising towards world +X
+    and +Y (columns) at headings ``psi`` (...,): the first-order change of :func:`gravity_in_body`
     (a slope ``e`` rising towards +Y adds ``-g e (sin psi, cos psi)`` to the body's ``g_x, g_y``)
     matched against :func:`_tilt_axes`' ``(-g pitch, g roll)``."""
-    c, s = math.cos(psi), math.sin(psi)
-    return np.array([[s, -c], [c, s]])
+    c, s = np.cos(psi), np.sin(psi)
+    return np.stack([np.stack([s, -c], axis=-1), np.stack([c, s], axis=-1)], axis=-2)
 
 
 def _tilt_axes(gravity: np.ndarray) -> np.ndarray:
-    """(3, 2): the change of a body-frame gravity vector per radian of roll and of pitch error
-    (small rotations about body x and y: ``e_x x g``, ``e_y x g``)."""
-    gx, gy, gz = gravity
-    return np.array([[0.0, gz], [-gz, 0.0], [gy, -gx]])
+    """(..., 3, 2): the change of body-frame gravity vectors (..., 3) per radian of roll and of
+    pitch error (small rotations about body x and y: ``e_x x g``, ``e_y x g``)."""
+    gx, gy, gz = gravity[..., 0], gravity[..., 1], gravity[..., 2]
+    zero = np.zeros_like(gx)
+    return np.stack([np.stack([zero, gz], axis=-1), np.stack([-gz, zero], axis=-1), np.stack([gy, -gx], axis=-1)], axis=-2)
 
 
 # -- the node's filter parameters ----------------------------------------------------------------

@@ -270,7 +270,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
                    "_member_covariance", "weights", "evaluated")
 
     def _solvers(self):
-        return [member.odometry.solver for member in self._members]
+        return [[member.odometry.solver for member in self._members]]  # a batch of one
 
     def _biases(self):
         common = list(self._members[0].odometry.biases)  # every member has the same bias states
@@ -375,13 +375,13 @@ class SoilBankOdometry(PlanarKalmanFilter):
         prior = odo.velocity_prior(m, previous, bias)
         index_of = odo._bias_index
         i_soil = [index_of[f"soil_{k}"] - 3 for k in SOIL_PARAMETERS]
-        i_tilt, to_body = odo.tilt_states()
+        i_tilt, (to_body,) = odo.tilt_states()
         # The white inputs, as the prior takes them: the relative wheel-rate scale (0 with a
         # rim-speed state, whose error is a state) and the tilt noise (the mean of the period's
         # two samples, each body axis).
         # Scaled as every white variance of the step (PlanarKalmanFilter.preview of a part of a period).
         white = self._noise_scale
-        input_variance = white * np.array([odo.period_wheel_rates(m)[1], 0.5 * self.noise.tilt_sigma**2, 0.5 * self.noise.tilt_sigma**2])
+        input_variance = white * np.array([odo.period_wheel_rates([m])[1][0], 0.5 * self.noise.tilt_sigma**2, 0.5 * self.noise.tilt_sigma**2])
         tilt_body = prior.bias_jacobian[:, i_tilt] @ to_body.T  # dw / d(body roll, pitch): to_body is a rotation
         w0 = prior.mean - prior.bias_jacobian[:, i_soil] @ bias[i_soil]  # the balance itself
         # Gyro row: z_g = r + b_g; dr/d(rate scale) = r0 (the balance is homogeneous in the rates).
@@ -404,7 +404,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
         # sensitivities: to w (3 evaluations), to the soil parameters at fixed w (the nudged
         # models) and to the loads (the tilt moves g_z); in the bias states through the
         # balance's own sensitivities dw/dp = B: dtau/dp = dtau/dp|_w + dtau/dw B.
-        rates = odo.model_wheel_rates(m)
+        rates = odo.model_wheel_rates([m])[0]
         steer = np.asarray(m.steer, dtype=float)
         measured = -0.5 * (np.asarray(previous.specific_force, dtype=float) + np.asarray(m.specific_force, dtype=float))
         tilt_axes = _tilt_axes(measured)
@@ -453,6 +453,10 @@ class SoilBankOdometry(PlanarKalmanFilter):
         from its own state vector."""
         n = 3 + self._n_common
         odometry.state[:n] = self.state[:n]
+
+    def velocity_priors(self, ms, previous, bias):
+        """The bank steps a batch of one: its run's :meth:`velocity_prior`."""
+        return VelocityPrior.stack([self.velocity_prior(ms[0], previous[0], bias[0])])
 
     def velocity_prior(self, m, previous, bias):
         """The mixed prior of the period (module steps 1–4). With the rim-speed IMM of the base

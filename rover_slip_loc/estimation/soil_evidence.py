@@ -70,7 +70,7 @@ def period_predictions(bank: SoilBankOdometry, measurements: Sequence[Measuremen
     for previous, m in zip(measurements[:-1], measurements[1:]):
         m.validate()
         if rim is not None:  # a rim-speed state: from the period's encoders, as the filter starts it
-            bank._start_rim_speed(m)
+            bank._start_rim_speed([m])
         out.append([bank.predict(i, m, previous, bias, torques=torques) for i in range(len(bank.names))])
     return out
 

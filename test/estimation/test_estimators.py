@@ -241,7 +241,9 @@ def test_commanded_rate_fuses_with_the_encoders_by_their_variances():
     estimator = DeadReckoning(ROVER, (0.0, 0.0, 0.0), noise=noise, uncertainty=PER_PERIOD)
     encoders = np.array([0.070, 0.080, 0.075, 0.085, 0.078, 0.072])
     m = Measurement(60.0, encoders, np.zeros(6), 0.0, None, np.array([0.0, 0.0, ROVER.gravity]), commanded_wheel_rate=0.081)
-    rates, rel_var = estimator.period_wheel_rates(m)
+    # One call for a batch of two runs: this period with the command and without it.
+    both, both_var = estimator.period_wheel_rates([m, dataclasses.replace(m, commanded_wheel_rate=None)])
+    rates, rel_var = both[0], both_var[0]
     sigma = noise.wheel_rate_sigma(encoders, ROVER.wheel_radius)
     mean = encoders.mean()
     v_enc = np.sum(sigma**2) / np.sum(encoders) ** 2
@@ -251,7 +253,7 @@ def test_commanded_rate_fuses_with_the_encoders_by_their_variances():
     assert np.allclose(rates / rates.mean(), encoders / mean)  # the wheels keep their ratios
     assert rel_var == pytest.approx(1.0 / (1.0 / v_enc + 1.0 / v_cmd), rel=1e-12)
     # Without the command in the measurement: the encoders as measured.
-    rates, rel_var = estimator.period_wheel_rates(dataclasses.replace(m, commanded_wheel_rate=None))
+    rates, rel_var = both[1], both_var[1]
     assert np.array_equal(rates, encoders) and rel_var == pytest.approx(v_enc)
     with pytest.raises(MeasurementError, match="commanded_wheel_rate"):
         dataclasses.replace(m, commanded_wheel_rate=math.nan).validate()
