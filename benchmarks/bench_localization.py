@@ -19,7 +19,7 @@ import tempfile
 import time
 
 from rover_slip_loc.physics.config import load_rover, load_soil
-from rover_slip_loc.estimation.estimators import DeadReckoning, SlipCorrectedOdometry, SteeringOdometry
+from rover_slip_loc.estimation.estimators import DeadReckoning, MeasurementBatch, SlipCorrectedOdometry, SteeringOdometry
 from rover_sim.world.sensors import load_sensor_set, sample_measurements
 from rover_sim.world.traverse import run_traverse
 
@@ -36,10 +36,10 @@ def step_times(estimator, measurements) -> list[float]:
 def guard_cost(make, measurements) -> tuple[float, float]:
     """Median step time [s] of two identical filters stepped alternately on each measurement, one
     bare (``_step``), one guarded (``step``): interleaved, so both see the same machine load."""
-    bare, guarded = make(), make()
+    bare, guarded = make(), make()  # bare: the step's equations on the validated batch of one, no transaction
     times: tuple[list[float], list[float]] = ([], [])
     for m in measurements:
-        for k, step in enumerate((bare._step, guarded.step)):
+        for k, step in enumerate((lambda m: bare._step(MeasurementBatch.of([m])), guarded.step)):
             start = time.perf_counter()
             step(m)
             times[k].append(time.perf_counter() - start)

@@ -380,10 +380,11 @@ def guidance_set_point_rate(truth: TraverseRun | WorldRun) -> float:
 def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, executor: Executor | None = None, rover: Rover | None = None,
               truth_model: str = PAPER, world: World | None = None, soil_map: MapSetup | None = None,
               uncertainty: ModelUncertainty | None = None, sensor_rates: SensorRates | None = None,
-              scenario: TraverseConfig | None = None) -> tuple[TraverseRun | WorldRun, list[SeedRun]]:
+              scenario: TraverseConfig | None = None, batches: int | None = None) -> tuple[TraverseRun | WorldRun, list[SeedRun]]:
     """The truth once (the reference traverse, the traverse ``scenario`` or ``world``'s; simulated with the vehicle model
     ``truth_model``; the slip-corrected estimator keeps the ``paper`` model), then every seed (in
-    ``executor``, default a process pool of the CPUs), with the soil bank on ``soil_map`` if given,
+    ``executor``, default a process pool of the CPUs, as ``batches`` batches of seeds, default one
+    per CPU: a batch's seeds are stepped together, the same numbers to rounding), with the soil bank on ``soil_map`` if given,
     every estimator with ``uncertainty`` (default :class:`ModelUncertainty`'s) and the set-point
     rate of the scenario's guidance (:func:`guidance_set_point_rate`), the sensors at
     ``sensor_rates`` if given (else the 60 s epochs)."""
@@ -395,8 +396,8 @@ def run_study(seeds: list[int], noise: SensorNoise, mismodel: Mismodel, *, execu
     own = executor is None
     executor = executor or ProcessPoolExecutor()
     try:
-        # One batch of seeds per CPU (a batch's runs are stepped together: run_seeds).
-        chunks = np.array_split(np.asarray(seeds, dtype=int), max(min(os.cpu_count() or 1, len(seeds)), 1))
+        # The seeds as ``batches`` batches, one task each (a batch's runs are stepped together: run_seeds).
+        chunks = np.array_split(np.asarray(seeds, dtype=int), max(min(batches or os.cpu_count() or 1, len(seeds)), 1))
         futures = [executor.submit(run_seeds, truth, rover, [int(s) for s in chunk], noise, mismodel, soil_map, uncertainty, sensor_rates)
                    for chunk in chunks if len(chunk)]
         runs = [run for f in futures for run in f.result()]
@@ -565,7 +566,8 @@ def main(argv: list[str] | None = None) -> int:
         change = None if args.no_rim_speed_state else args.set_point_change_probability
         uncertainty = ModelUncertainty(soil_error_tolerance=args.soil_tolerance, set_point_change_probability=change)
         truth, runs = run_study(seeds, noise, mismodel, executor=pool, truth_model=args.truth_model, world=args.world_config,
-                                soil_map=args.map_setup, uncertainty=uncertainty, sensor_rates=args.rates, scenario=args.scenario_config)
+                                soil_map=args.map_setup, uncertainty=uncertainty, sensor_rates=args.rates, scenario=args.scenario_config,
+                                batches=args.workers)
     truth_model = args.truth_model
     results = summarise(truth, runs, sensor_set=noise.name, truth_model=truth_model, mismodel=mismodel, sensor_rates=args.rates)
     args.out.mkdir(parents=True, exist_ok=True)

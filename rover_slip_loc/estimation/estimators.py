@@ -89,6 +89,48 @@ class Measurement:
 
 
 @dataclass(frozen=True)
+class MeasurementBatch:
+    """One measurement of every run of a batch (one stamp for all), validated, its arrays stacked
+    over the runs (B, ...) once for the step's equations."""
+
+    measurements: tuple[Measurement, ...]
+    stamp: float  # t_k [s], every run's
+    wheel_rates: np.ndarray  # (B, 6) [rad/s]
+    steer: np.ndarray  # (B, 6) [rad]
+    yaw_rate: np.ndarray  # (B,) [rad/s]
+    specific_force: np.ndarray  # (B, 3) [m/s^2]
+    heading: np.ndarray  # (B,) [rad]; NaN where a run has none
+    commanded_wheel_rate: np.ndarray  # (B,) [rad/s]; NaN where a run has none
+
+    @staticmethod
+    def of(measurements: Sequence[Measurement]) -> MeasurementBatch:
+        """The batch of ``measurements``; MeasurementError naming the first unusable one (and its
+        run, in a batch of more than one) or stamps that differ."""
+        ms = tuple(measurements)
+        try:
+            stacked = [np.array([getattr(m, name) for m in ms], dtype=float) for name in ("wheel_rates", "steer", "specific_force")]
+            scalars = np.array([(m.stamp, m.yaw_rate) for m in ms], dtype=float)
+            good = (all(a.shape == (len(ms), k) for a, k in zip(stacked, (6, 6, 3))) and np.all(np.isfinite(scalars))
+                    and all(np.all(np.isfinite(a)) for a in stacked) and np.all(stacked[2][:, 2] > 0.0)
+                    and all(m.wheel_torques is None and m.heading is None and m.commanded_wheel_rate is None for m in ms))
+        except (TypeError, ValueError):
+            good = False
+        if not good:  # the slow path names what is wrong (and checks the optional fields)
+            for b, m in enumerate(ms):
+                try:
+                    m.validate()
+                except MeasurementError as exc:
+                    raise MeasurementError(str(exc) if len(ms) == 1 else f"run {b}: {exc}") from None
+            stacked = [np.array([getattr(m, name) for m in ms], dtype=float) for name in ("wheel_rates", "steer", "specific_force")]
+        if any(m.stamp != ms[0].stamp for m in ms):
+            raise MeasurementError(f"a batch's measurements share one stamp; got {sorted({m.stamp for m in ms})}")
+        optional = np.array([(math.nan if m.heading is None else m.heading,
+                              math.nan if m.commanded_wheel_rate is None else m.commanded_wheel_rate) for m in ms], dtype=float)
+        return MeasurementBatch(ms, float(ms[0].stamp), stacked[0], stacked[1], np.array([m.yaw_rate for m in ms], dtype=float),
+                                stacked[2], optional[:, 0], optional[:, 1])
+
+
+@dataclass(frozen=True)
 class Estimate:
     """Pose and body-velocity estimate at ``stamp`` with their covariances."""
 
@@ -299,20 +341,20 @@ class PlanarKalmanFilter:
             biases.append(Bias("gyro_bias", self.noise.gyro_bias_sigma, walk=self.noise.gyro_bias_walk))
         return biases
 
-    def velocity_priors(self, ms: Sequence[Measurement], previous: Sequence[Measurement], bias: np.ndarray) -> VelocityPrior:
-        """Each run's (u, v, r) model of the period ``(previous[b], ms[b]]`` at its current bias
+    def velocity_priors(self, ms: MeasurementBatch, previous: MeasurementBatch, bias: np.ndarray) -> VelocityPrior:
+        """Each run's (u, v, r) model of the period ``(previous, ms]`` at its current bias
         estimate ``bias[b]`` (bias (B, m))."""
         raise NotImplementedError
 
     def velocity_prior(self, m: Measurement, previous: Measurement, bias: np.ndarray) -> VelocityPrior:
         """The period's (u, v, r) model at the bias estimate ``bias`` (m,) of a batch of one:
         :meth:`velocity_priors` of one run; raises FilterStepError where it has none."""
-        priors = self.velocity_priors([m], [previous], np.asarray(bias, dtype=float)[None, :])
+        priors = self.velocity_priors(MeasurementBatch.of([m]), MeasurementBatch.of([previous]), np.asarray(bias, dtype=float)[None, :])
         if priors.refused:
             raise FilterStepError(priors.refused[0])
         return priors.run(0)
 
-    def period_wheel_rates(self, ms: Sequence[Measurement]) -> tuple[np.ndarray, np.ndarray]:
+    def period_wheel_rates(self, ms: MeasurementBatch | Sequence[Measurement]) -> tuple[np.ndarray, np.ndarray]:
         """Each run's period wheel rates (B, 6) [rad/s] the velocity models use, and the relative
         variance (B,) [-] of their common scale (the only part of their noise the models propagate).
 
@@ -323,7 +365,8 @@ class PlanarKalmanFilter:
         configured (``noise.commanded_rate_sigma``) and measured, the rates are rescaled to the
         inverse-variance weighted mean of the encoders' mean and the command (both measure the
         period's mean rate), with the fused variance."""
-        rates = np.array([m.wheel_rates for m in ms], dtype=float)
+        ms = _as_batch(ms)
+        rates = ms.wheel_rates
         mean = rates.mean(axis=1)
         if "rim_speed" in self._bias_index:  # the state's rate; its error is a state, not white
             rim = self.states[:, self._bias_index["rim_speed"]] / self.rover.wheel_radius
@@ -331,10 +374,10 @@ class PlanarKalmanFilter:
                 scale = rim / mean
             # A mean so small that the ratio overflows (a subnormal) carries no direction: one rate.
             usable = np.isfinite(scale)[:, None]
-            return np.where(usable, rates * np.where(usable[:, 0], scale, 0.0)[:, None], rim[:, None]), np.zeros(len(ms))
+            return np.where(usable, rates * np.where(usable[:, 0], scale, 0.0)[:, None], rim[:, None]), np.zeros(len(mean))
         encoder_var = _mean_rate_variance(self.noise, rates, self.rover.wheel_radius)
         sigma = self.noise.commanded_rate_sigma
-        command = np.array([math.nan if m.commanded_wheel_rate is None else float(m.commanded_wheel_rate) for m in ms])
+        command = ms.commanded_wheel_rate
         if sigma is None:
             return rates, encoder_var
         fuse = np.isfinite(command) & (mean != 0.0) & (encoder_var != 0.0)
@@ -362,18 +405,18 @@ class PlanarKalmanFilter:
         k = self.noise.wheel_rim_sigma / (self.rover.wheel_radius * self.noise.nominal_wheel_rate)
         return np.maximum((k * rim) ** 2 / 6.0, VELOCITY_FLOOR[0] ** 2)
 
-    def _encoder_rim_speed(self, ms: Sequence[Measurement]) -> np.ndarray:
+    def _encoder_rim_speed(self, ms: MeasurementBatch) -> np.ndarray:
         """Each run's encoders' mean as rim speed (B,) [m/s] (Eq. 13's one rate)."""
-        return self.rover.wheel_radius * np.array([m.wheel_rates for m in ms], dtype=float).mean(axis=1)
+        return self.rover.wheel_radius * ms.wheel_rates.mean(axis=1)
 
-    def _start_rim_speed(self, ms: Sequence[Measurement]) -> None:
+    def _start_rim_speed(self, ms: MeasurementBatch | Sequence[Measurement]) -> None:
         """The rim-speed state from the encoders alone, uncorrelated with the rest."""
         i = self._bias_index["rim_speed"]
-        self.states[:, i] = self._encoder_rim_speed(ms)
+        self.states[:, i] = self._encoder_rim_speed(_as_batch(ms))
         self.covariances[:, i, :] = self.covariances[:, :, i] = 0.0
         self.covariances[:, i, i] = self._rim_speed_variance(self.states[:, i])
 
-    def _rim_speed_update(self, ms: Sequence[Measurement]) -> np.ndarray:
+    def _rim_speed_update(self, ms: MeasurementBatch) -> np.ndarray:
         """Fold the period's encoders' mean rim speed (Eq. 13's one rate, whatever the vehicle
         model) and, where fused, the command into the rim-speed state; return each run's
         log-likelihood (B,) of the encoders' innovation (the IMM's mode likelihood)."""
@@ -384,16 +427,16 @@ class PlanarKalmanFilter:
         var = self._noise_scale * self._rim_speed_variance(self.states[:, i])
         s = self.covariances[:, i, i] + var
         self.states, self.covariances = _scalar_update(self.states, self.covariances, h, innovation, var)
-        commanded = np.array([m.commanded_wheel_rate is not None for m in ms])
+        commanded = np.isfinite(ms.commanded_wheel_rate)
         if self.noise.commanded_rate_sigma is not None and commanded.any():
-            command = self.rover.wheel_radius * np.array([m.commanded_wheel_rate or 0.0 for m in ms])
+            command = self.rover.wheel_radius * np.where(commanded, ms.commanded_wheel_rate, 0.0)
             var = np.maximum((self.noise.commanded_rate_sigma * self.states[:, i]) ** 2, VELOCITY_FLOOR[0] ** 2)
             states, covariances = _scalar_update(self.states, self.covariances, h, command - self.states[:, i], var)
             self.states = np.where(commanded[:, None], states, self.states)
             self.covariances = np.where(commanded[:, None, None], covariances, self.covariances)
         return -0.5 * (np.log(2.0 * math.pi * s) + innovation**2 / s)
 
-    def _step_modes(self, ms: Sequence[Measurement], previous: Sequence[Measurement], dt: float) -> list[Estimate]:
+    def _step_modes(self, ms: MeasurementBatch, previous: MeasurementBatch, dt: float) -> list[Estimate]:
         """One period of the interacting multiple-model filter (IMM, Bar-Shalom et al. 2001,
         §11.6.6) over the rim speed's two modes: *held* (the set point holds, Eq. 12 keeps the
         speed there: ``Vbar`` constant) and *changing* (the guidance moves the set point:
@@ -423,7 +466,7 @@ class PlanarKalmanFilter:
         self._modes = [(r[1], r[2]) for r in results]
         return self._merge_modes(ms, [r[3] for r in results])
 
-    def _merge_modes(self, ms: Sequence[Measurement], steps: list[_Twist]) -> list[Estimate]:
+    def _merge_modes(self, ms: MeasurementBatch, steps: list[_Twist]) -> list[Estimate]:
         """Moment match of the modes into the states and covariances, and the published estimates."""
         prob = self._mode_prob
         x = sum(prob[:, j, None] * xj for j, (xj, _) in enumerate(self._modes))
@@ -435,13 +478,12 @@ class PlanarKalmanFilter:
         slip = np.where((best == 0)[:, None], steps[0].slip, steps[1].slip)
         return self._publish(ms, _Twist(twist, _symmetric(twist_cov), slip))
 
-    def _publish(self, ms: Sequence[Measurement], twist: _Twist) -> list[Estimate]:
+    def _publish(self, ms: MeasurementBatch, twist: _Twist) -> list[Estimate]:
         """The runs' estimates at ``ms`` from the states and the period's twist."""
-        x, cov = self.states, self.covariances
+        x, w, pose = self.states.tolist(), twist.twist.tolist(), self.covariances[:, :3, :3].copy()
         self._estimates = [
-            Estimate(m.stamp, float(x[b, 0]), float(x[b, 1]), float(x[b, 2]), float(twist.twist[b, 0]), float(twist.twist[b, 1]),
-                     float(twist.twist[b, 2]), cov[b, :3, :3].copy(), twist.slip[b], twist.covariance[b])
-            for b, m in enumerate(ms)
+            Estimate(ms.stamp, x[b][0], x[b][1], x[b][2], w[b][0], w[b][1], w[b][2], pose[b], twist.slip[b], twist.covariance[b])
+            for b in range(len(x))
         ]
         return self._estimates
 
@@ -454,7 +496,7 @@ class PlanarKalmanFilter:
         self.states[:, :3] = self.initial_pose
         p0 = np.diag(np.concatenate([np.square(INITIAL_POSE_SIGMA), [b.sigma**2 for b in self.biases]]))
         self.covariances = np.repeat(p0[None], self.batch, axis=0)
-        self._last: list[Measurement] | None = None
+        self._last: MeasurementBatch | None = None
         self._modes: list[tuple[np.ndarray, np.ndarray]] = []  # the rim-speed IMM's (states, covariances) per mode
         self._mode_prob = np.zeros((self.batch, 0))
         self._refused: dict[int, str] = {}  # the runs of the step being taken whose velocity model refused it
@@ -509,10 +551,8 @@ class PlanarKalmanFilter:
             return [self._bias_index["tilt_roll"] - 3, self._bias_index["tilt_pitch"] - 3], np.repeat(np.eye(2)[None], self.batch, axis=0)
         return [self._bias_index["tilt_x"] - 3, self._bias_index["tilt_y"] - 3], _slope_error_to_body(self.states[:, 2])
 
-    # The attributes one step changes (:meth:`_guarded`); subclasses add theirs. Each is a list
-    # or an array over the runs (index 0 the batch's first run), or the batch's as a whole.
+    # The attributes one step changes (:meth:`_guarded`); subclasses add theirs.
     _step_state: tuple[str, ...] = ("states", "covariances", "_last", "_modes", "_mode_prob", "_estimates")
-    _per_run_state: tuple[str, ...] = ("states", "covariances", "_last", "_mode_prob", "_estimates")
 
     def _solvers(self) -> list[list[Any]]:
         """Each run's quasi-static solvers, whose warm start a refused step leaves behind (none here)."""
@@ -534,21 +574,21 @@ class PlanarKalmanFilter:
         is scaled by it; the model's own white terms with them, which errs on the side of caution.
         Raises like :meth:`step`."""
         self._one("preview")
-        m.validate()
+        ms = self._checked([m])
         if not (math.isfinite(noise_scale) and noise_scale >= 1.0):
             raise ConfigError(f"noise_scale = {noise_scale!r}: must be finite and >= 1 (T / tau of a part tau of a period)")
         self._noise_scale = noise_scale
         try:
-            return self._guarded(self._step, [m], commit=False)[0]
+            return self._guarded(self._step, ms, commit=False)[0]
         finally:
             self._noise_scale = 1.0
 
-    def _guarded(self, advance: Any, ms: list[Measurement], *, commit: bool = True) -> list[Estimate]:
-        """Run one step ``advance(ms)`` of every run as a transaction: a run whose step
-        :meth:`check` refuses (or whose velocity model refused it) gets every attribute of
-        :attr:`_step_state` back (its previous estimate is kept) and its solvers forget their
-        warm start; the others keep their step; then FilterStepError names the refused runs.
-        A step that raises is undone for every run. ``commit=False`` (:meth:`preview`): restored
+    def _guarded(self, advance: Any, ms: MeasurementBatch, *, commit: bool = True) -> list[Estimate]:
+        """Run one step ``advance(ms)`` of every run as a transaction: if it raises, or leaves a
+        run that :meth:`check` refuses (or whose velocity model refused it), every attribute of
+        :attr:`_step_state` is restored for every run (the runs share their stamps: a batch
+        steps together; the previous estimates are kept), the solvers forget their warm start,
+        and FilterStepError names the refused runs. ``commit=False`` (:meth:`preview`): restored
         in every case, the solvers' warm starts too."""
         saved = {name: _copied(getattr(self, name)) for name in self._step_state}
         warm = [[solver.warm_start() for solver in run] for run in self._solvers()]
@@ -561,10 +601,8 @@ class PlanarKalmanFilter:
             if isinstance(exc, (FilterStepError, MeasurementError)):
                 raise
             raise FilterStepError(f"{type(exc).__name__}: {exc}") from exc
-        if not commit:
-            self._restore(saved, warm)
-        elif refused:
-            self._restore_runs(saved, sorted(refused))
+        if refused or not commit:
+            self._restore(saved, warm if not commit else None)
         if refused:
             raise FilterStepError("; ".join(refused[b] if self.batch == 1 else f"run {b}: {refused[b]}" for b in sorted(refused)))
         return estimates
@@ -580,49 +618,38 @@ class PlanarKalmanFilter:
                 else:
                     solver.restore_warm_start(warm[b][k])
 
-    def _restore_runs(self, saved: dict[str, Any], runs: list[int]) -> None:
-        """The runs ``runs`` of a batch back to ``saved`` (their solvers forget their warm
-        start); the others keep their step. All of them, the batch's bookkeeping with them, where
-        every run is refused or the step changed that bookkeeping's form (the first step)."""
-        if len(runs) == self.batch or saved["_last"] is None or len(saved["_modes"]) != len(self._modes):
-            self._restore(saved, None)
-            return
-        for name in self._per_run_state:
-            current = getattr(self, name)
-            for b in runs:
-                current[b] = saved[name][b]
-        for (x, p), (x0, p0) in zip(self._modes, saved["_modes"]):
-            x[runs], p[runs] = x0[runs], p0[runs]
-        for b in runs:
-            for solver in self._solvers()[b]:
-                solver.reset()
-
     def check(self, estimates: Sequence[Estimate]) -> dict[int, str]:
         """Each run whose state or estimate is refused, and why: unless the state and estimate are
         finite, the state covariance symmetric PSD (to :data:`PSD_TOLERANCE`) and the published
         pose and twist covariances symmetric positive definite."""
-        refused: dict[int, str] = {}
         x, p = self.states, self.covariances
         finite = np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(p), axis=(1, 2))
         symmetric = np.all(p == np.swapaxes(p, 1, 2), axis=(1, 2))
         eig = np.linalg.eigvalsh(np.where(finite[:, None, None], p, 0.0))
-        for b, e in enumerate(estimates):
-            stamp = e.stamp
+        psd = eig[:, 0] >= -PSD_TOLERANCE * np.maximum(eig[:, -1], 0.0)
+        published = [np.array([e.covariance for e in estimates]), np.array([e.twist_covariance for e in estimates])]
+        numbers = np.array([(e.stamp, e.x, e.y, e.psi, e.u, e.v, e.yaw_rate) for e in estimates])
+        slips = np.array([e.slip for e in estimates])
+        estimate_finite = (np.all(np.isfinite(numbers), axis=1) & np.all(np.isfinite(slips), axis=1)
+                           & np.all([np.all(np.isfinite(block), axis=(1, 2)) for block in published], axis=0))
+        definite = [np.all(block == np.swapaxes(block, 1, 2), axis=(1, 2))
+                    & (np.linalg.eigvalsh(np.where(estimate_finite[:, None, None], block, np.eye(3)))[:, 0] > 0.0) for block in published]
+        refused: dict[int, str] = {}
+        for b in np.flatnonzero(~(finite & symmetric & psd & estimate_finite & definite[0] & definite[1])):
+            stamp = estimates[b].stamp
             if not finite[b]:
                 refused[b] = f"non-finite state or covariance at {stamp:.3f} s"
             elif not symmetric[b]:
                 refused[b] = f"asymmetric covariance at {stamp:.3f} s"
-            elif eig[b, 0] < -PSD_TOLERANCE * max(eig[b, -1], 0.0):
+            elif not psd[b]:
                 refused[b] = (f"covariance not positive semi-definite at {stamp:.3f} s "
                               f"(eigenvalues {eig[b, 0]:.3g} .. {eig[b, -1]:.3g})")
-            elif not estimate_is_finite(e):
+            elif not estimate_finite[b]:
                 refused[b] = f"non-finite estimate at {stamp:.3f} s"
             else:
-                for name, block in (("pose", e.covariance), ("twist", e.twist_covariance)):
-                    if not (np.array_equal(block, block.T) and np.linalg.eigvalsh(block)[0] > 0.0):
-                        refused[b] = f"{name} covariance at {stamp:.3f} s is not symmetric positive definite"
-                        break
-        return refused
+                name = "pose" if not definite[0][b] else "twist"
+                refused[b] = f"{name} covariance at {stamp:.3f} s is not symmetric positive definite"
+        return {int(b): why for b, why in refused.items()}
 
     def step(self, m: Measurement) -> Estimate:
         """Fold in one measurement (a batch of one). A repeated stamp returns the current estimate
@@ -635,27 +662,18 @@ class PlanarKalmanFilter:
 
     def step_batch(self, ms: Sequence[Measurement]) -> list[Estimate]:
         """Fold in one measurement of every run (``ms[b]`` run ``b``'s; one stamp for all), as
-        :meth:`step` does for each: bad measurements raise MeasurementError naming the run and
-        leave every run untouched; runs whose step is refused keep their previous estimate
-        and are named by the FilterStepError, the other runs' steps stand."""
-        ms = self._checked(ms)
-        return self._guarded(self._step, ms)
+        :meth:`step` does for each: bad measurements raise MeasurementError naming the run; a
+        step refused for any run is refused for all (the runs share their stamps), the
+        FilterStepError naming the runs; in both cases every run is left as it was."""
+        return self._guarded(self._step, self._checked(ms))
 
-    def _checked(self, ms: Sequence[Measurement]) -> list[Measurement]:
-        """``ms`` validated as one measurement per run sharing one stamp (MeasurementError otherwise)."""
-        ms = list(ms)
+    def _checked(self, ms: Sequence[Measurement]) -> MeasurementBatch:
+        """``ms`` as the batch of one measurement per run (MeasurementError otherwise)."""
         if len(ms) != self.batch:
             raise MeasurementError(f"{len(ms)} measurements for a batch of {self.batch} runs: one per run")
-        for b, m in enumerate(ms):
-            try:
-                m.validate()
-            except MeasurementError as exc:
-                raise MeasurementError(str(exc) if self.batch == 1 else f"run {b}: {exc}") from None
-        if any(m.stamp != ms[0].stamp for m in ms):
-            raise MeasurementError(f"a batch's measurements share one stamp; got {sorted({m.stamp for m in ms})}")
-        return ms
+        return MeasurementBatch.of(ms)
 
-    def _step(self, ms: list[Measurement]) -> list[Estimate]:
+    def _step(self, ms: MeasurementBatch) -> list[Estimate]:
         if self._last is None:
             self._last = ms
             if "rim_speed" in self._bias_index:
@@ -663,14 +681,14 @@ class PlanarKalmanFilter:
                 p = self.uncertainty.set_point_change_probability
                 self._modes = [(self.states.copy(), self.covariances.copy()) for _ in range(2)]
                 self._mode_prob = np.repeat([[1.0 - p, p]], self.batch, axis=0)
-            self._estimates = [replace(e, stamp=m.stamp, yaw_rate=m.yaw_rate) for e, m in zip(self._estimates, ms)]
+            self._estimates = [replace(e, stamp=ms.stamp, yaw_rate=float(r)) for e, r in zip(self._estimates, ms.yaw_rate)]
             return self._estimates
         previous = self._last
-        dt = ms[0].stamp - previous[0].stamp
+        dt = ms.stamp - previous.stamp
         if dt == 0.0:
             return self._estimates
         if dt < 0.0:
-            raise StaleMeasurementError(f"measurement stamped {ms[0].stamp:.3f} s is older than the last one ({previous[0].stamp:.3f} s)")
+            raise StaleMeasurementError(f"measurement stamped {ms.stamp:.3f} s is older than the last one ({previous.stamp:.3f} s)")
         if "rim_speed" in self._bias_index:
             return self._step_modes(ms, previous, dt)
         return self._publish(ms, self._advance(ms, dt, self.velocity_priors(ms, previous, self.states[:, 3:]), self.fuses_gyro))
@@ -684,12 +702,12 @@ class PlanarKalmanFilter:
         fused, corrects it. Raises like :meth:`step`; the next period starts at ``m``."""
         self._one("hold")
         ms = self._checked([m])
-        if self._last is None or m.stamp <= self._last[0].stamp:
+        if self._last is None or m.stamp <= self._last.stamp:
             return self.step(m)
         return self._guarded(self._hold, ms)[0]
 
-    def _hold(self, ms: list[Measurement]) -> list[Estimate]:
-        dt = ms[0].stamp - self._last[0].stamp
+    def _hold(self, ms: MeasurementBatch) -> list[Estimate]:
+        dt = ms.stamp - self._last.stamp
         v_max, n_b = self.rover.v_max, len(self.biases)
         held = VelocityPrior(np.zeros((self.batch, 3)), np.repeat(np.diag([v_max**2, v_max**2, self.noise.gyro_sigma**2])[None], self.batch, axis=0),
                              np.zeros((self.batch, 3, n_b)), np.zeros((self.batch, 6)))
@@ -701,7 +719,7 @@ class PlanarKalmanFilter:
             self._modes = [(self.states.copy(), self.covariances.copy()) for _ in range(2)]
         return estimates
 
-    def _advance(self, ms: Sequence[Measurement], dt: float, prior: VelocityPrior, fuse_gyro: bool) -> _Twist:
+    def _advance(self, ms: MeasurementBatch, dt: float, prior: VelocityPrior, fuse_gyro: bool) -> _Twist:
         """Steps 1-4 of the filter (docs/localization.md) over ``dt`` with the velocity ``prior``,
         every run at once; returns the period's twist (the published estimates: :meth:`_publish`)."""
         self._refused.update(prior.refused)
@@ -723,8 +741,7 @@ class PlanarKalmanFilter:
             h[n + 2] = 1.0
             if "gyro_bias" in self._bias_index:
                 h[self._bias_index["gyro_bias"]] = 1.0
-            yaw_rate = np.array([m.yaw_rate for m in ms])
-            z, p = _scalar_update(z, p, h, yaw_rate - z @ h, self._noise_scale * self.noise.gyro_sigma**2, self.consider_states)
+            z, p = _scalar_update(z, p, h, ms.yaw_rate - z @ h, self._noise_scale * self.noise.gyro_sigma**2, self.consider_states)
         # 3. Propagate the pose over the period (Eq. 11, trapezoidal rule) and the biases.
         u, v, r = z[:, n], z[:, n + 1], z[:, n + 2]
         psi0 = z[:, 2]
@@ -754,15 +771,16 @@ class PlanarKalmanFilter:
                 new[:, a], new[:, a + 1] = c * z[:, a] + s * z[:, a + 1], -s * z[:, a] + c * z[:, a + 1]
         cov = f @ p @ np.swapaxes(f, 1, 2) + np.diag(q)
         # 4. An absolute heading, only where one is configured and measured.
-        headed = np.array([m.heading is not None for m in ms])
+        headed = np.isfinite(ms.heading)
         if self.noise.heading_sigma is not None and headed.any():
             h = np.zeros(n)
             h[2] = 1.0
-            innovation = np.array([wrap_angle(m.heading - psi) if m.heading is not None else 0.0 for m, psi in zip(ms, new[:, 2])])
+            turn = np.where(headed, ms.heading, new[:, 2]) - new[:, 2]
+            innovation = np.arctan2(np.sin(turn), np.cos(turn))  # wrapped to (-pi, pi], as wrap_angle
             updated, updated_cov = _scalar_update(new, cov, h, innovation, self.noise.heading_sigma**2, self.consider_states)
             new, cov = np.where(headed[:, None], updated, new), np.where(headed[:, None, None], updated_cov, cov)
         self.states, self.covariances = new, _symmetric(cov)
-        self._last = list(ms)
+        self._last = ms
         return _Twist(z[:, n:], _symmetric(p[:, n:, n:]), prior.slip)
 
 
@@ -773,6 +791,11 @@ class _Twist:
     twist: np.ndarray
     covariance: np.ndarray
     slip: np.ndarray
+
+
+def _as_batch(ms: MeasurementBatch | Sequence[Measurement]) -> MeasurementBatch:
+    """``ms`` as a :class:`MeasurementBatch` (built, so validated, if it is not one)."""
+    return ms if isinstance(ms, MeasurementBatch) else MeasurementBatch.of(ms)
 
 
 def _outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -849,20 +872,20 @@ class DeadReckoning(PlanarKalmanFilter):
 
     def velocity_priors(self, ms, previous, bias):
         rates, rel_var = self.period_wheel_rates(ms)
-        kin = kinematic_velocity(self.rover, rates, np.array([m.steer for m in ms], dtype=float))
+        kin = kinematic_velocity(self.rover, rates, ms.steer)
         scale = 1.0 + bias[:, 0]
-        mean = np.stack([kin[:, 0] * scale, kin[:, 1] * scale, np.array([m.yaw_rate for m in ms])], axis=1)
-        jac = np.zeros((len(ms), 3, bias.shape[1]))
+        mean = np.stack([kin[:, 0] * scale, kin[:, 1] * scale, ms.yaw_rate], axis=1)
+        jac = np.zeros((len(bias), 3, bias.shape[1]))
         jac[:, :2, 0] = kin[:, :2]
         self.rim_speed_column(jac, mean, (0, 1))
         if "gyro_bias" in self._bias_index:
             mean[:, 2] -= bias[:, self._bias_index["gyro_bias"] - 3]
             jac[:, 2, self._bias_index["gyro_bias"] - 3] = -1.0
-        noise = np.zeros((len(ms), 3, 3))
+        noise = np.zeros((len(bias), 3, 3))
         noise[:, :2, :2] = rel_var[:, None, None] * _outer(mean[:, :2], mean[:, :2])
         noise[:, 1, 1] += (self.uncertainty.unmodelled_slip * kin[:, 0]) ** 2  # the sideslip it does not model
         noise[:, 2, 2] = self.noise.gyro_sigma**2
-        return VelocityPrior(mean, noise, jac, np.zeros((len(ms), 6)))
+        return VelocityPrior(mean, noise, jac, np.zeros((len(bias), 6)))
 
 
 class SteeringOdometry(PlanarKalmanFilter):
@@ -876,17 +899,17 @@ class SteeringOdometry(PlanarKalmanFilter):
 
     def velocity_priors(self, ms, previous, bias):
         rates, rel_var = self.period_wheel_rates(ms)
-        kin = kinematic_velocity(self.rover, rates, np.array([m.steer for m in ms], dtype=float))
+        kin = kinematic_velocity(self.rover, rates, ms.steer)
         scale, yaw_scale = 1.0 + bias[:, 0], 1.0 + bias[:, 1]
         mean = kin * scale[:, None]
         mean[:, 2] *= yaw_scale
-        jac = np.zeros((len(ms), 3, bias.shape[1]))
-        jac[:, :, 0] = kin * np.stack([np.ones(len(ms)), np.ones(len(ms)), yaw_scale], axis=1)
+        jac = np.zeros((len(bias), 3, bias.shape[1]))
+        jac[:, :, 0] = kin * np.stack([np.ones_like(yaw_scale), np.ones_like(yaw_scale), yaw_scale], axis=1)
         jac[:, 2, 1] = kin[:, 2] * scale
         self.rim_speed_column(jac, mean, (0, 1, 2))
         noise = rel_var[:, None, None] * _outer(mean, mean)
         noise[:, 1, 1] += (self.uncertainty.unmodelled_slip * kin[:, 0]) ** 2  # the sideslip it does not model
-        return VelocityPrior(mean, noise, jac, np.zeros((len(ms), 6)))
+        return VelocityPrior(mean, noise, jac, np.zeros((len(bias), 6)))
 
 
 SOIL_PARAMETERS = ("c", "phi", "rho")  # the soil error's components (METHOD §7 mis-models these)
@@ -964,27 +987,27 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
     def _solvers(self):
         return [[solver] for solver in self.solvers]
 
-    def model_wheel_rates(self, ms: Sequence[Measurement]) -> np.ndarray:
+    def model_wheel_rates(self, ms: MeasurementBatch | Sequence[Measurement]) -> np.ndarray:
         """The wheel rates (B, 6) each run's model is driven with: the noisy encoder rates
         projected onto what the vehicle model drives (``paper``: one rate, their mean, Eq. 13),
         so that the noise does not make the model's wheels fight (which would bias the predicted
         speed low); scaled to the commanded rate where one is fused (:meth:`period_wheel_rates`)."""
-        steer = np.array([m.steer for m in ms], dtype=float)
-        return rigid_wheel_rates(self.rover, self.period_wheel_rates(ms)[0], steer, self.model.vehicle_model)
+        ms = _as_batch(ms)
+        return rigid_wheel_rates(self.rover, self.period_wheel_rates(ms)[0], ms.steer, self.model.vehicle_model)
 
     def velocity_priors(self, ms, previous, bias):
-        batch = len(ms)
+        batch = len(bias)
         rates = self.model_wheel_rates(ms)
-        steer = np.array([m.steer for m in ms], dtype=float)
+        steer = ms.steer
         # Gravity: the mean of the period's two ends, rotated back by the tilt-bias estimate.
-        measured = -0.5 * (np.array([m.specific_force for m in previous], dtype=float) + np.array([m.specific_force for m in ms], dtype=float))
+        measured = -0.5 * (previous.specific_force + ms.specific_force)
         tilt_axes = _tilt_axes(measured)  # (B, 3, 2): d gravity / d (roll, pitch) error
         i_tilt, to_body = self.tilt_states()
         body_tilt = np.einsum("bij,bj->bi", to_body, bias[:, i_tilt])
         gravity = measured - np.einsum("bij,bj->bi", tilt_axes, body_tilt)
         states = solve_batch(self.solvers, rates, steer, gravity)
         # No velocity model for a run whose balance did not converge: its step is refused, not guessed.
-        refused = {b: f"the force balance (Eqs. 10-11) did not converge at {ms[b].stamp:.3f} s (residual "
+        refused = {b: f"the force balance (Eqs. 10-11) did not converge at {ms.stamp:.3f} s (residual "
                       f"{s.residual:.3g} m/s^2, mean wheel rate {np.mean(rates[b]):.6g} rad/s)"
                    for b, s in enumerate(states) if not s.converged}
         w0 = np.array([[s.u, s.v, s.r] for s in states])

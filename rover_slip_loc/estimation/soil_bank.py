@@ -456,7 +456,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
 
     def velocity_priors(self, ms, previous, bias):
         """The bank steps a batch of one: its run's :meth:`velocity_prior`."""
-        return VelocityPrior.stack([self.velocity_prior(ms[0], previous[0], bias[0])])
+        return VelocityPrior.stack([self.velocity_prior(ms.measurements[0], previous.measurements[0], bias[0])])
 
     def velocity_prior(self, m, previous, bias):
         """The mixed prior of the period (module steps 1–4). With the rim-speed IMM of the base

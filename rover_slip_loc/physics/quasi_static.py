@@ -137,7 +137,7 @@ class QuasiStaticSolver:
             x = kinematic_velocity(self.model.rover, omega, delta, self.model.vehicle_model)
         acc, wheels, first = yield x[None, :]
         f, at = acc[0], (wheels, first)
-        norm = float(np.max(np.abs(f)))
+        norm = _largest(f)
         fresh = False
         for _ in range(self.max_iter):
             if norm <= ACCELERATION_TOL:
@@ -160,14 +160,14 @@ class QuasiStaticSolver:
             x_new = x + dx
             acc, wheels, first = yield x_new[None, :]
             f_new, at_new = acc[0], (wheels, first)
-            norm_new = float(np.max(np.abs(f_new)))
+            norm_new = _largest(f_new)
             # A fresh Jacobian that overshoots: backtrack along the Newton direction.
             while fresh and not norm_new < norm and step > 1e-3:
                 step *= 0.5
                 x_new = x + step * dx
                 acc, wheels, first = yield x_new[None, :]
                 f_new, at_new = acc[0], (wheels, first)
-                norm_new = float(np.max(np.abs(f_new)))
+                norm_new = _largest(f_new)
             if norm_new < norm:
                 contraction = norm_new / norm
                 x, f, at, norm = x_new, f_new, at_new, norm_new
@@ -181,6 +181,12 @@ class QuasiStaticSolver:
         self._last = x.copy()
         self._last_omega_sum = float(np.sum(omega))
         return QuasiStaticState(x[0], x[1], x[2], omega.copy(), at[0].point(at[1]), norm, norm <= ACCELERATION_TOL)
+
+
+def _largest(f: np.ndarray) -> float:
+    """max |f_i| of a residual (3,)."""
+    a, b, c = f.tolist()
+    return max(abs(a), abs(b), abs(c))
 
 
 def solve_batch(solvers: Sequence[QuasiStaticSolver], omega: np.ndarray, delta: np.ndarray,

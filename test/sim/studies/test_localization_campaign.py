@@ -49,13 +49,31 @@ def test_the_campaign_pools_every_run_of_every_route(local_campaign):
         assert (out / name).stat().st_size > 10_000
 
 
+def assert_same_numbers(a, b, path="summary"):
+    """Two JSON values equal but for their floats, which agree to 1e-9 (relative): a route's seeds
+    stepped as one batch or in other batches are the same runs to rounding."""
+    if isinstance(a, dict):
+        assert set(a) == set(b), path
+        for key in a:
+            assert_same_numbers(a[key], b[key], f"{path}.{key}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for k, (x, y) in enumerate(zip(a, b)):
+            assert_same_numbers(x, y, f"{path}[{k}]")
+    elif isinstance(a, float) and not isinstance(b, bool):
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-12), path
+    else:
+        assert a == b, path
+
+
 def test_a_campaign_route_is_the_study_of_its_scenario_file(local_campaign, tmp_path):
     """One code path: ``localization_study --scenario routes/route_1005.yaml`` with the same seeds
-    gives that route's summary exactly (the file written is the route that ran)."""
+    gives that route's summary (the file written is the route that ran), to rounding: the study
+    steps its seeds in one batch per worker, the campaign a route's seeds in one batch."""
     out, campaign = local_campaign
     assert study_main(["--scenario", str(out / "routes" / "route_1005.yaml"), "--seeds", "2", "--workers", "1", "--no-figures",
                        "--out", str(tmp_path)]) == 0
-    assert json.loads((tmp_path / "results.json").read_text())["summary"] == campaign["routes"][1]["summary"]
+    assert_same_numbers(json.loads((tmp_path / "results.json").read_text())["summary"], campaign["routes"][1]["summary"])
 
 
 def test_a_route_s_own_soil_error_as_its_tolerance(tmp_path):
