@@ -363,8 +363,9 @@ def vertical_load(theta0, slip, p, rule):
 def _newton(load, slip, sideslip, p, rule, psi, tol, max_iter, forces, polish):
     """Safeguarded Newton iteration on W(psi) = load over psi in [0, psi_max].
 
-    Returns (psi, carried, Fx, Fy, Mz, T) at the last evaluation (forces only with ``forces``);
-    carried is False when psi_max was reached and cannot carry the load (a buried wheel). The
+    Returns (psi, carried, Fx, Fy, Mz, T, evaluated): the forces (only with ``forces``) of the
+    last evaluation, at ``evaluated`` (which is psi but where ``max_iter`` ran out or ``polish``
+    took a step); carried is False when psi_max was reached and cannot carry the load (a buried wheel). The
     bracket [lo, hi] keeps lo with W < load (W(0) = 0) and hi with W > load once found (at first
     hi = psi_max, unevaluated); a Newton step that leaves it, or a non-positive slope, goes to
     psi_max (while that is unevaluated) or bisects. Stops at ``|W - load| <= tol`` (with
@@ -374,13 +375,15 @@ def _newton(load, slip, sideslip, p, rule, psi, tol, max_iter, forces, polish):
     hi = psi_max
     hi_evaluated = False
     fx = fy = mz = torque = 0.0
+    evaluated = psi
     for _ in range(max_iter):
         theta0, theta1 = _state(psi, p)
         value, slope, fx, fy, mz, torque = _evaluate(theta0, theta1, slip, sideslip, p, rule, forces)
+        evaluated = psi
         excess = value - load
         if excess < 0.0:
             if psi >= psi_max:
-                return psi, False, fx, fy, mz, torque
+                return psi, False, fx, fy, mz, torque, evaluated
             lo = psi
         elif excess > 0.0:
             hi = psi
@@ -389,13 +392,13 @@ def _newton(load, slip, sideslip, p, rule, psi, tol, max_iter, forces, polish):
         if abs(excess) <= tol:
             if polish and step > lo and step < hi:
                 psi = step
-            return psi, True, fx, fy, mz, torque
+            return psi, True, fx, fy, mz, torque, evaluated
         if hi - lo <= 1e-15:
-            return psi, True, fx, fy, mz, torque
+            return psi, True, fx, fy, mz, torque, evaluated
         if not (step > lo and step < hi):
             step = hi if (not hi_evaluated and step >= hi) else 0.5 * (lo + hi)
         psi = step
-    return psi, True, fx, fy, mz, torque
+    return psi, True, fx, fy, mz, torque, evaluated
 
 
 @compiled
@@ -415,18 +418,19 @@ def _first_guess(load, p):
 
 @compiled
 def _solve_wheel(load, slip, sideslip, p, rule, coarse, rtol, max_iter):
-    """(theta0, theta1, sinkage, Fx, Fy, Mz, T) of one wheel (sanitised scalars)."""
+    """(theta0, theta1, sinkage, Fx, Fy, Mz, T, evaluated) of one wheel (sanitised scalars):
+    ``evaluated`` the psi at which its forces were evaluated."""
     if not load > 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # off the ground
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, math.nan  # off the ground
     psi = _first_guess(load, p)
     if coarse.shape[1] < rule.shape[1]:
         psi = _newton(load, slip, sideslip, p, coarse, psi, COARSE_RTOL * load, max_iter, False, True)[0]
     # Not carried (a buried wheel): psi = psi_max, theta0 = pi/2, and the forces are those there.
-    psi, _, fx, fy, mz, torque = _newton(load, slip, sideslip, p, rule, psi, rtol * load, max_iter, True, False)
+    psi, _, fx, fy, mz, torque, evaluated = _newton(load, slip, sideslip, p, rule, psi, rtol * load, max_iter, True, False)
     theta0, theta1 = _state(psi, p)
     rigid_sinkage = p[P_RADIUS] * (1.0 - math.cos(theta0))
     sinkage = min(p[P_FLAT_DEPTH], rigid_sinkage) if theta1 > 0.0 else rigid_sinkage
-    return theta0, theta1, sinkage, fx, fy, mz, torque
+    return theta0, theta1, sinkage, fx, fy, mz, torque, evaluated
 
 
 @compiled
@@ -439,11 +443,25 @@ def solve_wheels(load, slip, sideslip, parameters, which, rule, coarse, rtol, ma
     NaN -> 0, clipped to ``±SIDESLIP_LIMIT``."""
     m = load.size
     out = np.empty((N_OUT, m))
+    w_last = s_last = evaluated = math.nan
+    row_last = -1
     for i in range(m):
         w = load[i] if math.isfinite(load[i]) else 0.0
         s = 0.0 if math.isnan(slip[i]) else min(max(slip[i], -1.0), 1.0)
         a = 0.0 if math.isnan(sideslip[i]) else min(max(sideslip[i], -SIDESLIP_LIMIT), SIDESLIP_LIMIT)
-        theta0, theta1, sinkage, fx, fy, mz, torque = _solve_wheel(w, s, a, parameters[which[i]], rule, coarse, rtol, max_iter)
+        row = which[i]
+        p = parameters[row]
+        if w > 0.0 and w == w_last and s == s_last and row == row_last:
+            # Eq. 2 does not depend on the sideslip, so a wheel of the previous one's load, slip and
+            # soil (the six of a point, in the paper's model) takes the same Newton iterates on psi:
+            # only its forces differ, one evaluation at the psi the previous wheel's were taken at
+            # (the same numbers as its own solve, with a sixth of its cost).
+            theta0, theta1, sinkage = out[OUT_THETA0, i - 1], out[OUT_THETA1, i - 1], out[OUT_SINKAGE, i - 1]
+            at0, at1 = _state(evaluated, p)
+            _, _, fx, fy, mz, torque = _evaluate(at0, at1, s, a, p, rule, True)
+        else:
+            theta0, theta1, sinkage, fx, fy, mz, torque, evaluated = _solve_wheel(w, s, a, p, rule, coarse, rtol, max_iter)
+            w_last, s_last, row_last = w, s, row
         out[OUT_THETA0, i] = theta0
         out[OUT_THETA1, i] = theta1
         out[OUT_SINKAGE, i] = sinkage

@@ -387,3 +387,18 @@ def test_rigid_wheel_has_no_flat_part_and_sinks_deeper(name):
     round_ = ~flattened
     for field in FIELDS:
         np.testing.assert_allclose(getattr(compliant, field)[round_], getattr(rigid, field)[round_], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("options", OPTION_SETS.values(), ids=OPTION_SETS.keys())
+def test_wheels_sharing_load_slip_and_soil_are_each_wheel_solved_alone(options):
+    """The kernel solves Eq. 2 once for consecutive wheels of one load, slip and soil (Eq. 2 does
+    not depend on the sideslip) and evaluates each one's forces there: bit for bit each wheel's
+    own solve, whatever its sideslip, on either side of the tyre's flattening and buried."""
+    model = contact("drift", options)
+    for load in (5.0, 190.0, 1500.0, 1e6):  # round, flattened, deep, not carried
+        sideslips = np.radians([0.0, 3.0, -7.0, 0.4, 12.0, -0.01])
+        together = model.solve(np.full(6, load), np.full(6, 0.2), sideslips)
+        for k, alpha in enumerate(sideslips):
+            alone = model.solve(load, 0.2, alpha)
+            for name in ("theta0", "theta1", "sinkage", "fx", "fy", "mz", "torque"):
+                assert getattr(together, name)[k] == getattr(alone, name)[0], (load, k, name)
