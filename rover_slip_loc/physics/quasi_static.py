@@ -93,7 +93,7 @@ class QuasiStaticSolver:
     def __init__(self, model: RoverModel, *, max_iter: int = 40) -> None:
         self.model = model
         self.max_iter = max_iter
-        self._jacobian: np.ndarray | None = None
+        self._jacobian: np.ndarray | None = None  # the inverse of the balance Jacobian dF/dw (Newton–chord), kept between calls
         self._last: np.ndarray | None = None
         self._last_omega_sum = 0.0
 
@@ -131,7 +131,7 @@ class QuasiStaticSolver:
         if scale > 0.0:
             x = self._last * scale
             if self._jacobian is not None:
-                self._jacobian = self._jacobian / scale
+                self._jacobian = self._jacobian * scale  # the inverse Jacobian: J scales as 1 / scale
         else:
             self._jacobian = None
             x = kinematic_velocity(self.model.rover, omega, delta, self.model.vehicle_model)
@@ -145,12 +145,12 @@ class QuasiStaticSolver:
             if self._jacobian is None:
                 steps = x + FD_STEP * np.eye(3)  # row k: x nudged in component k
                 acc_fd = (yield steps)[0]
-                self._jacobian = ((acc_fd - f) / FD_STEP).T
+                try:  # kept inverted: a chord step is then one product, not a solve
+                    self._jacobian = np.linalg.inv(((acc_fd - f) / FD_STEP).T)
+                except np.linalg.LinAlgError:
+                    self._jacobian = np.full((3, 3), np.nan)
                 fresh = True
-            try:
-                dx = -np.linalg.solve(self._jacobian, f)
-            except np.linalg.LinAlgError:
-                dx = np.full(3, np.nan)
+            dx = -(self._jacobian @ f)
             if not np.all(np.isfinite(dx)):
                 if fresh:
                     break  # singular at this point: keep the best iterate
