@@ -506,8 +506,8 @@ class PlanarKalmanFilter:
     def _one(self, what: str) -> int:
         """0, the run of a batch of one; a ConfigError naming ``what`` for a larger batch."""
         if self.batch != 1:
-            raise ConfigError(f"{what} is that of a batch of one; this filter steps {self.batch} runs: use the batch's "
-                              f"{what}s / step_batch")
+            raise ConfigError(f"{what} is for a batch of one; this filter steps {self.batch} runs "
+                              "(use states, covariances, estimates and step_batch)")
         return 0
 
     @property
@@ -554,9 +554,9 @@ class PlanarKalmanFilter:
     # The attributes one step changes (:meth:`_guarded`); subclasses add theirs.
     _step_state: tuple[str, ...] = ("states", "covariances", "_last", "_modes", "_mode_prob", "_estimates")
 
-    def _solvers(self) -> list[list[Any]]:
-        """Each run's quasi-static solvers, whose warm start a refused step leaves behind (none here)."""
-        return [[] for _ in range(self.batch)]
+    def _solvers(self) -> list[Any]:
+        """The quasi-static solvers whose warm start a refused step leaves behind (none here)."""
+        return []
 
     _noise_scale = 1.0
     """The factor on the period's white-noise variances in the step being taken: 1 for a period of
@@ -591,7 +591,7 @@ class PlanarKalmanFilter:
         and FilterStepError names the refused runs. ``commit=False`` (:meth:`preview`): restored
         in every case, the solvers' warm starts too."""
         saved = {name: _copied(getattr(self, name)) for name in self._step_state}
-        warm = [[solver.warm_start() for solver in run] for run in self._solvers()]
+        warm = [solver.warm_start() for solver in self._solvers()]
         self._refused: dict[int, str] = {}
         try:
             estimates = advance(ms)
@@ -607,16 +607,16 @@ class PlanarKalmanFilter:
             raise FilterStepError("; ".join(refused[b] if self.batch == 1 else f"run {b}: {refused[b]}" for b in sorted(refused)))
         return estimates
 
-    def _restore(self, saved: dict[str, Any], warm: list[list[Any]] | None) -> None:
+    def _restore(self, saved: dict[str, Any], warm: list[Any] | None) -> None:
         """The attributes ``saved`` back; the solvers' warm starts ``warm`` back, or forgotten (None)."""
         for name, value in saved.items():
             setattr(self, name, value)
-        for b, solvers in enumerate(self._solvers()):
-            for k, solver in enumerate(solvers):
-                if warm is None:
-                    solver.reset()
-                else:
-                    solver.restore_warm_start(warm[b][k])
+        if warm is None:
+            for solver in self._solvers():
+                solver.reset()
+        else:
+            for solver, start in zip(self._solvers(), warm, strict=True):
+                solver.restore_warm_start(start)
 
     def check(self, estimates: Sequence[Estimate]) -> dict[int, str]:
         """Each run whose state or estimate is refused, and why: unless the state and estimate are
@@ -985,7 +985,7 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
             solver.reset()
 
     def _solvers(self):
-        return [[solver] for solver in self.solvers]
+        return self.solvers
 
     def model_wheel_rates(self, ms: MeasurementBatch | Sequence[Measurement]) -> np.ndarray:
         """The wheel rates (B, 6) each run's model is driven with: the noisy encoder rates

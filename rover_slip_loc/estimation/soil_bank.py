@@ -270,7 +270,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
                    "_member_covariance", "weights", "evaluated")
 
     def _solvers(self):
-        return [[member.odometry.solver for member in self._members]]  # a batch of one
+        return [member.odometry.solver for member in self._members]
 
     def _biases(self):
         common = list(self._members[0].odometry.biases)  # every member has the same bias states
