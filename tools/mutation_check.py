@@ -103,8 +103,8 @@ MUTATIONS: list[Mutation] = [
     # --- rover model (Eqs. 5, 10, 11) --------------------------------------------------------
     Mutation(
         "wheel-centre-velocity", "wheel-centre velocity with the yaw term r x of the wrong sign", ROVER_MODEL,
-        "vy = v + r * self.wheel_x",
-        "vy = v - r * self.wheel_x",
+        "vy = v[:, None] + r[:, None] * first.wheel_x",
+        "vy = v[:, None] - r[:, None] * first.wheel_x",
         (f"{T_ROVER}::test_wheel_velocities_are_the_time_derivative_of_the_wheel_positions",),
     ),
     Mutation(
@@ -173,40 +173,40 @@ MUTATIONS: list[Mutation] = [
     # --- estimators (the EKF of rover_slip_loc/estimation/estimators.py) ------------------------
     Mutation(
         "cov-no-fpft", "covariance not propagated: F P F^T replaced by P", ESTIMATORS,
-        "cov = f @ p @ f.T + np.diag(q)",
-        "cov = p[:n, :n] + np.diag(q)",
+        "cov = f @ p @ np.swapaxes(f, 1, 2) + np.diag(q)",
+        "cov = p[:, :n, :n] + np.diag(q)",
         (f"{T_EST}::test_straight_line_covariance_equals_the_hand_derived_one",
          f"{T_EST}::test_covariance_covers_the_error_over_seeds"),
     ),
     Mutation(
         "cov-cross-term-sign", "F's heading-to-position term with the wrong sign", ESTIMATORS,
-        "f[0, 2] = -0.5 * dt * (u * (s0 + s1) + v * (c0 + c1))",
-        "f[0, 2] = 0.5 * dt * (u * (s0 + s1) + v * (c0 + c1))",
+        "f[:, 0, 2] = -0.5 * dt * (u * (s0 + s1) + v * (c0 + c1))",
+        "f[:, 0, 2] = 0.5 * dt * (u * (s0 + s1) + v * (c0 + c1))",
         (f"{T_EST}::test_straight_line_covariance_equals_the_hand_derived_one",),
     ),
     Mutation(
         "heading-process-noise", "dead reckoning's yaw rate (the gyro) without the gyro's noise", ESTIMATORS,
-        "noise[2, 2] = self.noise.gyro_sigma**2",
-        "noise[2, 2] = 0.0",
+        "noise[:, 2, 2] = self.noise.gyro_sigma**2",
+        "noise[:, 2, 2] = 0.0",
         (f"{T_EST}::test_straight_line_covariance_equals_the_hand_derived_one",
          f"{T_EST}::test_covariance_covers_the_error_over_seeds"),
     ),
     Mutation(
         "euler-for-trapezoid", "position integrated by Euler (start heading) instead of the trapezoidal rule", ESTIMATORS,
-        "new[0] += 0.5 * dt * (u * (c0 + c1) - v * (s0 + s1))\n        new[1] += 0.5 * dt * (u * (s0 + s1) + v * (c0 + c1))\n",
-        "new[0] += dt * (u * c0 - v * s0)\n        new[1] += dt * (u * s0 + v * c0)\n",
+        "new[:, 0] += 0.5 * dt * (u * (c0 + c1) - v * (s0 + s1))\n        new[:, 1] += 0.5 * dt * (u * (s0 + s1) + v * (c0 + c1))\n",
+        "new[:, 0] += dt * (u * c0 - v * s0)\n        new[:, 1] += dt * (u * s0 + v * c0)\n",
         (f"{T_EST}::test_position_integration_on_a_circle_is_second_order",),
     ),
     Mutation(
         "heading-gain-1", "absolute heading update with gain 1 (the measurement replaces the prediction)", ESTIMATORS,
-        "wrap_angle(m.heading - new[2]), self.noise.heading_sigma**2, self.consider_states)",
-        "wrap_angle(m.heading - new[2]), 0.0, self.consider_states)",
+        "_scalar_update(new, cov, h, innovation, self.noise.heading_sigma**2, self.consider_states)",
+        "_scalar_update(new, cov, h, innovation, 0.0, self.consider_states)",
         (f"{T_EST}::test_heading_update_is_the_inverse_variance_weighted_mean",),
     ),
     Mutation(
         "drop-model-yaw", "slip correction without the model's yaw rate (r of the balance replaced by 0)", ESTIMATORS,
-        "w0 = np.array([state.u, state.v, state.r])",
-        "w0 = np.array([state.u, state.v, 0.0])",
+        "w0 = np.array([[s.u, s.v, s.r] for s in states])",
+        "w0 = np.array([[s.u, s.v, 0.0] for s in states])",
         (f"{T_EST}::test_gyro_and_model_yaw_rates_fuse_by_their_variances",
          f"{T_EST}::test_exact_model_without_noise_follows_the_truth"),
     ),
@@ -218,8 +218,8 @@ MUTATIONS: list[Mutation] = [
     ),
     Mutation(
         "soil-bias-dropped", "the soil error's bias states not coupled into the velocity (overconfident covariance)", ESTIMATORS,
-        "jac[:, i_soil] = sens[:, 2:]",
-        "jac[:, i_soil] = 0.0 * sens[:, 2:]",
+        "jac[:, :, i_soil] = sens[:, :, 2:]",
+        "jac[:, :, i_soil] = 0.0 * sens[:, :, 2:]",
         (f"{T_EST}::test_soil_error_bias_covers_a_mismodelled_soil",),
     ),
     # --- drive torque (issue 13) ---------------------------------------------------------------
@@ -433,8 +433,8 @@ MUTATIONS: list[Mutation] = [
     Mutation(
         "batch-one-soil", "the contact kernel puts every wheel of a batch on the first model's soil",
         KERNEL,
-        "_solve_wheel(w, s, a, parameters[which[i]], rule, coarse, rtol, max_iter)",
-        "_solve_wheel(w, s, a, parameters[0], rule, coarse, rtol, max_iter)",
+        "        row = which[i]\n",
+        "        row = 0\n",
         (f"{T_ROVER}::test_a_batch_of_points_on_many_soils_is_each_point_alone",
          "test/estimation/test_estimators_batch.py::test_a_batch_equals_its_runs_stepped_one_at_a_time"),
     ),
