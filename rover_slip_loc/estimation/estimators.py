@@ -1,7 +1,9 @@
 """Wheel-odometry/IMU localization: two baselines and the model-based slip correction (METHOD §7).
 
 Every estimator has one interface, ``step(measurement) -> Estimate``, takes one measurement at
-a time and never looks ahead, so a ROS node can drive it. A :class:`Measurement` stamped
+a time and never looks ahead, so a ROS node can drive it; a study's many runs are a batch of
+them stepped together (``step_batch``, one measurement per run, the node's filter the batch of
+one: :class:`PlanarKalmanFilter`). A :class:`Measurement` stamped
 ``t_k`` describes the sample period ``(t_{k-1}, t_k]`` that it closes: the wheel rates and
 steering angles held over it, the yaw rate averaged over it, the specific force at ``t_k`` and,
 only where an absolute heading sensor exists, the heading at ``t_k``; optionally (not in the
