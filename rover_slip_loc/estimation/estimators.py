@@ -994,12 +994,16 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         projected onto what the vehicle model drives (``paper``: one rate, their mean, Eq. 13),
         so that the noise does not make the model's wheels fight (which would bias the predicted
         speed low); scaled to the commanded rate where one is fused (:meth:`period_wheel_rates`)."""
-        ms = _as_batch(ms)
-        return rigid_wheel_rates(self.rover, self.period_wheel_rates(ms)[0], ms.steer, self.model.vehicle_model)
+        return self._model_rates(_as_batch(ms))[0]
+
+    def _model_rates(self, ms: MeasurementBatch) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`model_wheel_rates` and the relative variance (B,) of their scale (:meth:`period_wheel_rates`)."""
+        rates, rate_var = self.period_wheel_rates(ms)
+        return rigid_wheel_rates(self.rover, rates, ms.steer, self.model.vehicle_model), rate_var
 
     def velocity_priors(self, ms, previous, bias):
         batch = len(bias)
-        rates = self.model_wheel_rates(ms)
+        rates, rate_var = self._model_rates(ms)
         steer = ms.steer
         # Gravity: the mean of the period's two ends, rotated back by the tilt-bias estimate.
         measured = -0.5 * (previous.specific_force + ms.specific_force)
@@ -1050,7 +1054,6 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         jac[:, :, i_tilt] = sens[:, :, :2] @ to_body
         mean = w0 + np.einsum("bij,bj->bi", sens[:, :, 2:], bias[:, i_soil])  # first order in the soil-error estimate
         self.rim_speed_column(jac, mean, (0, 1, 2))
-        rate_var = self.period_wheel_rates(ms)[1]
         tilt_white = 0.5 * self.noise.tilt_sigma**2  # the mean of two independent samples
         noise = rate_var[:, None, None] * _outer(rate_sens, rate_sens) + tilt_white * sens[:, :, :2] @ np.swapaxes(sens[:, :, :2], 1, 2)
         return VelocityPrior(mean, noise, jac, np.array([s.wheels.slip for s in states]), refused)
