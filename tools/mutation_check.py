@@ -309,8 +309,8 @@ MUTATIONS: list[Mutation] = [
     Mutation(
         "warm-start-reversal", "the balance warm-starts from the old direction of travel after the wheels reverse",
         "rover_slip_loc/physics/quasi_static.py",
-        "        if scale > 0.0:\n            x = self._last * scale\n",
-        "        if self._last is not None:\n            x = self._last * abs(scale)\n",
+        "        if scale > 0.0:\n            x[b] = solver._last * scale\n",
+        "        if solver._last is not None:\n            x[b] = solver._last * abs(scale)\n",
         ("test/physics/test_quasi_static.py::test_a_warm_start_across_a_reversal_reaches_the_cold_start_balance",
          "test/estimation/test_measurement_stream.py::test_the_wheels_reversing_give_a_balanced_prior_not_a_broken_covariance"),
     ),
@@ -441,10 +441,24 @@ MUTATIONS: list[Mutation] = [
     Mutation(
         "batch-shared-warm-start", "the solvers of a batch warm-start from the first problem's last balance",
         "rover_slip_loc/physics/quasi_static.py",
-        "    running = {b: solver._newton(omega[b], delta[b]) for b, solver in enumerate(solvers)}\n",
-        "    running = {b: solver._newton(omega[b], delta[b]) for b, solver in enumerate(solvers)}\n"
-        "    for solver in solvers[1:]:\n        solver._last, solver._jacobian = solvers[0]._last, solvers[0]._jacobian\n",
+        "    for b, solver in enumerate(solvers):\n        # Forces depend",
+        "    for solver in solvers[1:]:\n        solver._last, solver._jacobian = solvers[0]._last, solvers[0]._jacobian\n"
+        "    for b, solver in enumerate(solvers):\n        # Forces depend",
         ("test/physics/test_quasi_static.py::test_a_batch_of_solvers_takes_each_solvers_own_iterates",),
+    ),
+    Mutation(
+        "keep-runs-prior-models", "a batch that runs leave keeps the first runs' soil sensitivities, not its remaining runs'",
+        ESTIMATORS,
+        "        self._prior_models = [self._prior_models[4 * b + j] for b in keep for j in range(4)]\n",
+        "        self._prior_models = self._prior_models[:4 * len(keep)]\n",
+        ("test/estimation/test_estimators_batch.py::test_a_batch_equals_its_runs_stepped_one_at_a_time",),
+    ),
+    Mutation(
+        "keep-runs-uncertainty", "a batch that runs leave keeps the first runs' tolerances and set-point rates",
+        ESTIMATORS,
+        "        self._run_uncertainty = {name: value[keep] for name, value in self._run_uncertainty.items()}\n",
+        "        self._run_uncertainty = {name: value[:len(keep)] for name, value in self._run_uncertainty.items()}\n",
+        ("test/estimation/test_estimators_batch.py::test_a_batch_equals_its_runs_stepped_one_at_a_time",),
     ),
     Mutation(
         "preview-commits", "a preview leaves its step's state in the filter (the next close changes)",

@@ -33,14 +33,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
 
 from rover_slip_loc.errors import ConfigError, FilterStepError, MeasurementError, StaleMeasurementError
 from rover_slip_loc.physics.config import Rover, Soil
-from rover_slip_loc.physics.quasi_static import QuasiStaticSolver, kinematic_velocity, rigid_wheel_rates, solve_batch
+from rover_slip_loc.physics.quasi_static import QuasiStaticSolver, inverses, kinematic_velocity, rigid_wheel_rates, solve_batch
 from rover_slip_loc.physics.rover_model import RoverModel, batch_accelerations, wrap_angle
 from rover_slip_loc.physics.terramechanics import ContactOptions
 
@@ -130,6 +130,11 @@ class MeasurementBatch:
                               math.nan if m.commanded_wheel_rate is None else m.commanded_wheel_rate) for m in ms], dtype=float)
         return MeasurementBatch(ms, float(ms[0].stamp), stacked[0], stacked[1], np.array([m.yaw_rate for m in ms], dtype=float),
                                 stacked[2], optional[:, 0], optional[:, 1])
+
+    def take(self, runs: np.ndarray) -> MeasurementBatch:
+        """The batch of the runs ``runs`` (indices) only."""
+        return MeasurementBatch(tuple(self.measurements[b] for b in runs.tolist()), self.stamp, *(
+            getattr(self, name)[runs] for name in ("wheel_rates", "steer", "yaw_rate", "specific_force", "heading", "commanded_wheel_rate")))
 
 
 @dataclass(frozen=True)
@@ -230,6 +235,11 @@ class ModelUncertainty:
     set_point_rate: float = 6.17e-6
 
 
+PER_RUN_UNCERTAINTY = ("soil_error_tolerance", "set_point_rate")
+"""The :class:`ModelUncertainty` fields in which the runs of one batch may differ (a campaign's
+routes: each its soil error's tolerance and its guidance's rate); they share the others."""
+
+
 def approach_set_point_rate(target_speed_mps: float, approach_radius_m: float) -> float:
     """The largest rate of change [m/s^2] of a proportional approach's speed set point: within
     ``approach_radius_m`` of its target the guidance commands ``V = Vd d / r`` (``d`` the distance
@@ -295,8 +305,11 @@ class VelocityPrior:
 class PlanarKalmanFilter:
     """The EKF shared by the estimators (docs/localization.md, "The filter"), for a batch of B
     runs stepped together: states (B, n), covariances (B, n, n). A batch's runs share the
-    filter's configuration and their measurements' stamps (as a route's noise seeds do); each
-    run is exactly the filter it would be alone. The node's filter is the batch of one, which
+    filter's noise and their measurements' stamps (as a route's noise seeds do, or the periods
+    of routes started together); each has its own initial pose and may have its own
+    :class:`ModelUncertainty` (differing in :data:`PER_RUN_UNCERTAINTY` only); each run is
+    exactly the filter it would be alone. Runs whose traverse has ended leave the batch
+    (:meth:`keep_runs`). The node's filter is the batch of one, which
     :meth:`step`, :attr:`state`, :attr:`covariance` and :attr:`estimate` address directly.
 
     Subclasses give :attr:`biases` and :meth:`velocity_priors`; ``fuses_gyro`` says whether the
@@ -311,21 +324,27 @@ class PlanarKalmanFilter:
     def __init__(
         self,
         rover: Rover,
-        initial_pose: tuple[float, float, float],
+        initial_pose: tuple[float, float, float] | np.ndarray,
         *,
         noise: FilterNoise | None = None,
-        uncertainty: ModelUncertainty | None = None,
+        uncertainty: ModelUncertainty | Sequence[ModelUncertainty] | None = None,
         batch: int = 1,
     ) -> None:
         if not (isinstance(batch, int) and batch >= 1):
             raise ConfigError(f"batch = {batch!r}: the number of runs stepped together, an integer >= 1")
         self.rover = rover
         self.batch = batch
-        self.initial_pose = tuple(float(p) for p in initial_pose)
+        pose = np.asarray(initial_pose, dtype=float)
+        if pose.shape not in ((3,), (batch, 3)) or not np.all(np.isfinite(pose)):
+            raise ConfigError(f"initial_pose of shape {pose.shape}: allowed is one finite (x, y, psi) for every run, or one per run ({batch}, 3)")
+        self.initial_pose = np.array(np.broadcast_to(pose, (batch, 3)))  # (B, 3): each run's
         self.noise = noise or FilterNoise()
-        self.uncertainty = uncertainty or ModelUncertainty()
+        uncertainties = _per_run_uncertainty(uncertainty, batch)
+        self.uncertainty = uncertainties[0]  # what the runs share (every field but PER_RUN_UNCERTAINTY)
+        self._run_uncertainty = {name: np.array([getattr(u, name) for u in uncertainties], dtype=float) for name in PER_RUN_UNCERTAINTY}
         self.biases: tuple[Bias, ...] = tuple(self._biases())
         self._bias_index = {b.name: 3 + i for i, b in enumerate(self.biases)}
+        self._bias_sigmas = self._run_bias_sigmas()
         self.reset()
 
     # -- what subclasses define ---------------------------------------------------------------
@@ -342,6 +361,10 @@ class PlanarKalmanFilter:
         if self.noise.gyro_bias_sigma is not None:
             biases.append(Bias("gyro_bias", self.noise.gyro_bias_sigma, walk=self.noise.gyro_bias_walk))
         return biases
+
+    def _run_bias_sigmas(self) -> np.ndarray:
+        """Each run's prior bias sigmas (B, m): :attr:`biases`' (subclasses set the per-run ones)."""
+        return np.tile([b.sigma for b in self.biases], (self.batch, 1))
 
     def velocity_priors(self, ms: MeasurementBatch, previous: MeasurementBatch, bias: np.ndarray) -> VelocityPrior:
         """Each run's (u, v, r) model of the period ``(previous, ms]`` at its current bias
@@ -453,7 +476,7 @@ class PlanarKalmanFilter:
         prob = self._mode_prob  # (B, 2)
         c = prob @ trans  # (B, 2): the predicted mode probabilities
         results = []
-        for j, walk_var in enumerate((0.0, (u.set_point_rate * dt) ** 2)):
+        for j, walk_var in enumerate((0.0, (self._run_uncertainty["set_point_rate"] * dt) ** 2)):
             w = trans[:, j] * prob / c[:, j:j + 1]  # (B, 2): P(mode a before | mode j now)
             x0 = sum(w[:, k, None] * xk for k, (xk, _) in enumerate(self._modes))
             p0 = sum(w[:, k, None, None] * (pk + _outer(xk - x0, xk - x0)) for k, (xk, pk) in enumerate(self._modes))
@@ -496,14 +519,33 @@ class PlanarKalmanFilter:
         n = 3 + len(self.biases)
         self.states = np.zeros((self.batch, n))
         self.states[:, :3] = self.initial_pose
-        p0 = np.diag(np.concatenate([np.square(INITIAL_POSE_SIGMA), [b.sigma**2 for b in self.biases]]))
-        self.covariances = np.repeat(p0[None], self.batch, axis=0)
+        variances = np.concatenate([np.tile(np.square(INITIAL_POSE_SIGMA), (self.batch, 1)), np.square(self._bias_sigmas)], axis=1)
+        self.covariances = variances[:, :, None] * np.eye(n)
+        pose_covariance = np.diag(np.square(INITIAL_POSE_SIGMA))
         self._last: MeasurementBatch | None = None
         self._modes: list[tuple[np.ndarray, np.ndarray]] = []  # the rim-speed IMM's (states, covariances) per mode
         self._mode_prob = np.zeros((self.batch, 0))
         self._refused: dict[int, str] = {}  # the runs of the step being taken whose velocity model refused it
-        x, y, psi = self.initial_pose
-        self._estimates = [Estimate(math.nan, x, y, psi, 0.0, 0.0, 0.0, p0[:3, :3].copy()) for _ in range(self.batch)]
+        self._estimates = [Estimate(math.nan, x, y, psi, 0.0, 0.0, 0.0, pose_covariance.copy()) for x, y, psi in self.initial_pose.tolist()]
+
+    def keep_runs(self, runs: Sequence[int]) -> None:
+        """Go on with the runs ``runs`` only (indices into the batch, in their new order), every
+        one exactly as it was: the runs whose traverse has ended leave a batch this way."""
+        keep = np.asarray(runs, dtype=np.intp)
+        if keep.ndim != 1 or not len(keep) or np.any((keep < 0) | (keep >= self.batch)) or len(set(keep.tolist())) != len(keep):
+            raise ConfigError(f"keep_runs({list(runs)!r}): allowed are distinct run indices in [0, {self.batch})")
+        self.batch = len(keep)
+        self.initial_pose, self._bias_sigmas = self.initial_pose[keep], self._bias_sigmas[keep]
+        self._run_uncertainty = {name: value[keep] for name, value in self._run_uncertainty.items()}
+        self.states, self.covariances = self.states[keep], self.covariances[keep]
+        self._last = None if self._last is None else self._last.take(keep)
+        self._modes = [(x[keep], p[keep]) for x, p in self._modes]
+        self._mode_prob = self._mode_prob[keep]
+        self._estimates = [self._estimates[b] for b in keep.tolist()]
+        self._keep_runs(keep.tolist())
+
+    def _keep_runs(self, keep: list[int]) -> None:
+        """What a subclass keeps per run, for :meth:`keep_runs` (nothing here)."""
 
     def _one(self, what: str) -> int:
         """0, the run of a batch of one; a ConfigError naming ``what`` for a larger batch."""
@@ -800,6 +842,22 @@ def _as_batch(ms: MeasurementBatch | Sequence[Measurement]) -> MeasurementBatch:
     return ms if isinstance(ms, MeasurementBatch) else MeasurementBatch.of(ms)
 
 
+def _per_run_uncertainty(uncertainty: ModelUncertainty | Sequence[ModelUncertainty] | None, batch: int) -> list[ModelUncertainty]:
+    """Each of ``batch`` runs' :class:`ModelUncertainty` (one for all, or one per run differing
+    in :data:`PER_RUN_UNCERTAINTY` only; ConfigError otherwise)."""
+    if uncertainty is None or isinstance(uncertainty, ModelUncertainty):
+        return [uncertainty or ModelUncertainty()] * batch
+    runs = list(uncertainty)
+    if len(runs) != batch:
+        raise ConfigError(f"uncertainty: {len(runs)} given for a batch of {batch} runs; allowed: one for all, or one per run")
+    for f in fields(ModelUncertainty):
+        values = {getattr(u, f.name) for u in runs}
+        if f.name not in PER_RUN_UNCERTAINTY and len(values) > 1:
+            raise ConfigError(f"uncertainty.{f.name}: the runs of a batch share it, got {sorted(values, key=str)}; "
+                              f"allowed to differ per run: {', '.join(PER_RUN_UNCERTAINTY)}")
+    return runs
+
+
 def _outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Each run's outer product (B, n, n) of ``a`` and ``b`` (B, n)."""
     return a[:, :, None] * b[:, None, :]
@@ -918,10 +976,11 @@ SOIL_PARAMETERS = ("c", "phi", "rho")  # the soil error's components (METHOD §7
 FD_REL = 1e-4  # relative finite-difference step of the soil sensitivities
 FD_VELOCITY = 1e-8  # [m/s, rad/s] finite-difference step of the balance Jacobian
 FD_GRAVITY = 1e-4  # [m/s^2] finite-difference step in the vertical gravity (the wheel loads)
-# The force evaluations of a velocity prior, per run, as rows of one batch: at the balance, the
-# balance nudged in u, v, r, the gravity nudged in z, and the balance on each nudged soil.
-_AT_BALANCE, _NUDGED_W, _NUDGED_GZ, _NUDGED_SOIL = 0, (1, 2, 3), 4, (5, 6, 7)
-_PRIOR_POINTS = 8
+# The force evaluations of a velocity prior, per run, as rows of one batch: the balance nudged in
+# u, v, r, the gravity nudged in z, and the balance on each nudged soil (the balance itself is
+# the solver's last evaluation).
+_NUDGED_W, _NUDGED_GZ, _NUDGED_SOIL = (0, 1, 2), 3, (4, 5, 6)
+_PRIOR_POINTS = 7
 
 
 class SlipCorrectedOdometry(PlanarKalmanFilter):
@@ -945,11 +1004,11 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         self,
         rover: Rover,
         assumed_soil: Soil | Sequence[Soil],
-        initial_pose: tuple[float, float, float],
+        initial_pose: tuple[float, float, float] | np.ndarray,
         *,
         contact_options: ContactOptions | None = None,
         noise: FilterNoise | None = None,
-        uncertainty: ModelUncertainty | None = None,
+        uncertainty: ModelUncertainty | Sequence[ModelUncertainty] | None = None,
         fuse_gyro: bool = True,
     ) -> None:
         soils = [assumed_soil] if isinstance(assumed_soil, Soil) else list(assumed_soil)
@@ -980,6 +1039,17 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         else:
             raise ConfigError(f"tilt_drift_model {n.tilt_drift_model!r}: allowed values are gauss_markov, oscillator")
         return [*soil, *tilt, *super()._biases()]
+
+    def _run_bias_sigmas(self) -> np.ndarray:
+        sigmas = super()._run_bias_sigmas()
+        for k in SOIL_PARAMETERS:  # each run its own tolerance
+            sigmas[:, self._bias_index[f"soil_{k}"] - 3] = self._run_uncertainty["soil_error_tolerance"]
+        return sigmas
+
+    def _keep_runs(self, keep: list[int]) -> None:
+        self.models, self.solvers = [self.models[b] for b in keep], [self.solvers[b] for b in keep]
+        self.model, self.solver = self.models[0], self.solvers[0]
+        self._prior_models = [self._prior_models[4 * b + j] for b in keep for j in range(4)]
 
     def reset(self) -> None:
         super().reset()
@@ -1022,11 +1092,11 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         points[:, _NUDGED_W, :] += FD_VELOCITY * np.eye(3)
         grav = np.repeat(gravity[:, None, :], _PRIOR_POINTS, axis=1)
         grav[:, _NUDGED_GZ, 2] += FD_GRAVITY
-        which = 4 * np.arange(batch)[:, None] + np.array([0, 0, 0, 0, 0, 1, 2, 3])
+        which = 4 * np.arange(batch)[:, None] + np.array([0, 0, 0, 0, 1, 2, 3])
         acc = batch_accelerations(self._prior_models, which.ravel(), *points.reshape(-1, 3).T,
                                   np.repeat(rates, _PRIOR_POINTS, axis=0), np.repeat(steer, _PRIOR_POINTS, axis=0),
                                   grav.reshape(-1, 3))[0].reshape(batch, _PRIOR_POINTS, 3)
-        f0 = acc[:, _AT_BALANCE]
+        f0 = np.array([s.accelerations for s in states])  # bit for bit the model's forces at w0 (one kernel, one model)
         a = np.swapaxes(acc[:, _NUDGED_W] - f0[:, None], 1, 2) / FD_VELOCITY  # (B, 3, 3): dF/dw, column k per w_k
         # dF/dp columns: tilt roll, tilt pitch, soil c, phi, rho. Gravity enters du/dt and dv/dt
         # as g_x and g_y themselves (Eq. 10) and the forces through the loads, W = -m g_z / 6.
@@ -1036,15 +1106,11 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
             dfdp[:, :2, k] = -tilt_axes[:, :2, k]
             dfdp[:, :, k] -= dfdg_z * tilt_axes[:, 2, k, None]
         dfdp[:, :, 2:] = np.swapaxes(acc[:, _NUDGED_SOIL] - f0[:, None], 1, 2) / FD_REL
-        try:
-            sens = -np.linalg.solve(a, dfdp)  # (B, 3, 5): dw/dp by the implicit function theorem
-        except np.linalg.LinAlgError:  # 0 in the runs where A is singular
-            sens = np.zeros((batch, 3, 5))
-            for b in range(batch):
-                try:
-                    sens[b] = -np.linalg.solve(a[b], dfdp[b])
-                except np.linalg.LinAlgError:
-                    sens[b] = 0.0
+        a_inverse = inverses(a)  # NaN where A is singular
+        sens = np.nan_to_num(-a_inverse @ dfdp, nan=0.0)  # (B, 3, 5): dw/dp by the implicit function theorem; 0 where A is singular
+        for solver, inverse, state in zip(self.solvers, a_inverse, states):
+            if state.converged:  # the next period's chord: A at this balance
+                solver.keep_inverse_jacobian(inverse)
         # The forces depend on slip and sideslip only (ratios of speeds), so the balance is
         # homogeneous of degree one in the wheel rates: dw/d(rate scale) = w.
         rate_sens = w0
@@ -1056,7 +1122,7 @@ class SlipCorrectedOdometry(PlanarKalmanFilter):
         self.rim_speed_column(jac, mean, (0, 1, 2))
         tilt_white = 0.5 * self.noise.tilt_sigma**2  # the mean of two independent samples
         noise = rate_var[:, None, None] * _outer(rate_sens, rate_sens) + tilt_white * sens[:, :, :2] @ np.swapaxes(sens[:, :, :2], 1, 2)
-        return VelocityPrior(mean, noise, jac, np.array([s.wheels.slip for s in states]), refused)
+        return VelocityPrior(mean, noise, jac, np.array([s.slip for s in states]), refused)
 
 
 def _slope_error_to_body(psi: np.ndarray) -> np.ndarray:

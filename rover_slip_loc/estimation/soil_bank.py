@@ -305,7 +305,7 @@ class SoilBankOdometry(PlanarKalmanFilter):
         p0[n:, n:] = self.torque_scale_sigma**2 * np.eye(6)
         self._member_bias = [np.zeros(n + 6) for _ in self._members]
         self._member_covariance = [p0.copy() for _ in self._members]
-        self.weights = self._weights(*self.initial_pose[:2])
+        self.weights = self._weights(*self.initial_pose[0, :2])
         self.evaluated: tuple[str, ...] = ()
         if self.consider_states:
             c = list(self.consider_states)

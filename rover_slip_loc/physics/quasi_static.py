@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -47,8 +48,13 @@ def _kinematic_velocity(rover: Rover, omega, c: np.ndarray, s: np.ndarray, vehic
     rim = rover.wheel_radius * np.broadcast_to(np.asarray(omega, dtype=float), c.shape)
     # v_lat = -s (u - r y) + c (v + r x) = 0 at u = 1, for (v, r):  c v + (s y + c x) r = s.
     k = BICYCLE_WHEELS
-    a = np.stack([c[..., k], s[..., k] * y[k] + c[..., k] * x[k]], axis=-1)  # (..., 4, 2)
-    v, r = np.moveaxis(np.linalg.pinv(a) @ s[..., k, None], -2, 0)[..., 0]  # least squares, as lstsq
+    a0, a1, rhs = c[..., k], s[..., k] * y[k] + c[..., k] * x[k], s[..., k]  # rows (..., 4) of [a0 a1] (v, r) = rhs
+    # Least squares by the 2 x 2 normal equations (the columns are far from parallel: cos delta
+    # against the wheels' lever arms, which differ in sign front to rear).
+    s00, s01, s11 = (a0 * a0).sum(axis=-1), (a0 * a1).sum(axis=-1), (a1 * a1).sum(axis=-1)
+    b0, b1 = (a0 * rhs).sum(axis=-1), (a1 * rhs).sum(axis=-1)
+    det = s00 * s11 - s01 * s01
+    v, r = (s11 * b0 - s01 * b1) / det, (s00 * b1 - s01 * b0) / det
     direction = np.stack([np.ones_like(v), v, r], axis=-1)
     if vehicle_model == PAPER:
         return direction * (np.mean(rim, axis=-1) / np.hypot(1.0, v))[..., None]
@@ -81,9 +87,20 @@ class QuasiStaticState:
     v: float  # lateral speed [m/s]
     r: float  # yaw rate [rad/s]
     omega: np.ndarray  # wheel rates used [rad/s], shape (6,)
-    wheels: WheelState
     residual: float  # largest |acceleration| left [m/s^2]
     converged: bool
+    accelerations: np.ndarray  # (du/dt, dv/dt, dr/dt) left at (u, v, r) [m/s^2, m/s^2, rad/s^2], shape (3,)
+    evaluated: tuple[WheelState, int]  # the wheel states (P, 6) of the round that evaluated (u, v, r), and its row
+
+    @cached_property
+    def wheels(self) -> WheelState:
+        """The wheels in the balance: every field (6,)."""
+        return self.evaluated[0].point(self.evaluated[1])
+
+    @property
+    def slip(self) -> np.ndarray:
+        """The wheels' longitudinal slip (6,) [-] (``wheels.slip``, without the rest of their state)."""
+        return self.evaluated[0].slip[self.evaluated[1]]
 
 
 class QuasiStaticSolver:
@@ -110,6 +127,13 @@ class QuasiStaticSolver:
         """Start the next :meth:`solve` from what :meth:`warm_start` returned."""
         self._jacobian, self._last, self._last_omega_sum = start
 
+    def keep_inverse_jacobian(self, inverse: np.ndarray) -> None:
+        """Take ``inverse`` (3, 3), the inverse of dF/dw of Eqs. 10–11 that the caller measured
+        at the last solution, as the chord of the next solve: fresher than the kept one, so that
+        the next first step is nearly Newton's. One that is not finite is not kept."""
+        if np.all(np.isfinite(inverse)):
+            self._jacobian = inverse
+
     def solve(self, omega, delta, gravity_body) -> QuasiStaticState:
         """Balanced (u, v, r) for wheel rates ``omega`` [rad/s] (scalar or (6,)), steering
         ``delta`` [rad] (6,) and body-frame gravity [m/s^2] (3,): the batch of one of
@@ -118,84 +142,19 @@ class QuasiStaticSolver:
         return solve_batch([self], omega[None, :], np.asarray(delta, dtype=float)[None, :],
                            np.asarray(gravity_body, dtype=float)[None, :])[0]
 
-    def _newton(self, omega: np.ndarray, delta: np.ndarray):
-        """The Newton–chord iteration of one solve as a generator: it yields the velocities (k, 3)
-        whose residuals (Eqs. 10–11) it needs and is sent ``(accelerations (k, 3), wheels, first)``,
-        the wheel states of those points being ``wheels.point(first + j)``; it returns the state."""
-        # Forces depend on slip and sideslip only (ratios of speeds), so the balance is
-        # homogeneous: velocities scale with the wheel rates and the Jacobian inversely. A scale
-        # that is not positive (the wheels reversed, or stopped, since the last call) has no
-        # warm start: Newton from the old direction of travel converges to nonsense or not at
-        # all (a forward solution for backward wheels gave u = -1e9 m/s), so it starts afresh.
-        scale = float(np.sum(omega)) / self._last_omega_sum if self._last is not None and self._last_omega_sum != 0.0 else 0.0
-        if scale > 0.0:
-            x = self._last * scale
-            if self._jacobian is not None:
-                self._jacobian = self._jacobian * scale  # the inverse Jacobian: J scales as 1 / scale
-        else:
-            self._jacobian = None
-            x = kinematic_velocity(self.model.rover, omega, delta, self.model.vehicle_model)
-        acc, wheels, first = yield x[None, :]
-        f, at = acc[0], (wheels, first)
-        norm = _largest(f)
-        fresh = False
-        for _ in range(self.max_iter):
-            if norm <= ACCELERATION_TOL:
-                break
-            if self._jacobian is None:
-                steps = x + FD_STEP * np.eye(3)  # row k: x nudged in component k
-                acc_fd = (yield steps)[0]
-                try:  # kept inverted: a chord step is then one product, not a solve
-                    self._jacobian = np.linalg.inv(((acc_fd - f) / FD_STEP).T)
-                except np.linalg.LinAlgError:
-                    self._jacobian = np.full((3, 3), np.nan)
-                fresh = True
-            dx = -(self._jacobian @ f)
-            if not np.all(np.isfinite(dx)):
-                if fresh:
-                    break  # singular at this point: keep the best iterate
-                self._jacobian = None
-                continue
-            step = 1.0
-            x_new = x + dx
-            acc, wheels, first = yield x_new[None, :]
-            f_new, at_new = acc[0], (wheels, first)
-            norm_new = _largest(f_new)
-            # A fresh Jacobian that overshoots: backtrack along the Newton direction.
-            while fresh and not norm_new < norm and step > 1e-3:
-                step *= 0.5
-                x_new = x + step * dx
-                acc, wheels, first = yield x_new[None, :]
-                f_new, at_new = acc[0], (wheels, first)
-                norm_new = _largest(f_new)
-            if norm_new < norm:
-                contraction = norm_new / norm
-                x, f, at, norm = x_new, f_new, at_new, norm_new
-                if contraction > 0.1:
-                    self._jacobian = None  # converging too slowly: refresh
-                fresh = False
-            elif fresh:
-                break  # no descent even with a fresh Jacobian: the best iterate stands
-            else:
-                self._jacobian = None  # stale Jacobian: refresh and retry from the same point
-        self._last = x.copy()
-        self._last_omega_sum = float(np.sum(omega))
-        return QuasiStaticState(x[0], x[1], x[2], omega.copy(), at[0].point(at[1]), norm, norm <= ACCELERATION_TOL)
 
-
-def _largest(f: np.ndarray) -> float:
-    """max |f_i| of a residual (3,)."""
-    a, b, c = f.tolist()
-    return max(abs(a), abs(b), abs(c))
+# The phases of one problem's Newton–chord iteration in :func:`solve_batch`.
+_TOP, _JACOBIAN, _TRIAL, _DONE = 0, 1, 2, 3
 
 
 def solve_batch(solvers: Sequence[QuasiStaticSolver], omega: np.ndarray, delta: np.ndarray,
                 gravity_body: np.ndarray) -> list[QuasiStaticState]:
     """Balanced (u, v, r) of B problems, problem ``b`` by ``solvers[b]`` (its model, its warm
     start) for wheel rates ``omega[b]`` [rad/s] (6,), steering ``delta[b]`` [rad] (6,) and
-    body-frame gravity ``gravity_body[b]`` [m/s^2] (3,). Every problem runs its own iteration
-    (each iterate is the one it would be alone); each round's residuals of all of them are one
-    call of :func:`batch_accelerations` (one kernel call for all their wheels).
+    body-frame gravity ``gravity_body[b]`` [m/s^2] (3,). The problems iterate in lockstep, each
+    in its own phase of its own iteration (each iterate is the one it would be alone); each
+    round's residuals of all of them are one call of :func:`batch_accelerations` (one kernel
+    call for all their wheels).
 
     Never NaN: if Newton fails to converge, the best iterate is returned with
     ``converged=False``. A solver's first call (and the first after :meth:`QuasiStaticSolver.reset`,
@@ -206,28 +165,128 @@ def solve_batch(solvers: Sequence[QuasiStaticSolver], omega: np.ndarray, delta: 
     from the previous solution.
 
     Newton–chord: the Jacobian is kept between iterations and calls while each step at least
-    divides the residual by ten, and refreshed (3 extra force evaluations) when it does not.
+    divides the residual by ten, and refreshed (3 extra force evaluations) when it does not; a
+    fresh Jacobian's step that does not descend is halved (backtracking) down to 1e-3.
     """
     models = [solver.model for solver in solvers]
-    running = {b: solver._newton(omega[b], delta[b]) for b, solver in enumerate(solvers)}
-    wanted = {b: next(iteration) for b, iteration in running.items()}
-    done: dict[int, QuasiStaticState] = {}
-    while wanted:
-        order = list(wanted)
-        points = np.concatenate([wanted[b] for b in order])
-        counts = [len(wanted[b]) for b in order]
-        which = np.repeat(order, counts)
-        acc, wheels = batch_accelerations(models, which, points[:, 0], points[:, 1], points[:, 2], omega[which],
-                                          delta[which], gravity_body[which])
-        first = 0
-        for b, count in zip(order, counts):
+    batch = len(solvers)
+    omega_sum = omega.sum(axis=1)
+    x = np.empty((batch, 3))
+    inverse = np.full((batch, 3, 3), np.nan)  # each problem's inverse Jacobian (chord), where has_jacobian
+    has_jacobian = np.zeros(batch, dtype=bool)
+    cold = np.zeros(batch, dtype=bool)
+    for b, solver in enumerate(solvers):
+        # Forces depend on slip and sideslip only (ratios of speeds), so the balance is
+        # homogeneous: velocities scale with the wheel rates and the Jacobian inversely. A scale
+        # that is not positive (the wheels reversed, or stopped, since the last call) has no
+        # warm start: Newton from the old direction of travel converges to nonsense or not at
+        # all (a forward solution for backward wheels gave u = -1e9 m/s), so it starts afresh.
+        scale = omega_sum[b] / solver._last_omega_sum if solver._last is not None and solver._last_omega_sum != 0.0 else 0.0
+        if scale > 0.0:
+            x[b] = solver._last * scale
+            if solver._jacobian is not None:
+                inverse[b], has_jacobian[b] = solver._jacobian * scale, True  # the inverse: J scales as 1 / scale
+        else:
+            cold[b] = True
+    if cold.any():
+        x[cold] = kinematic_velocity(models[0].rover, omega[cold], delta[cold], models[0].vehicle_model)
+
+    def evaluate(rows: np.ndarray, points: np.ndarray):
+        return batch_accelerations(models, rows, points[:, 0], points[:, 1], points[:, 2], omega[rows], delta[rows], gravity_body[rows])
+
+    everyone = np.arange(batch)
+    f, wheels = evaluate(everyone, x)
+    at = [(wheels, b) for b in range(batch)]  # the wheel state of each problem's best iterate
+    norm = np.abs(f).max(axis=1)
+    phase = np.full(batch, _TOP)
+    iterations = np.zeros(batch, dtype=int)
+    max_iter = np.array([solver.max_iter for solver in solvers])
+    fresh = np.zeros(batch, dtype=bool)  # the Jacobian was measured at x
+    dx = np.zeros((batch, 3))
+    step = np.ones(batch)
+    x_new = x.copy()
+
+    def newton_steps(rows: np.ndarray) -> None:
+        """The Newton–chord step of ``rows``; a step that is not finite ends a fresh Jacobian's
+        problem (singular there: its best iterate stands) and drops a stale one."""
+        dx[rows] = -np.einsum("bij,bj->bi", inverse[rows], f[rows])
+        finite = np.isfinite(dx[rows]).all(axis=1)
+        phase[rows[finite]] = _TRIAL
+        step[rows[finite]] = 1.0
+        x_new[rows[finite]] = x[rows[finite]] + dx[rows[finite]]
+        singular = rows[~finite]
+        phase[singular[fresh[singular]]] = _DONE
+        has_jacobian[singular[~fresh[singular]]] = False  # back to the top: refresh it
+
+    while True:
+        # At the top of an iteration: stop, or ask for a Jacobian, or take a chord step (a stale
+        # Jacobian's step that is not finite goes round again, now asking for a fresh one).
+        top = np.flatnonzero(phase == _TOP)
+        while len(top):
+            stop = (iterations[top] >= max_iter[top]) | (norm[top] <= ACCELERATION_TOL)
+            phase[top[stop]] = _DONE
+            top = top[~stop]
+            iterations[top] += 1
+            phase[top[~has_jacobian[top]]] = _JACOBIAN
+            newton_steps(top[has_jacobian[top]])
+            top = np.flatnonzero(phase == _TOP)
+        jacobian, trial = np.flatnonzero(phase == _JACOBIAN), np.flatnonzero(phase == _TRIAL)
+        if not len(jacobian) and not len(trial):
+            break
+        # One round: three nudged points per Jacobian asked for (row k: x nudged in component k), one per trial.
+        rows = np.concatenate([np.repeat(jacobian, 3), trial])
+        points = np.concatenate([(x[jacobian, None, :] + FD_STEP * np.eye(3)).reshape(-1, 3), x_new[trial]])
+        acc, wheels = evaluate(rows, points)
+        if len(jacobian):
+            derivative = np.swapaxes((acc[:3 * len(jacobian)].reshape(-1, 3, 3) - f[jacobian, None, :]) / FD_STEP, 1, 2)
+            inverse[jacobian] = inverses(derivative)  # kept inverted: a chord step is then one product, not a solve
+            has_jacobian[jacobian] = fresh[jacobian] = True
+            newton_steps(jacobian)
+        if len(trial):
+            f_new = acc[3 * len(jacobian):]
+            norm_new = np.abs(f_new).max(axis=1)
+            descends = norm_new < norm[trial]
+            # A fresh Jacobian that overshoots: backtrack along the Newton direction.
+            back = fresh[trial] & ~descends & (step[trial] > 1e-3)
+            b = trial[back]
+            step[b] *= 0.5
+            x_new[b] = x[b] + step[b, None] * dx[b]
+            settled = ~back
+            accept = trial[settled & descends]
+            # Converging too slowly: refresh the Jacobian.
+            has_jacobian[accept[norm_new[settled & descends] > 0.1 * norm[accept]]] = False
+            x[accept], f[accept], norm[accept] = x_new[accept], f_new[settled & descends], norm_new[settled & descends]
+            for b, k in zip(accept.tolist(), (3 * len(jacobian) + np.flatnonzero(settled & descends)).tolist()):
+                at[b] = (wheels, k)
+            fresh[accept] = False
+            phase[accept] = _TOP
+            rejected = trial[settled & ~descends]
+            phase[rejected[fresh[rejected]]] = _DONE  # no descent even with a fresh Jacobian: the best iterate stands
+            stale = rejected[~fresh[rejected]]
+            has_jacobian[stale] = False  # stale Jacobian: refresh and retry from the same point
+            phase[stale] = _TOP
+    states = []
+    for b, solver in enumerate(solvers):
+        solver._last = x[b].copy()
+        solver._last_omega_sum = float(omega_sum[b])
+        solver._jacobian = inverse[b].copy() if has_jacobian[b] else None
+        states.append(QuasiStaticState(float(x[b, 0]), float(x[b, 1]), float(x[b, 2]), omega[b].copy(), float(norm[b]),
+                                       bool(norm[b] <= ACCELERATION_TOL), f[b].copy(), at[b]))
+    return states
+
+
+def inverses(jacobians: np.ndarray) -> np.ndarray:
+    """The inverses of Jacobians (k, 3, 3); NaN for a singular one (its step is then not finite)."""
+    try:
+        return np.linalg.inv(jacobians)
+    except np.linalg.LinAlgError:
+        out = np.full_like(jacobians, np.nan)
+        for i, j in enumerate(jacobians):
             try:
-                wanted[b] = running[b].send((acc[first:first + count], wheels, first))
-            except StopIteration as result:
-                done[b] = result.value
-                del wanted[b]
-            first += count
-    return [done[b] for b in range(len(solvers))]
+                out[i] = np.linalg.inv(j)
+            except np.linalg.LinAlgError:
+                pass
+        return out
 
 
 def solve_for_speed(

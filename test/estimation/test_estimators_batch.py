@@ -49,31 +49,60 @@ CASES = {f"{kind}, {name}": (kind, options) for kind in ("dead_reckoning", "stee
 
 @pytest.mark.parametrize("kind, options", CASES.values(), ids=CASES.keys())
 def test_a_batch_equals_its_runs_stepped_one_at_a_time(streams, kind, options):
+    """Each run with its own soil, initial pose, soil tolerance and set-point rate, and its own
+    length: the shorter runs leave the batch (keep_runs) after their last period."""
     pose, runs = streams
-    noise, uncertainty = FilterNoise(**options[0]), ModelUncertainty(**options[1])
+    noise = FilterNoise(**options[0])
+    uncertainties = [ModelUncertainty(**options[1], soil_error_tolerance=t, set_point_rate=r)
+                     for t, r in ((0.1, 6.17e-6), (0.05, 2e-5), (0.2, 1e-6))]
+    # Run 1's heading fixes are of the truth's heading: only its position is moved.
+    poses = np.array(pose) + np.array([[0.0, 0.0, 0.2], [10.0, -5.0, 0.0], [-20.0, 7.0, -1.0]])
+    lengths = [len(runs[0]), len(runs[0]) - 12, len(runs[0]) - 5]  # the middle run leaves first
     soils = [SOIL.scaled(s) for s in (0.1, -0.05, 0.03)]
     if kind == "slip_corrected":
-        batch = SlipCorrectedOdometry(ROVER, soils, pose, noise=noise, uncertainty=uncertainty)
-        alone = [SlipCorrectedOdometry(ROVER, soil, pose, noise=noise, uncertainty=uncertainty) for soil in soils]
+        batch = SlipCorrectedOdometry(ROVER, soils, poses, noise=noise, uncertainty=uncertainties)
+        alone = [SlipCorrectedOdometry(ROVER, soil, p, noise=noise, uncertainty=u) for soil, p, u in zip(soils, poses, uncertainties)]
     else:
         cls = DeadReckoning if kind == "dead_reckoning" else SteeringOdometry
-        batch = cls(ROVER, pose, noise=noise, uncertainty=uncertainty, batch=len(runs))
-        alone = [cls(ROVER, pose, noise=noise, uncertainty=uncertainty) for _ in runs]
+        batch = cls(ROVER, poses, noise=noise, uncertainty=uncertainties, batch=len(runs))
+        alone = [cls(ROVER, p, noise=noise, uncertainty=u) for p, u in zip(poses, uncertainties)]
     assert batch.batch == len(runs) and all(a.batch == 1 for a in alone)
+    members = list(range(len(runs)))  # the original run of each row of the batch
     for k, period in enumerate(zip(*runs)):
-        together = batch.step_batch(period)
-        for b, (f, m) in enumerate(zip(alone, period)):
+        if any(lengths[r] <= k for r in members):
+            batch.keep_runs([i for i, r in enumerate(members) if lengths[r] > k])
+            members = [r for r in members if lengths[r] > k]
+        together = batch.step_batch([period[r] for r in members])
+        for b, r in enumerate(members):
+            f, m = alone[r], period[r]
             e = f.step(m)
             got = together[b]
             np.testing.assert_allclose([got.x, got.y, got.psi, got.u, got.v, got.yaw_rate], [e.x, e.y, e.psi, e.u, e.v, e.yaw_rate],
-                                       rtol=1e-9, atol=1e-12, err_msg=f"run {b}, period {k}")
+                                       rtol=1e-9, atol=1e-12, err_msg=f"run {r}, period {k}")
             np.testing.assert_allclose(batch.states[b], f.state, rtol=1e-9, atol=1e-12)
             scale = np.abs(f.covariance).max()
             np.testing.assert_allclose(batch.covariances[b], f.covariance, rtol=1e-9, atol=1e-9 * scale)
             np.testing.assert_allclose(got.twist_covariance, e.twist_covariance, rtol=1e-9, atol=1e-9 * np.abs(e.twist_covariance).max())
             assert got.stamp == e.stamp
-    # The runs differ (other noise, other soils): equality is not that of one run copied.
-    assert len({round(e.x, 6) for e in batch.estimates}) == len(runs)
+        if k == min(lengths) - 1:  # the runs differ (other noise, soils, poses): equality is not that of one run copied
+            assert len({round(e.x, 6) for e in batch.estimates}) == len(runs)
+    assert members == [0]
+
+
+def test_a_batch_s_runs_share_all_but_their_pose_soil_tolerance_and_set_point_rate(streams):
+    """Runs that differ in another uncertainty, a pose of the wrong shape, a bad keep_runs: a
+    ConfigError naming what is wrong and what is allowed."""
+    pose, _ = streams
+    with pytest.raises(ConfigError, match="uncertainty.unmodelled_slip: the runs of a batch share it.*soil_error_tolerance, set_point_rate"):
+        DeadReckoning(ROVER, pose, uncertainty=[ModelUncertainty(), ModelUncertainty(unmodelled_slip=0.1)], batch=2)
+    with pytest.raises(ConfigError, match="uncertainty: 1 given for a batch of 2 runs"):
+        DeadReckoning(ROVER, pose, uncertainty=[ModelUncertainty()], batch=2)
+    with pytest.raises(ConfigError, match=r"initial_pose of shape \(2, 3\).*one per run \(3, 3\)"):
+        DeadReckoning(ROVER, np.zeros((2, 3)), batch=3)
+    f = DeadReckoning(ROVER, pose, batch=3)
+    for bad in ([], [0, 0], [3]):
+        with pytest.raises(ConfigError, match=r"keep_runs.*distinct run indices in \[0, 3\)"):
+            f.keep_runs(bad)
 
 
 def test_a_batch_validates_as_one_and_names_the_run(streams):
