@@ -30,12 +30,15 @@ alone) and ``DIR/routes/route_<seed>.json`` its full results.json. Figures:
 
 Routes run as tasks of one ``concurrent.futures.Executor``: a process pool here (``--scheduler
 local``) or a Dask distributed cluster (``--scheduler ADDRESS``, ``Client.get_executor()``); the
-results do not depend on which.
+results do not depend on which. A task is ``--routes-per-task`` consecutive routes (default: the
+routes split evenly over the workers), whose runs are stepped as one batch of each estimator
+(:func:`run_routes`); the results do not depend on the split either (to rounding).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
@@ -45,8 +48,8 @@ from pathlib import Path
 from rover_slip_loc.errors import ConfigError
 from rover_slip_loc.estimation.estimators import ModelUncertainty
 from rover_slip_loc.physics.config import load_rover
-from rover_sim.studies.localization_study import (METHODS, Mismodel, guidance_set_point_rate, pooled_summary, run_seeds,
-                                                  summarise)
+from rover_sim.studies.localization_study import (METHODS, Mismodel, StudyRun, guidance_set_point_rate, pooled_summary,
+                                                  run_study_runs, summarise)
 from rover_sim.studies.progress import ProgressBar
 from rover_sim.world.routes import RouteSpec, draw_route, route_config, route_yaml
 from rover_sim.world.sensors import DEFAULT_SENSOR_SET, SensorNoise, load_sensor_set
@@ -58,6 +61,7 @@ SCHEDULER_TIMEOUT_S = 30.0  # how long to try to reach a --scheduler before givi
 GAIN_OVER_DEAD_RECKONING = 10.0  # issue 20: every route's median gain over gyro dead reckoning at least this
 GAIN_OVER_STEERING = 4.0  # ... and over steering odometry at least this
 ROUTE = "route"  # --soil-tolerance route: each route's tolerance is its soil error
+MAX_BATCH_RUNS = 500  # the default task's runs at most: a batch of 500 17 h runs holds about 1.7 GB
 MIN_SOIL_TOLERANCE = 1e-3  # --soil-tolerance route: never below this (a route's soil_error is drawn to 3 decimals and may be 0)
 
 
@@ -77,20 +81,32 @@ class CampaignSettings:
 
 
 def run_route(route_seed: int, seeds: list[int], settings: CampaignSettings) -> dict:
-    """One route of the campaign: its spec, its truth once, every seed of ``seeds`` through the
-    three estimators, as one batch of each (the route is the unit of parallel work); returns
-    ``{"seed", "parameters", "results"}``, ``results`` the study's results.json of the route."""
-    spec = draw_route(route_seed)
+    """:func:`run_routes` of one route."""
+    return run_routes([route_seed], seeds, settings)[0]
+
+
+def run_routes(route_seeds: list[int], seeds: list[int], settings: CampaignSettings) -> list[dict]:
+    """Routes of the campaign (one task of parallel work): each route's spec and its truth once,
+    then every seed of ``seeds`` on every route through the three estimators, all of them one
+    batch of each (``settings.batched``; the routes' periods start together, and a run leaves
+    the batch when its route ends); returns per route ``{"seed", "parameters",
+    "soil_tolerance", "results"}``, ``results`` the study's results.json of the route."""
     rover = load_rover()
-    truth = run_traverse(rover, route_config(spec))
-    mismodel = Mismodel(spec.soil, spec.soil_error if settings.soil_error is None else settings.soil_error)
-    tolerance = max(abs(mismodel.soil_error), MIN_SOIL_TOLERANCE) if settings.soil_tolerance is None else settings.soil_tolerance
-    uncertainty = ModelUncertainty(soil_error_tolerance=tolerance,
-                                   set_point_change_probability=settings.set_point_change_probability,
-                                   set_point_rate=guidance_set_point_rate(truth))
-    runs = run_seeds(truth, rover, seeds, settings.noise, mismodel, None, uncertainty, batched=settings.batched)
-    return {"seed": route_seed, "parameters": asdict(spec), "soil_tolerance": tolerance,
-            "results": summarise(truth, runs, sensor_set=settings.noise.name, mismodel=mismodel)}
+    routes = []
+    for route_seed in route_seeds:
+        spec = draw_route(route_seed)
+        truth = run_traverse(rover, route_config(spec))
+        mismodel = Mismodel(spec.soil, spec.soil_error if settings.soil_error is None else settings.soil_error)
+        tolerance = max(abs(mismodel.soil_error), MIN_SOIL_TOLERANCE) if settings.soil_tolerance is None else settings.soil_tolerance
+        uncertainty = ModelUncertainty(soil_error_tolerance=tolerance,
+                                       set_point_change_probability=settings.set_point_change_probability,
+                                       set_point_rate=guidance_set_point_rate(truth))
+        routes.append((spec, truth, mismodel, uncertainty))
+    runs = run_study_runs([StudyRun(truth, seed, mismodel, uncertainty) for _, truth, mismodel, uncertainty in routes for seed in seeds],
+                          rover, settings.noise, batched=settings.batched)
+    return [{"seed": spec.seed, "parameters": asdict(spec), "soil_tolerance": uncertainty.soil_error_tolerance,
+             "results": summarise(truth, runs[j * len(seeds):(j + 1) * len(seeds)], sensor_set=settings.noise.name, mismodel=mismodel)}
+            for j, (spec, truth, mismodel, uncertainty) in enumerate(routes)]
 
 
 def route_shares(routes: list[dict]) -> dict:
@@ -113,16 +129,27 @@ def route_shares(routes: list[dict]) -> dict:
 
 
 def run_campaign(route_seeds: list[int], seeds: list[int], settings: CampaignSettings, executor: Executor,
-                 progress=None) -> list[dict]:
-    """Every route of ``route_seeds`` as one task of ``executor`` (:func:`run_route`), in route
-    order; ``progress(fraction)`` is called as routes finish."""
-    futures = {executor.submit(run_route, seed, seeds, settings): seed for seed in route_seeds}
-    done: dict[int, dict] = {}
+                 progress=None, routes_per_task: int = 1) -> list[dict]:
+    """The routes of ``route_seeds``, ``routes_per_task`` consecutive ones per task of
+    ``executor`` (:func:`run_routes`: a task's runs are one batch), in route order;
+    ``progress(fraction)`` is called as tasks finish."""
+    if routes_per_task < 1:
+        raise ConfigError(f"routes_per_task = {routes_per_task}: allowed is a count >= 1")
+    tasks = [route_seeds[i:i + routes_per_task] for i in range(0, len(route_seeds), routes_per_task)]
+    futures = [executor.submit(run_routes, task, seeds, settings) for task in tasks]
+    done = 0
     for future in as_completed(futures):
-        done[futures[future]] = future.result()
+        done += 1
         if progress is not None:
-            progress(len(done) / len(futures))
-    return [done[seed] for seed in route_seeds]
+            progress(done / len(futures))
+    return [route for future in futures for route in future.result()]
+
+
+def even_routes_per_task(routes: int, slots: int, seeds: int) -> int:
+    """Routes per task that give each of ``slots`` parallel workers one task (the larger the
+    batch, the less each run costs), ``ceil(routes / slots)``, but no more than
+    :data:`MAX_BATCH_RUNS` runs of ``seeds`` per route in one task (at least one route)."""
+    return max(1, min(-(-routes // max(slots, 1)), MAX_BATCH_RUNS // seeds))
 
 
 def campaign_json(routes: list[dict], meta: dict) -> dict:
@@ -181,6 +208,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help=f"'{LOCAL}' (default): a process pool on this machine; else a Dask distributed scheduler's address "
                              "(e.g. tcp://host:8786), whose workers have this package installed")
     parser.add_argument("--workers", type=int, default=None, help="--scheduler local: processes in the pool (default: the CPU count)")
+    parser.add_argument("--routes-per-task", type=int, default=None, metavar="K",
+                        help="routes per task of the pool or cluster, their runs stepped as one batch (default: the routes "
+                             "split evenly over the workers, one task each, as the larger the batch the less each run costs; "
+                             f"but at most {MAX_BATCH_RUNS} runs per task)")
     parser.add_argument("--no-figures", action="store_true", help="write campaign.json and the routes' files only")
     args = parser.parse_args(argv)
     for name in ("routes", "seeds"):
@@ -198,6 +229,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error(bad_tolerance)
     if args.tolerance is not None and not 0.0 < args.tolerance <= 0.9:
         parser.error(bad_tolerance)
+    if args.routes_per_task is not None and args.routes_per_task < 1:
+        parser.error(f"--routes-per-task {args.routes_per_task}: must be at least 1")
     if args.workers is not None and (args.workers < 1 or args.scheduler != LOCAL):
         parser.error(f"--workers {args.workers}: allowed is a count >= 1, with --scheduler {LOCAL} only (a cluster has its own workers)")
     try:
@@ -217,10 +250,12 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
+    slots = (args.workers or os.cpu_count() or 1) if client is None else sum(client.nthreads().values())
+    per_task = args.routes_per_task or even_routes_per_task(len(route_seeds), slots, len(seeds))
     started = time.perf_counter()
     try:
         with ProgressBar(f"{len(route_seeds)} routes x {len(seeds)} seeds") as bar:
-            routes = run_campaign(route_seeds, seeds, settings, executor, bar)
+            routes = run_campaign(route_seeds, seeds, settings, executor, bar, per_task)
     finally:
         executor.shutdown()
         if client is not None:
@@ -229,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     meta = {"route_seeds": route_seeds, "seeds": seeds, "runs": len(route_seeds) * len(seeds), "sensor_set": args.noise.name,
             "soil_error": "each route's" if args.soil_error is None else args.soil_error,
             "soil_tolerance": "each route's soil error" if args.tolerance is None else args.tolerance,
-            "scheduler": args.scheduler, "elapsed_s": elapsed}
+            "scheduler": args.scheduler, "routes_per_task": per_task, "elapsed_s": elapsed}
     campaign = campaign_json(routes, meta)
     route_dir = args.out / "routes"
     route_dir.mkdir(parents=True, exist_ok=True)

@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from rover_slip_loc.errors import ConfigError
-from rover_slip_loc.estimation.estimators import (DeadReckoning, Estimate, ModelUncertainty, SlipCorrectedOdometry, SteeringOdometry,
+from rover_slip_loc.estimation.estimators import (DeadReckoning, ModelUncertainty, SlipCorrectedOdometry, SteeringOdometry,
                                                   approach_set_point_rate)
 from rover_slip_loc.estimation.soil_bank import EVIDENCE_LENGTH, SoilBankOdometry
 from rover_slip_loc.maps.soil_map import SoilMap
@@ -120,10 +120,11 @@ class SeedRun:
 
 
 def make_estimators(rover: Rover, pose, noise: SensorNoise, assumed_soil: Soil | Sequence[Soil],
-                    uncertainty: ModelUncertainty | None = None) -> dict:
+                    uncertainty: ModelUncertainty | Sequence[ModelUncertainty] | None = None) -> dict:
     """The three estimators, each assuming the sensor set's specification (and ``uncertainty``,
     default :class:`ModelUncertainty`'s): for one ``assumed_soil`` a batch of one; for a list of
-    soils a batch of one run per soil (the slip-corrected runs each on its own)."""
+    soils a batch of one run per soil (the slip-corrected runs each on its own), ``pose`` and
+    ``uncertainty`` one for all or one per run."""
     fn = noise.filter_noise()
     batch = 1 if isinstance(assumed_soil, Soil) else len(assumed_soil)
     return {
@@ -180,6 +181,17 @@ class MapSetup:
                                 torque_evidence=self.torques, evidence_length=self.evidence_length), record
 
 
+@dataclass(frozen=True)
+class StudyRun:
+    """One run of a study: a truth, a noise seed, what the slip-corrected estimator assumes of the
+    soil and every estimator's :class:`ModelUncertainty` (None: its defaults)."""
+
+    truth: TraverseRun | WorldRun
+    seed: int
+    mismodel: Mismodel
+    uncertainty: ModelUncertainty | None = None
+
+
 def run_seed(truth: TraverseRun | WorldRun, rover: Rover, seed: int, noise: SensorNoise, mismodel: Mismodel,
              soil_map: MapSetup | None = None, uncertainty: ModelUncertainty | None = None,
              sensor_rates: SensorRates | None = None) -> SeedRun:
@@ -190,46 +202,75 @@ def run_seed(truth: TraverseRun | WorldRun, rover: Rover, seed: int, noise: Sens
 def run_seeds(truth: TraverseRun | WorldRun, rover: Rover, seeds: Sequence[int], noise: SensorNoise, mismodel: Mismodel,
               soil_map: MapSetup | None = None, uncertainty: ModelUncertainty | None = None,
               sensor_rates: SensorRates | None = None, *, batched: bool = True) -> list[SeedRun]:
-    """Sample the sensors with each seed (the 60 s epochs, or at ``sensor_rates`` integrated into
-    the periods) and run every estimator one measurement at a time (with ``soil_map``, also the
-    soil bank reading it, as ``soil_map``), every estimator with ``uncertainty`` (default
-    :class:`ModelUncertainty`'s). The seeds whose periods share their stamps (every seed of the
-    60 s epochs) are one batch of each estimator, stepped together (``batched=False``: a batch
-    of one per seed, the same numbers); the soil bank runs a batch of one per seed."""
-    trajectory = truth.trajectory
+    """:func:`run_study_runs` of the noise ``seeds`` on one truth, each assuming ``mismodel`` and
+    ``uncertainty``."""
+    return run_study_runs([StudyRun(truth, seed, mismodel, uncertainty) for seed in seeds], rover, noise, soil_map,
+                          sensor_rates, batched=batched)
+
+
+def run_study_runs(runs: Sequence[StudyRun], rover: Rover, noise: SensorNoise, soil_map: MapSetup | None = None,
+                   sensor_rates: SensorRates | None = None, *, batched: bool = True) -> list[SeedRun]:
+    """Sample each run's sensors on its truth with its seed (the 60 s epochs, or at
+    ``sensor_rates`` integrated into the periods) and run every estimator one measurement at a
+    time (with ``soil_map``, also the soil bank reading it, as ``soil_map``).
+
+    The runs whose periods' stamps all begin one sequence (every seed of the 60 s epochs, on one
+    truth or on several started together) are one batch of each estimator, stepped together; a
+    run leaves the batch after its last period (:meth:`PlanarKalmanFilter.keep_runs`).
+    ``batched=False``: a batch of one per run, the same numbers. The soil bank runs a batch of
+    one per run."""
     sampled = []
-    for seed in seeds:
+    for run in runs:
+        trajectory = run.truth.trajectory
         if sensor_rates is None:
-            sampled.append((sample_measurements(trajectory, noise, seed, rover.wheel_radius, rover.gravity), None))
+            sampled.append((sample_measurements(trajectory, noise, run.seed, rover.wheel_radius, rover.gravity), None))
         else:
             sampled.append(sensor_rate_measurements(
-                trajectory, noise, seed, rover.wheel_radius, rover.gravity, joint_rate_hz=sensor_rates.joint_states_hz,
+                trajectory, noise, run.seed, rover.wheel_radius, rover.gravity, joint_rate_hz=sensor_rates.joint_states_hz,
                 imu_rate_hz=sensor_rates.imu_hz, stamp_jitter_s=sensor_rates.stamp_jitter_s))
-    pose = (float(trajectory.x[0]), float(trajectory.y[0]), float(trajectory.psi[0]))
+    poses = [(float(r.truth.trajectory.x[0]), float(r.truth.trajectory.y[0]), float(r.truth.trajectory.psi[0])) for r in runs]
     stamps = [tuple(m.stamp for m in measurements) for measurements, _ in sampled]
-    together = batched and all(s == stamps[0] for s in stamps)
-    groups = [list(range(len(seeds)))] if together else [[k] for k in range(len(seeds))]
-    rows: list[dict[str, list[Estimate]]] = [{} for _ in seeds]
+    order = sorted(range(len(runs)), key=lambda k: -len(stamps[k]))  # longest first: the ended runs leave from the end
+    longest = stamps[order[0]] if runs else ()
+    together = [k for k in order if stamps[k] == longest[:len(stamps[k])]] if batched else []
+    groups = ([together] if together else []) + [[k] for k in order if k not in set(together)]
+    # Per run and estimator, each period's (t, x, y, psi, speed, yaw rate) and pose covariance:
+    # what SeedRun keeps of an Estimate (a batch's thousands of runs hold no more).
+    rows: list[dict[str, list[tuple]]] = [{} for _ in runs]
+    pose_covariances: list[dict[str, list[np.ndarray]]] = [{} for _ in runs]
     for group in groups:
-        estimators = make_estimators(rover, pose, noise, [mismodel.soil(seeds[k]) for k in group], uncertainty)
+        estimators = make_estimators(rover, np.array([poses[k] for k in group]), noise,
+                                     [runs[k].mismodel.soil(runs[k].seed) for k in group],
+                                     [runs[k].uncertainty or ModelUncertainty() for k in group])
+        periods = [sampled[k][0] for k in group]
         for name, estimator in estimators.items():
-            steps = [estimator.step_batch(period) for period in zip(*(sampled[k][0] for k in group))]
-            for j, k in enumerate(group):
-                rows[k][name] = [step[j] for step in steps]
-    runs = []
-    for k, seed in enumerate(seeds):
+            for k in group:
+                rows[k][name], pose_covariances[k][name] = [], []
+            for i in range(len(periods[0])):
+                active = sum(len(p) > i for p in periods)
+                if active < estimator.batch:
+                    estimator.keep_runs(range(active))
+                for k, e in zip(group, estimator.step_batch([p[i] for p in periods[:active]])):
+                    rows[k][name].append((e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v), e.yaw_rate))
+                    pose_covariances[k][name].append(e.covariance)
+    results = []
+    for k, run in enumerate(runs):
         measurements, streams = sampled[k]
         map_record = None
         if soil_map is not None:
-            bank, map_record = soil_map.estimator(rover, pose, noise, mismodel, seed, uncertainty)
-            rows[k]["soil_map"] = [bank.step(m) for m in measurements]
-        tracks = {name: np.array([(e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v)) for e in es]) for name, es in rows[k].items()}
-        yaw_rates = {name: np.array([e.yaw_rate for e in es]) for name, es in rows[k].items()}
-        covariances = {name: np.array([e.covariance for e in es]) for name, es in rows[k].items()}
+            bank, map_record = soil_map.estimator(rover, poses[k], noise, run.mismodel, run.seed, run.uncertainty)
+            estimates = [bank.step(m) for m in measurements]
+            rows[k]["soil_map"] = [(e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v), e.yaw_rate) for e in estimates]
+            pose_covariances[k]["soil_map"] = [e.covariance for e in estimates]
+        columns = {name: np.array(values) for name, values in rows[k].items()}
+        tracks = {name: c[:, :5] for name, c in columns.items()}
+        yaw_rates = {name: c[:, 5].copy() for name, c in columns.items()}
+        covariances = {name: np.array(values) for name, values in pose_covariances[k].items()}
         gyro = np.array([m.yaw_rate for m in measurements])
         wheel_speed = np.array([rover.wheel_radius * float(np.mean(m.wheel_rates)) for m in measurements])
-        runs.append(SeedRun(seed, tracks, yaw_rates, covariances, gyro, wheel_speed, mismodel.signs(seed), map_record, streams))
-    return runs
+        results.append(SeedRun(run.seed, tracks, yaw_rates, covariances, gyro, wheel_speed, run.mismodel.signs(run.seed),
+                               map_record, streams))
+    return results
 
 
 def errors(truth: TraverseRun, track: np.ndarray) -> dict[str, float]:

@@ -89,6 +89,23 @@ def test_a_route_s_own_soil_error_as_its_tolerance(tmp_path):
     assert json.loads((tmp_path / "study" / "results.json").read_text())["summary"] == route["summary"]
 
 
+def test_routes_stepped_as_one_batch_are_the_routes_stepped_alone(tmp_path):
+    """``--routes-per-task 2``: both routes' runs one batch (each run on its route's soil, pose,
+    tolerance and set-point rate; the shorter route's runs leave the batch when it ends) give
+    the campaign of one route per task, to rounding."""
+    summaries = {}
+    for per_task in ("1", "2"):
+        out = tmp_path / per_task
+        assert main([*ROUTES, "--soil-tolerance", "route", "--routes-per-task", per_task, "--workers", "1", "--no-figures",
+                     "--out", str(out)]) == 0
+        summaries[per_task] = json.loads((out / "campaign.json").read_text())
+    assert summaries["2"]["campaign"]["routes_per_task"] == 2
+    durations = [r["traverse"]["duration_h"] for r in summaries["2"]["routes"]]
+    assert durations[0] != durations[1]  # the batch shrinks
+    for key in ("summary", "route_shares", "routes"):
+        assert_same_numbers(summaries["2"][key], summaries["1"][key], key)
+
+
 def test_the_campaign_on_a_dask_cluster_equals_the_local_one(local_campaign, tmp_path):
     """``--scheduler ADDRESS`` on a two-worker LocalCluster: the same campaign.json but its record
     of the scheduler and the wall time."""
@@ -139,6 +156,7 @@ def test_route_shares_count_the_routes_that_meet_each_goal():
     (["--soil-tolerance", "roads"], "--soil-tolerance roads"),
     (["--soil-error", "1.5"], "--soil-error 1.5"),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:8786"], "--workers 2"),
+    (["--routes-per-task", "0"], "--routes-per-task 0"),
     (["--sensors", "no_such_set"], "--sensors"),
 ])
 def test_a_bad_argument_is_one_line_naming_it(argv, named, capsys):
