@@ -209,14 +209,14 @@ def solve_batch(solvers: Sequence[QuasiStaticSolver], omega: np.ndarray, delta: 
     def newton_steps(rows: np.ndarray) -> None:
         """The Newton–chord step of ``rows``; a step that is not finite ends a fresh Jacobian's
         problem (singular there: its best iterate stands) and drops a stale one."""
-        dx[rows] = -np.einsum("bij,bj->bi", inverse[rows], f[rows])
-        finite = np.isfinite(dx[rows]).all(axis=1)
-        phase[rows[finite]] = _TRIAL
-        step[rows[finite]] = 1.0
-        x_new[rows[finite]] = x[rows[finite]] + dx[rows[finite]]
-        singular = rows[~finite]
-        phase[singular[fresh[singular]]] = _DONE
-        has_jacobian[singular[~fresh[singular]]] = False  # back to the top: refresh it
+        d = -(inverse[rows] @ f[rows, :, None])[:, :, 0]
+        finite = np.isfinite(d).all(axis=1)
+        if not finite.all():
+            singular = rows[~finite]
+            phase[singular[fresh[singular]]] = _DONE
+            has_jacobian[singular[~fresh[singular]]] = False  # back to the top: refresh it
+            rows, d = rows[finite], d[finite]
+        dx[rows], phase[rows], step[rows], x_new[rows] = d, _TRIAL, 1.0, x[rows] + d
 
     while True:
         # At the top of an iteration: stop, or ask for a Jacobian, or take a chord step (a stale
@@ -234,8 +234,11 @@ def solve_batch(solvers: Sequence[QuasiStaticSolver], omega: np.ndarray, delta: 
         if not len(jacobian) and not len(trial):
             break
         # One round: three nudged points per Jacobian asked for (row k: x nudged in component k), one per trial.
-        rows = np.concatenate([np.repeat(jacobian, 3), trial])
-        points = np.concatenate([(x[jacobian, None, :] + FD_STEP * np.eye(3)).reshape(-1, 3), x_new[trial]])
+        if len(jacobian):
+            rows = np.concatenate([np.repeat(jacobian, 3), trial])
+            points = np.concatenate([(x[jacobian, None, :] + FD_STEP * np.eye(3)).reshape(-1, 3), x_new[trial]])
+        else:
+            rows, points = trial, x_new[trial]
         acc, wheels = evaluate(rows, points)
         if len(jacobian):
             derivative = np.swapaxes((acc[:3 * len(jacobian)].reshape(-1, 3, 3) - f[jacobian, None, :]) / FD_STEP, 1, 2)
@@ -246,25 +249,24 @@ def solve_batch(solvers: Sequence[QuasiStaticSolver], omega: np.ndarray, delta: 
             f_new = acc[3 * len(jacobian):]
             norm_new = np.abs(f_new).max(axis=1)
             descends = norm_new < norm[trial]
-            # A fresh Jacobian that overshoots: backtrack along the Newton direction.
-            back = fresh[trial] & ~descends & (step[trial] > 1e-3)
-            b = trial[back]
-            step[b] *= 0.5
-            x_new[b] = x[b] + step[b, None] * dx[b]
-            settled = ~back
-            accept = trial[settled & descends]
+            accept = trial[descends]
             # Converging too slowly: refresh the Jacobian.
-            has_jacobian[accept[norm_new[settled & descends] > 0.1 * norm[accept]]] = False
-            x[accept], f[accept], norm[accept] = x_new[accept], f_new[settled & descends], norm_new[settled & descends]
-            for b, k in zip(accept.tolist(), (3 * len(jacobian) + np.flatnonzero(settled & descends)).tolist()):
+            has_jacobian[accept[norm_new[descends] > 0.1 * norm[accept]]] = False
+            x[accept], f[accept], norm[accept] = x_new[accept], f_new[descends], norm_new[descends]
+            for b, k in zip(accept.tolist(), (3 * len(jacobian) + np.flatnonzero(descends)).tolist()):
                 at[b] = (wheels, k)
-            fresh[accept] = False
-            phase[accept] = _TOP
-            rejected = trial[settled & ~descends]
-            phase[rejected[fresh[rejected]]] = _DONE  # no descent even with a fresh Jacobian: the best iterate stands
-            stale = rejected[~fresh[rejected]]
-            has_jacobian[stale] = False  # stale Jacobian: refresh and retry from the same point
-            phase[stale] = _TOP
+            fresh[accept], phase[accept] = False, _TOP
+            if not descends.all():
+                # A fresh Jacobian that overshoots: backtrack along the Newton direction (evaluated next round).
+                back = fresh[trial] & ~descends & (step[trial] > 1e-3)
+                b = trial[back]
+                step[b] *= 0.5
+                x_new[b] = x[b] + step[b, None] * dx[b]
+                rejected = trial[~descends & ~back]
+                phase[rejected[fresh[rejected]]] = _DONE  # no descent even with a fresh Jacobian: the best iterate stands
+                stale = rejected[~fresh[rejected]]
+                has_jacobian[stale] = False  # stale Jacobian: refresh and retry from the same point
+                phase[stale] = _TOP
     states = []
     for b, solver in enumerate(solvers):
         solver._last = x[b].copy()
