@@ -282,8 +282,8 @@ MUTATIONS: list[Mutation] = [
     ),
     Mutation(
         "rim-speed-held-walks", "the rim-speed IMM's held mode walks like the changing one (the rate forgotten)", ESTIMATORS,
-        "for j, walk_var in enumerate((0.0, (u.set_point_rate * dt) ** 2)):",
-        "for j, walk_var in enumerate(((u.set_point_rate * dt) ** 2, (u.set_point_rate * dt) ** 2)):",
+        "for j, walk_var in enumerate((0.0, (self._run_uncertainty[\"set_point_rate\"] * dt) ** 2)):",
+        "for j, walk_var in enumerate(((self._run_uncertainty[\"set_point_rate\"] * dt) ** 2,) * 2):",
         (f"{T_EST}::test_held_rim_speed_is_the_mean_of_every_period_and_follows_a_set_point_change",),
     ),
     Mutation(

@@ -61,7 +61,7 @@ SCHEDULER_TIMEOUT_S = 30.0  # how long to try to reach a --scheduler before givi
 GAIN_OVER_DEAD_RECKONING = 10.0  # issue 20: every route's median gain over gyro dead reckoning at least this
 GAIN_OVER_STEERING = 4.0  # ... and over steering odometry at least this
 ROUTE = "route"  # --soil-tolerance route: each route's tolerance is its soil error
-MAX_BATCH_RUNS = 500  # the default task's runs at most: a batch of 500 17 h runs holds about 1.7 GB
+MAX_BATCH_RUNS = 500  # the default task's runs at most: a worker stepping 500 runs of 4-17 h held 1.2 GB (the 1,000-run campaign)
 MIN_SOIL_TOLERANCE = 1e-3  # --soil-tolerance route: never below this (a route's soil_error is drawn to 3 decimals and may be 0)
 
 
