@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from rover_slip_loc.errors import ConfigError
-from rover_slip_loc.estimation.estimators import (DeadReckoning, ModelUncertainty, SlipCorrectedOdometry, SteeringOdometry,
+from rover_slip_loc.estimation.estimators import (DeadReckoning, Estimate, ModelUncertainty, SlipCorrectedOdometry, SteeringOdometry,
                                                   approach_set_point_rate)
 from rover_slip_loc.estimation.soil_bank import EVIDENCE_LENGTH, SoilBankOdometry
 from rover_slip_loc.maps.soil_map import SoilMap
@@ -233,7 +233,8 @@ def run_study_runs(runs: Sequence[StudyRun], rover: Rover, noise: SensorNoise, s
     order = sorted(range(len(runs)), key=lambda k: -len(stamps[k]))  # longest first: the ended runs leave from the end
     longest = stamps[order[0]] if runs else ()
     together = [k for k in order if stamps[k] == longest[:len(stamps[k])]] if batched else []
-    groups = ([together] if together else []) + [[k] for k in order if k not in set(together)]
+    alone = [[k] for k in order if k not in set(together)]
+    groups = ([together] if together else []) + alone
     # Per run and estimator, each period's (t, x, y, psi, speed, yaw rate) and pose covariance:
     # what SeedRun keeps of an Estimate (a batch's thousands of runs hold no more).
     rows: list[dict[str, list[tuple]]] = [{} for _ in runs]
@@ -251,7 +252,7 @@ def run_study_runs(runs: Sequence[StudyRun], rover: Rover, noise: SensorNoise, s
                 if active < estimator.batch:
                     estimator.keep_runs(range(active))
                 for k, e in zip(group, estimator.step_batch([p[i] for p in periods[:active]])):
-                    rows[k][name].append((e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v), e.yaw_rate))
+                    rows[k][name].append(_track_row(e))
                     pose_covariances[k][name].append(e.covariance)
     results = []
     for k, run in enumerate(runs):
@@ -260,7 +261,7 @@ def run_study_runs(runs: Sequence[StudyRun], rover: Rover, noise: SensorNoise, s
         if soil_map is not None:
             bank, map_record = soil_map.estimator(rover, poses[k], noise, run.mismodel, run.seed, run.uncertainty)
             estimates = [bank.step(m) for m in measurements]
-            rows[k]["soil_map"] = [(e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v), e.yaw_rate) for e in estimates]
+            rows[k]["soil_map"] = [_track_row(e) for e in estimates]
             pose_covariances[k]["soil_map"] = [e.covariance for e in estimates]
         columns = {name: np.array(values) for name, values in rows[k].items()}
         tracks = {name: c[:, :5] for name, c in columns.items()}
@@ -271,6 +272,11 @@ def run_study_runs(runs: Sequence[StudyRun], rover: Rover, noise: SensorNoise, s
         results.append(SeedRun(run.seed, tracks, yaw_rates, covariances, gyro, wheel_speed, run.mismodel.signs(run.seed),
                                map_record, streams))
     return results
+
+
+def _track_row(e: Estimate) -> tuple[float, ...]:
+    """What a SeedRun keeps of an estimate besides its pose covariance: (t, x, y, psi, speed, yaw rate)."""
+    return e.stamp, e.x, e.y, e.psi, math.hypot(e.u, e.v), e.yaw_rate
 
 
 def errors(truth: TraverseRun, track: np.ndarray) -> dict[str, float]:
