@@ -80,11 +80,6 @@ class CampaignSettings:
     batched: bool = True  # a route's seeds stepped as one batch of each estimator (False: one at a time; the same numbers)
 
 
-def run_route(route_seed: int, seeds: list[int], settings: CampaignSettings) -> dict:
-    """:func:`run_routes` of one route."""
-    return run_routes([route_seed], seeds, settings)[0]
-
-
 def run_routes(route_seeds: list[int], seeds: list[int], settings: CampaignSettings) -> list[dict]:
     """Routes of the campaign (one task of parallel work): each route's spec and its truth once,
     then every seed of ``seeds`` on every route through the three estimators, all of them one

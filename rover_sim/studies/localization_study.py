@@ -233,7 +233,8 @@ def run_study_runs(runs: Sequence[StudyRun], rover: Rover, noise: SensorNoise, s
     order = sorted(range(len(runs)), key=lambda k: -len(stamps[k]))  # longest first: the ended runs leave from the end
     longest = stamps[order[0]] if runs else ()
     together = [k for k in order if stamps[k] == longest[:len(stamps[k])]] if batched else []
-    alone = [[k] for k in order if k not in set(together)]
+    grouped = set(together)
+    alone = [[k] for k in order if k not in grouped]
     groups = ([together] if together else []) + alone
     # Per run and estimator, each period's (t, x, y, psi, speed, yaw rate) and pose covariance:
     # what SeedRun keeps of an Estimate (a batch's thousands of runs hold no more).

@@ -344,7 +344,6 @@ class PlanarKalmanFilter:
         self._run_uncertainty = {name: np.array([getattr(u, name) for u in uncertainties], dtype=float) for name in PER_RUN_UNCERTAINTY}
         self.biases: tuple[Bias, ...] = tuple(self._biases())
         self._bias_index = {b.name: 3 + i for i, b in enumerate(self.biases)}
-        self._bias_sigmas = self._run_bias_sigmas()
         self.reset()
 
     # -- what subclasses define ---------------------------------------------------------------
@@ -519,7 +518,7 @@ class PlanarKalmanFilter:
         n = 3 + len(self.biases)
         self.states = np.zeros((self.batch, n))
         self.states[:, :3] = self.initial_pose
-        variances = np.concatenate([np.tile(np.square(INITIAL_POSE_SIGMA), (self.batch, 1)), np.square(self._bias_sigmas)], axis=1)
+        variances = np.concatenate([np.tile(np.square(INITIAL_POSE_SIGMA), (self.batch, 1)), np.square(self._run_bias_sigmas())], axis=1)
         self.covariances = variances[:, :, None] * np.eye(n)
         pose_covariance = np.diag(np.square(INITIAL_POSE_SIGMA))
         self._last: MeasurementBatch | None = None
@@ -535,7 +534,7 @@ class PlanarKalmanFilter:
         if keep.ndim != 1 or not len(keep) or np.any((keep < 0) | (keep >= self.batch)) or len(set(keep.tolist())) != len(keep):
             raise ConfigError(f"keep_runs({list(runs)!r}): allowed are distinct run indices in [0, {self.batch})")
         self.batch = len(keep)
-        self.initial_pose, self._bias_sigmas = self.initial_pose[keep], self._bias_sigmas[keep]
+        self.initial_pose = self.initial_pose[keep]
         self._run_uncertainty = {name: value[keep] for name, value in self._run_uncertainty.items()}
         self.states, self.covariances = self.states[keep], self.covariances[keep]
         self._last = None if self._last is None else self._last.take(keep)
