@@ -4,8 +4,9 @@
 #   wheel_rim_sigma_mps       each wheel's rate noise as rim speed [m/s] at 0.0779 rad/s,
 #                             proportional to the rate, [0, 1]
 #   yaw_rate_sigma_degps      white noise of the gyro's yaw rate averaged over 60 s [deg/s], [0, 10]
-#   tilt_noise_deg            white noise of the slope the accelerometer sees [deg], [0, 10]
-#   tilt_drift_deg            amplitude of its slow sinusoidal drift [deg], [0, 10]
+#   tilt_noise_deg            white noise of the tilt the accelerometer sees, per body axis (roll, pitch) [deg], [0, 10]
+#   tilt_drift_deg            amplitude of its slow sinusoidal drift [deg], [0, 10]: on a plane a slope error
+#                             along a world-fixed direction drawn per seed, on a terrain one per body axis
 #   tilt_drift_period_h       period of that drift [h], (0, 1000]
 #   heading_sigma_deg         absolute heading (sun sensor / star tracker class) noise [deg], (0, 90];
 #                             null or absent = NO heading sensor (the paper's rover)

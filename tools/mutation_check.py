@@ -146,9 +146,24 @@ MUTATIONS: list[Mutation] = [
     ),
     Mutation(
         "terrain-roll-is-pitch", "the accelerometer's roll error drawn equal to its pitch error", "rover_sim/world/sensors.py",
-        "float(roll_err[k]), float(tilt_err[k])",
-        "float(tilt_err[k]), float(tilt_err[k])",
-        ("test/sim/world/test_sensors.py::test_the_accelerometer_on_a_terrain_errs_on_both_axes_independently",),
+        "float(roll_err[k]), float(pitch_err[k])",
+        "float(pitch_err[k]), float(pitch_err[k])",
+        ("test/sim/world/test_sensors.py::test_the_accelerometer_on_a_terrain_errs_on_both_axes_independently",
+         "test/sim/world/test_sensors.py::test_the_plane_s_white_tilt_noise_is_on_both_body_axes"),
+    ),
+    Mutation(
+        "evidence-tilt-white-dropped", "the soil-evidence study's analytic tilt error without the white noise of the body axes",
+        "rover_sim/studies/soil_evidence.py",
+        "        return white * np.eye(2) + drift * to_body @ to_body.T\n",
+        "        return drift * to_body @ to_body.T\n",
+        ("test/sim/studies/test_soil_evidence.py::test_tilt_error_covariance_is_the_simulated_accelerometer_s",),
+    ),
+    Mutation(
+        "plane-drift-along-y", "a plane's slope error drifting along world +Y on every seed (the one slope's axis)",
+        "rover_sim/world/sensors.py",
+        "    drift_azimuth = float(roll_rng.uniform(0.0, 2.0 * math.pi))",
+        "    drift_azimuth = 0.0 * float(roll_rng.uniform(0.0, 2.0 * math.pi)) + math.pi / 2",
+        ("test/sim/world/test_sensors.py::test_the_plane_s_slope_error_drifts_along_a_world_fixed_random_direction",),
     ),
     Mutation(
         "world-speed-loop-on-truth", "the world guidance closes its speed loop on the true speed (the wheel rates carry the slip)",
@@ -478,8 +493,8 @@ MUTATIONS: list[Mutation] = [
     Mutation(
         "tilt-white-rotated", "the sensor-rate accelerometer's per-sample white noise as a rotation (the period mean shortened)",
         "rover_sim/world/sensors.py",
-        "            force = specific_force_on_plane(slope, state.psi, self.gravity) + pitch_white[:, None] * dforce_dslope\n",
-        "            force = specific_force_on_plane(slope + pitch_white, state.psi, self.gravity)\n",
+        "        force = -(v + roll_white[:, None] * e_x_cross + pitch_white[:, None] * e_y_cross)\n",
+        "        force = -tilted_many(v, roll_white, pitch_white)\n",
         ("test/sim/world/test_sensor_rate.py::test_period_means_have_the_method_sigmas",),
     ),
     Mutation(

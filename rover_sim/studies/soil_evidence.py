@@ -87,22 +87,36 @@ def perfect_with_torques() -> SensorNoise:
     return replace(SensorNoise.perfect(), wheel_torque_sigma_nm=0.0, name="perfect_torque")
 
 
-def fall_line_tilt(trajectory: Trajectory, sensors: SensorNoise, gravity: float):
-    """The true covariance (2, 2) of a period's tilt error in the model's (roll, pitch): the
-    sensors tilt the plane along its fall line (white ``tilt_noise`` at each of the period's two
-    samples, averaged, plus the drift's variance ``A^2 / 2``), i.e. rank one in the body axes."""
-    variance = 0.5 * math.radians(sensors.tilt_noise_deg) ** 2 + 0.5 * math.radians(sensors.tilt_drift_deg) ** 2
+def slope_error_jacobian(slope: float, psi: float, gravity: float) -> np.ndarray:
+    """``d g_body / d e`` (3, 2) [m/s^2 per rad] on a plane of ``slope`` rising towards +Y, at
+    heading ``psi``, for the slope error ``e`` of :func:`rover_sim.world.sensors.slope_error`
+    (columns: its components rising towards world +X and +Y).
+
+    ``gravity_on_plane`` is ``g_body = -G (sinc|p| R(-psi) p, cos|p|)`` for the slope vector
+    ``p = (0, i) + e``; at ``e = 0`` its derivative along +Y is ``-G (cos i sin psi, cos i cos psi,
+    -sin i)`` (``d(|p| sinc|p|)/d|p| = cos i``) and along +X ``-G sinc(i) (cos psi, -sin psi, 0)``."""
+    sinc = float(np.sinc(slope / math.pi))  # sin(i) / i, 1 at i = 0
+    c, s = math.cos(psi), math.sin(psi)
+    return -gravity * np.array([[sinc * c, math.cos(slope) * s], [-sinc * s, math.cos(slope) * c], [0.0, -math.sin(slope)]])
+
+
+def tilt_error_covariance(trajectory: Trajectory, sensors: SensorNoise, gravity: float):
+    """The true covariance (2, 2) of a period's tilt error in the model's body (roll, pitch), as
+    :mod:`rover_sim.world.sensors` draws it on a plane: the white noise on each body axis at each
+    of the period's two samples, averaged (``tilt_noise^2 / 2`` per axis), plus the slope error's
+    drift along a uniformly random world direction (``E[e e^T] = A^2 / 4 I``: ``A^2 / 2`` for the
+    sinusoid's phase, half of it per world axis), mapped to the body through the plane's gravity."""
+    white = 0.5 * math.radians(sensors.tilt_noise_deg) ** 2
+    drift = 0.25 * math.radians(sensors.tilt_drift_deg) ** 2
     stamps = {float(t): k for k, t in enumerate(trajectory.t)}
-    i = trajectory.slope
 
     def covariance(previous: Measurement, m: Measurement) -> np.ndarray:
         k0, k1 = stamps[previous.stamp], stamps[m.stamp]
-        # d g_body / d i at each end (gravity_in_body), averaged as the model averages gravity.
-        dg = np.mean([[-gravity * math.cos(i) * math.sin(p), -gravity * math.cos(i) * math.cos(p), gravity * math.sin(i)]
-                      for p in (trajectory.psi[k0], trajectory.psi[k1])], axis=0)
+        # d g_body / d e at each end, averaged as the model averages gravity.
+        dg = np.mean([slope_error_jacobian(trajectory.slope, trajectory.psi[k], gravity) for k in (k0, k1)], axis=0)
         g = -0.5 * (np.asarray(previous.specific_force) + np.asarray(m.specific_force))
-        axis = np.linalg.lstsq(_tilt_axes(g), dg, rcond=None)[0]  # (roll, pitch) per radian of slope
-        return variance * np.outer(axis, axis)
+        to_body = np.linalg.lstsq(_tilt_axes(g), dg, rcond=None)[0]  # (roll, pitch) per radian of world slope error
+        return white * np.eye(2) + drift * to_body @ to_body.T
 
     return covariance
 
@@ -139,7 +153,7 @@ def evidence_table(rover: Rover, soils: Sequence[str], hours: float, seeds: int,
             pose = (0.0, 0.0, tr.psi[0])
             exact = SoilBankOdometry(rover, candidates, pose, noise=noise, uncertainty=EXACT_CLASSES)
             perfect = sample_measurements(tr, perfect_with_torques(), 0, rover.wheel_radius, rover.gravity)
-            analytic = expected_log_likelihoods(exact, perfect, CHANNELS, fall_line_tilt(tr, sensors, rover.gravity))
+            analytic = expected_log_likelihoods(exact, perfect, CHANNELS, tilt_error_covariance(tr, sensors, rover.gravity))
             sampled = {c: [] for c in (*CHANNELS, *BANK_CHANNELS)}
             for seed in range(seeds):
                 ms = sample_measurements(tr, sensors, seed, rover.wheel_radius, rover.gravity)

@@ -20,12 +20,17 @@ sensor, the wheels' drive torques of the balanced state at the period's start un
 held over it (the trajectory row the rates come from; constant over the period on level
 uniform ground), times each wheel's scale factor, plus white noise.
 
-The accelerometer sees gravity through a tilt error. On a plane (the reference traverse) it is
-one slope error, a drift (:func:`tilt_drift`) plus white noise. On a terrain (a trajectory that
-records ``gravity_body``, e.g. a world of :mod:`rover_sim.world.worlds`) the recorded body-frame
-gravity is rotated by a pitch error (about body y: the same draws as the plane's slope error)
-and a roll error (about body x: the same law, independent draws from its own stream
-``default_rng([seed, ROLL_ERROR_STREAM])``, so that no draw of the main stream moves).
+The accelerometer sees gravity through a tilt error: a slow drift (:func:`tilt_drift`) plus
+white noise on each body axis, the pitch error's (about body y) from the main stream and the roll
+error's (about body x) from its own stream ``default_rng([seed, ROLL_ERROR_STREAM])``, so that no
+draw of the main stream moves. On a plane (the reference traverse, the campaign's routes) the
+drift is the slope's: the accelerometer sees the plane's slope vector (the slope rising towards
++Y) plus an error oscillating along a world-fixed direction drawn uniformly from that stream
+(:func:`slope_error`; METHOD §7's "slope known only to within a slow drift", which is isotropic
+where the ground is level: a route in any direction sees the same law). On a terrain (a
+trajectory that records ``gravity_body``, e.g. a world of :mod:`rover_sim.world.worlds`) the
+recorded body-frame gravity is rotated by a body-fixed drift on each axis (the pitch's phase
+from the main stream, the roll's from the roll stream).
 
 Sensor rate (METHOD §7, last bullet): :func:`sample_sensor_streams` (incrementally
 :class:`SensorStreamSampler`) draws the ``joint_states`` and ``imu/data`` streams as a real rover
@@ -50,14 +55,13 @@ import numpy as np
 from rover_slip_loc.errors import ConfigError, UnknownNameError
 from rover_slip_loc.estimation.estimators import FilterNoise, Measurement
 from rover_slip_loc.physics.config import load_yaml, number
-from rover_slip_loc.physics.rover_model import gravity_in_body
 from rover_slip_loc.resources import config_path
 from rover_sim.world.runner import Trajectory
 
 NOMINAL_WHEEL_RATE = FilterNoise.nominal_wheel_rate  # rad/s: the rate at which the rate noise reaches its quoted sigma
 DEFAULT_SENSOR_SET = "paper"
 HEADING_FIX_TOLERANCE_S = 1e-6  # a sample is a heading fix when its stamp is a multiple of the period to this
-ROLL_ERROR_STREAM = 13  # the accelerometer's roll error on a terrain comes from default_rng([seed, ROLL_ERROR_STREAM])
+ROLL_ERROR_STREAM = 13  # the accelerometer's roll error (and a plane's drift direction) come from default_rng([seed, ROLL_ERROR_STREAM])
 
 
 @dataclass(frozen=True)
@@ -68,8 +72,9 @@ class SensorNoise:
         it grows in proportion to the rate (0.25 cm/s at 0.0779 rad/s).
     yaw_rate_sigma_degps: white noise of the averaged yaw rate (the gyro).
     tilt_drift_deg, tilt_drift_period_h: the accelerometer's slope error drifts as a sinusoid
-        of this amplitude and period, with a random phase.
-    tilt_noise_deg: white noise on the slope the accelerometer sees.
+        of this amplitude and period, with a random phase (on a plane along a random world-fixed
+        direction, on a terrain on each body axis).
+    tilt_noise_deg: white noise of the tilt the accelerometer sees, per body axis.
     heading_sigma_deg: absolute heading noise; ``None`` = no heading sensor (``paper``).
     heading_period_s: one heading fix every this many seconds (stamps that are multiples of it).
     gyro_bias_degph: constant gyro bias [deg/h]; 0 = none.
@@ -174,6 +179,12 @@ def tilt_drift(t: np.ndarray, noise: SensorNoise, phase: float) -> np.ndarray:
     return math.radians(noise.tilt_drift_deg) * np.sin(2.0 * math.pi * t / (noise.tilt_drift_period_h * 3600.0) + phase)
 
 
+def slope_error(t: np.ndarray, noise: SensorNoise, phase: float, azimuth: float) -> np.ndarray:
+    """A plane's slope error (n, 2) [rad] at times ``t`` [s]: the components rising towards world
+    +X and +Y of :func:`tilt_drift` along the world-fixed direction ``azimuth`` [rad, from +X, CCW]."""
+    return tilt_drift(t, noise, phase)[:, None] * np.array([math.cos(azimuth), math.sin(azimuth)])
+
+
 def gyro_bias(t: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
     """The gyro bias at each sample [rad/s]: the constant plus a random walk from 0 at t[0]."""
     degph = math.radians(1.0) / 3600.0
@@ -209,12 +220,16 @@ class EpochNoise:
 
     rate_error: (n, 6) [rad/s] the wheel rates' (METHOD §7: sigma proportional to the rate).
     yaw_error: (n,) [rad/s] the gyro's white noise (the bias apart).
-    tilt_phase: [rad] the slope error's drift phase (:func:`tilt_drift`); tilt_white: (n,) [rad].
+    tilt_phase: [rad] the slope error's drift phase (:func:`tilt_drift`; on a terrain the pitch's);
+    tilt_white: (n,) [rad] the white pitch error (about body y).
     heading_error: (n,) [rad] (used at the heading fixes only).
     gyro_bias: (n,) [rad/s], or None without a bias.
     commanded_factor: (n,) ``1 + e`` of the commanded rate, or None without one.
     torque_scale: (6,) ``1 + e_i``, torque_error: (n, 6) [N m]; None without a torque sensor.
-    roll_phase, roll_white: on a terrain trajectory the roll error's, from its own stream, else None.
+    roll_white: (n,) [rad] the white roll error (about body x), from the roll stream.
+    roll_phase: [rad] on a terrain the roll drift's phase; drift_azimuth: [rad, from +X, CCW] on a
+        plane the world direction towards which the slope error's drift rises (both from the
+        roll stream, drawn on either kind of trajectory).
     """
 
     rate_error: np.ndarray
@@ -226,8 +241,9 @@ class EpochNoise:
     commanded_factor: np.ndarray | None
     torque_scale: np.ndarray | None
     torque_error: np.ndarray | None
-    roll_phase: float | None
-    roll_white: np.ndarray | None
+    roll_phase: float
+    roll_white: np.ndarray
+    drift_azimuth: float
 
 
 def epoch_noise(trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_radius: float) -> EpochNoise:
@@ -236,7 +252,8 @@ def epoch_noise(trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_rad
     They come in a fixed order from ``default_rng(seed)`` (wheel rates, yaw rate, tilt phase and
     white tilt, heading, gyro bias, commanded rate, the torque scale factors and noise), so adding
     a heading, a gyro bias, a command or torques leaves the other sensors' noise of a seed
-    unchanged; the roll error (terrain) draws from ``default_rng([seed, ROLL_ERROR_STREAM])``."""
+    unchanged; the roll error and a plane's drift direction draw from
+    ``default_rng([seed, ROLL_ERROR_STREAM])``."""
     rng = np.random.default_rng(seed)
     t = trajectory.t
     n = len(t)
@@ -257,13 +274,12 @@ def epoch_noise(trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_rad
             raise ValueError("the sensor set has wheel torques but the trajectory has none (Trajectory.wheel_torques is None)")
         torque_scale = 1.0 + noise.wheel_torque_scale_error * rng.standard_normal(6)
         torque_error = noise.wheel_torque_sigma_nm * rng.standard_normal((n, 6))
-    roll_phase = roll_white = None
-    if trajectory.gravity_body is not None:
-        roll_rng = np.random.default_rng([seed, ROLL_ERROR_STREAM])
-        roll_phase = float(roll_rng.uniform(0.0, 2.0 * math.pi))
-        roll_white = math.radians(noise.tilt_noise_deg) * roll_rng.standard_normal(n)
+    roll_rng = np.random.default_rng([seed, ROLL_ERROR_STREAM])
+    roll_phase = float(roll_rng.uniform(0.0, 2.0 * math.pi))
+    roll_white = math.radians(noise.tilt_noise_deg) * roll_rng.standard_normal(n)
+    drift_azimuth = float(roll_rng.uniform(0.0, 2.0 * math.pi))  # after the roll's draws: a terrain's stay as they were
     return EpochNoise(rate_error, yaw_error, tilt_phase, tilt_white, heading_error, bias, commanded, torque_scale, torque_error,
-                      roll_phase, roll_white)
+                      roll_phase, roll_white, drift_azimuth)
 
 
 def _held_rows(n: int) -> np.ndarray:
@@ -275,8 +291,8 @@ def _held_rows(n: int) -> np.ndarray:
 def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, wheel_radius: float, gravity: float) -> list[Measurement]:
     """Noisy measurements at every control instant of ``trajectory`` (the 60 s cadence), the
     noise :func:`epoch_noise`'s. The simulated motors follow their command exactly (the truth's
-    rates are the commanded ones), so the command's tracking error is drawn onto the command. On a
-    terrain trajectory the roll error comes from its own stream (see the module doc)."""
+    rates are the commanded ones), so the command's tracking error is drawn onto the command. The
+    tilt error's law is the module doc's."""
     t = trajectory.t
     n = len(t)
     e = epoch_noise(trajectory, noise, seed, wheel_radius)
@@ -286,18 +302,19 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
     steer = trajectory.steer[held]
     mean_yaw_rate = np.concatenate([[trajectory.r[0]], np.diff(trajectory.psi) / np.diff(t)])
     yaw_rate = mean_yaw_rate + e.yaw_error
-    tilt_err = tilt_drift(t, noise, e.tilt_phase) + e.tilt_white
-    tilt = trajectory.slope + tilt_err
     if e.gyro_bias is not None:
         yaw_rate = yaw_rate + e.gyro_bias
     if e.commanded_factor is not None:
         commanded = commanded * e.commanded_factor
     torques = None if e.torque_error is None else trajectory.wheel_torques[held] * e.torque_scale + e.torque_error
-    if trajectory.gravity_body is None:
-        specific_force = [-gravity_in_body(float(tilt[k]), float(trajectory.psi[k]), gravity) for k in range(n)]
-    else:
-        roll_err = tilt_drift(t, noise, e.roll_phase) + e.roll_white
-        specific_force = [-tilted(trajectory.gravity_body[k], float(roll_err[k]), float(tilt_err[k])) for k in range(n)]
+    roll_err, pitch_err = e.roll_white, e.tilt_white
+    if trajectory.gravity_body is None:  # the drift tilts the plane (world-fixed), the white noise the body
+        slope_vector = np.column_stack([np.zeros(n), np.full(n, trajectory.slope)]) + slope_error(t, noise, e.tilt_phase, e.drift_azimuth)
+        g = gravity_on_plane(slope_vector, trajectory.psi, gravity)
+    else:  # the drift and the white noise both tilt the body
+        g = trajectory.gravity_body
+        roll_err, pitch_err = roll_err + tilt_drift(t, noise, e.roll_phase), pitch_err + tilt_drift(t, noise, e.tilt_phase)
+    specific_force = [-tilted(g[k], float(roll_err[k]), float(pitch_err[k])) for k in range(n)]
     return [
         Measurement(
             stamp=float(t[k]),
@@ -507,10 +524,15 @@ def wheel_angles_at(trajectory: Trajectory, t) -> np.ndarray:
     return theta[k] + tr.wheel_rates[k] * (t - tr.t[k])[:, None]
 
 
-def specific_force_on_plane(slope: np.ndarray, psi: np.ndarray, gravity: float) -> np.ndarray:
-    """``-gravity_in_body(slope, psi, gravity)`` for arrays (n,) -> (n, 3) [m/s^2]."""
-    si = np.sin(slope)
-    return gravity * np.stack([si * np.sin(psi), si * np.cos(psi), np.cos(slope)], axis=-1)
+def gravity_on_plane(slope_vector: np.ndarray, psi: np.ndarray, gravity: float) -> np.ndarray:
+    """Body-frame gravity (n, 3) [m/s^2] on planes of slope vectors ``slope_vector`` (n, 2) [rad]
+    (the slope's components rising towards world +X and +Y: the slope ``|p|`` rising towards the
+    azimuth of ``p``) at headings ``psi`` (n,): ``rover_model.gravity_in_body`` with ``uphill_azimuth``,
+    ``-g (sin i cos(a - psi), sin i sin(a - psi), cos i)``, for arrays."""
+    p = np.asarray(slope_vector, dtype=float)
+    slope, azimuth = np.hypot(p[:, 0], p[:, 1]), np.arctan2(p[:, 1], p[:, 0])
+    si, off = np.sin(slope), azimuth - psi
+    return -gravity * np.stack([si * np.cos(off), si * np.sin(off), np.cos(slope)], axis=-1)
 
 
 def tilted_many(vectors: np.ndarray, roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
@@ -707,11 +729,10 @@ class SensorStreamSampler:
         self._wheel_noise = _PinnedWhite(self._wheel_stamps, tr.t, {
             "rate": (r["wheel_velocity"], rate_sigma * self.sigma["wheel_rate_scale"], pinned(ep.rate_error))}) if self._wheel_stamps else None
         imu_noises = {"gyro": (r["gyro"], constant(self.sigma["gyro_radps"]), pinned(ep.yaw_error)),
-                      "tilt": (r["tilt"], constant(self.sigma["tilt_white_rad"]), pinned(ep.tilt_white))}
-        if tr.gravity_body is not None:
-            imu_noises["roll"] = (r["roll"], constant(self.sigma["tilt_white_rad"]), pinned(ep.roll_white))
+                      "tilt": (r["tilt"], constant(self.sigma["tilt_white_rad"]), pinned(ep.tilt_white)),
+                      "roll": (r["roll"], constant(self.sigma["tilt_white_rad"]), pinned(ep.roll_white))}
         self._imu_noise = _PinnedWhite(self._imu_stamps, tr.t, imu_noises) if self._imu_stamps else None
-        self._tilt_phase, self._roll_phase = ep.tilt_phase, ep.roll_phase
+        self._tilt_phase, self._roll_phase, self._drift_azimuth = ep.tilt_phase, ep.roll_phase, ep.drift_azimuth
         self._torque_scale = ep.torque_scale
         self._torque_pinned = pinned(ep.torque_error) if ep.torque_error is not None else None
         self._torque_error = np.empty((0, 6))  # one per period, drawn as the periods come (where not pinned)
@@ -804,22 +825,15 @@ class SensorStreamSampler:
             walked = self._bias + np.cumsum(steps)
             self._bias, self._bias_t = float(walked[-1]), float(s[-1])
             yaw = yaw + noise.gyro_bias_degph * degph + walked
-        drift_w = 2.0 * math.pi / (noise.tilt_drift_period_h * 3600.0)
-        drift = math.radians(noise.tilt_drift_deg)
         # The slow drift tilts the vector (a rotation, as the contract's); the per-sample white
         # noise, sigma sqrt(f T) (~11 deg at 200 Hz), is added to first order in the angle, as an
         # accelerometer's noise adds: a rotation by it would shorten the period's mean vector by
         # exp(-sigma^2 / 2) (1.8 % of g at 200 Hz), which the estimator would read as less gravity.
-        pitch_drift = drift * np.sin(drift_w * s + self._tilt_phase)
-        pitch_white = drawn["tilt"][:, 0]
-        if tr.gravity_body is None:
-            slope = tr.slope + pitch_drift
-            dforce_dslope = self.gravity * np.stack([np.cos(slope) * np.sin(state.psi), np.cos(slope) * np.cos(state.psi),
-                                                     -np.sin(slope)], axis=-1)
-            force = specific_force_on_plane(slope, state.psi, self.gravity) + pitch_white[:, None] * dforce_dslope
+        if tr.gravity_body is None:  # the plane's slope error (world-fixed, :func:`slope_error`)
+            slope_vector = np.column_stack([np.zeros(n), np.full(n, tr.slope)]) + slope_error(s, noise, self._tilt_phase, self._drift_azimuth)
+            v = gravity_on_plane(slope_vector, state.psi, self.gravity)
         else:
-            roll_drift = drift * np.sin(drift_w * s + self._roll_phase)
-            roll_white = drawn["roll"][:, 0]
+            roll_drift, pitch_drift = tilt_drift(s, noise, self._roll_phase), tilt_drift(s, noise, self._tilt_phase)
             if self.gravity_at is not None:
                 g = np.array([self.gravity_at(x, y, p) for x, y, p in zip(state.x, state.y, state.psi)]).reshape(-1, 3)
             else:  # the terrain is not in the trajectory: its rows' body-frame gravity, linear in time
@@ -827,10 +841,11 @@ class SensorStreamSampler:
                 a = ((s - tr.t[k]) / self.stages["h"][k])[:, None]
                 g = tr.gravity_body[k] + a * (tr.gravity_body[k + 1] - tr.gravity_body[k])
             v = tilted_many(g, roll_drift, pitch_drift)
-            # First order in (roll, pitch): v + roll e_x x v + pitch e_y x v (tilted's linear part).
-            e_x_cross = np.stack([np.zeros(n), -v[:, 2], v[:, 1]], axis=-1)
-            e_y_cross = np.stack([v[:, 2], np.zeros(n), -v[:, 0]], axis=-1)
-            force = -(v + roll_white[:, None] * e_x_cross + pitch_white[:, None] * e_y_cross)
+        # The white noise, first order in (roll, pitch): v + roll e_x x v + pitch e_y x v (tilted's linear part).
+        roll_white, pitch_white = drawn["roll"][:, 0], drawn["tilt"][:, 0]
+        e_x_cross = np.stack([np.zeros(n), -v[:, 2], v[:, 1]], axis=-1)
+        e_y_cross = np.stack([v[:, 2], np.zeros(n), -v[:, 0]], axis=-1)
+        force = -(v + roll_white[:, None] * e_x_cross + pitch_white[:, None] * e_y_cross)
         heading = np.full(n, math.nan)
         if noise.heading_sigma_deg is not None and n:
             slot = np.floor(s / noise.heading_period_s).astype(np.int64)  # a fix: the first sample of each heading period
@@ -877,7 +892,8 @@ def sample_sensor_streams(trajectory: Trajectory, noise: SensorNoise, seed: int,
     IMU at ``imu_rate_hz``: the yaw rate of the model at the sample plus white noise
     ``sigma_gyro sqrt(f T)`` and the gyro bias (constant + random walk, evaluated at the sample);
     the specific force of the gravity in the body frame at the sample's heading (terrain: position)
-    through a tilt error = the drift sinusoid at the sample + white noise ``sigma_tilt sqrt(f T)``;
+    through a tilt error (the module doc's law) = the drift sinusoid at the sample + white noise
+    ``sigma_tilt sqrt(f T)`` on each body axis;
     a heading (only with a heading sensor) on the first sample of each ``heading_period_s``, sigma
     as the set's. ``loss_probability``: each sample of either stream is dropped with it (seeded).
 
@@ -885,8 +901,8 @@ def sample_sensor_streams(trajectory: Trajectory, noise: SensorNoise, seed: int,
     ``default_rng([seed, STREAM_IDS[name]])``; ``meta`` records them. The period means of the
     white noises (wheel rate, gyro, white tilt) and the torque errors are pinned to
     :func:`epoch_noise` of ``epochs`` (default ``trajectory``) and ``seed``, period ``(t_k,
-    t_{k+1}]`` to the epoch stamped ``t_{k+1}`` where there is one; the tilt drift's phase and the
-    torque scale factors are the epochs' too. ``gravity_at(x, y, psi)``:
+    t_{k+1}]`` to the epoch stamped ``t_{k+1}`` where there is one; the tilt drift's phases and
+    direction and the torque scale factors are the epochs' too. ``gravity_at(x, y, psi)``:
     on a terrain trajectory, the body-frame gravity at a pose (else the rows' gravity, linear in
     time). Cost: about 0.2 s per hour of 50 Hz wheels + 200 Hz IMU."""
     sampler = SensorStreamSampler(trajectory, noise, seed, wheel_radius, gravity, joint_rate_hz=joint_rate_hz, imu_rate_hz=imu_rate_hz,

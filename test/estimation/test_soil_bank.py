@@ -15,7 +15,7 @@ from rover_slip_loc.estimation.estimators import ModelUncertainty, SlipCorrected
 from rover_slip_loc.estimation.soil_bank import SoilBankOdometry
 from rover_slip_loc.estimation.soil_evidence import expected_log_likelihoods, sampled_log_likelihoods
 from rover_slip_loc.physics.config import load_rover, load_soil
-from rover_sim.studies.soil_evidence import Segment, fall_line_tilt, perfect_with_torques, segment_truth
+from rover_sim.studies.soil_evidence import Segment, tilt_error_covariance, perfect_with_torques, segment_truth
 from rover_sim.world.sensors import load_sensor_set, sample_measurements
 from rover_sim.world.traverse import TraverseConfig, run_traverse
 
@@ -323,7 +323,7 @@ def test_evidence_analytic_agrees_with_monte_carlo(case, across_drift, level_sof
         tr, soils, channel = level_soft, {"soft_drift": SOFT, "drift": SOILS["drift"]}, "torque"
     bank = SoilBankOdometry(ROVER, soils, _pose(tr), noise=sensors.filter_noise())
     perfect = sample_measurements(tr, perfect_with_torques(), 0, ROVER.wheel_radius, ROVER.gravity)
-    analytic = expected_log_likelihoods(bank, perfect, (channel,), fall_line_tilt(tr, sensors, ROVER.gravity))[channel]
+    analytic = expected_log_likelihoods(bank, perfect, (channel,), tilt_error_covariance(tr, sensors, ROVER.gravity))[channel]
     analytic_llr = analytic[0] - analytic[1]
     samples = []
     for seed in range(20):

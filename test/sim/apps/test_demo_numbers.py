@@ -21,7 +21,7 @@ from rover_sim.world.traverse import run_traverse
 DEMO_SEED, DEMO_SOIL_ERROR = 1, 0.1  # `demo`'s defaults (rover_sim/apps/demo.py)
 README = {  # method -> (final error [m], RMSE [m], % of distance), README.md "Quick start"
     "dead reckoning": (39.61, 23.63, 9.97),
-    "slip corrected": (3.31, 2.29, 0.83),
+    "slip corrected": (2.62, 1.94, 0.66),
 }
 
 

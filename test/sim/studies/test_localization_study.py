@@ -27,13 +27,13 @@ FIGURES = ["fig10_traverse.png", "fig11_speed.png", "fig12_steering_1R.png", "fi
 PUBLISHED = {  # method -> (median final error [m], p95 [m], median % of distance, median final heading error [deg])
     "dead_reckoning": (48.41, 138.25, 12.19, 12.21),
     "steering_odometry": (22.06, 24.05, 5.55, 2.92),
-    "slip_corrected": (3.14, 7.13, 0.79, 0.48),
+    "slip_corrected": (2.57, 6.48, 0.65, 0.43),
 }
 PUBLISHED_NEES = {  # slip_corrected: mean NEES at 25/50/75/100 % of the traverse
-    "position": (2.34, 2.21, 1.96, 1.59),
-    "heading": (0.97, 1.09, 1.05, 0.58),
+    "position": (1.75, 1.91, 1.51, 1.40),
+    "heading": (0.86, 0.91, 0.86, 0.56),
 }
-PUBLISHED_RATIOS = (15.40, 7.02)  # over dead reckoning, over steering odometry
+PUBLISHED_RATIOS = (18.85, 8.59)  # over dead reckoning, over steering odometry
 PUBLISHED_TRAVERSE = {"length_m": (397.2, 0.05), "duration_h": (11.00, 0.005), "final_distance_to_target_m": (0.45, 0.005)}
 
 

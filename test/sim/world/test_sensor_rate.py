@@ -20,7 +20,7 @@ from rover_slip_loc.physics.rover_model import RoverModel, gravity_in_body
 from rover_sim.world.runner import Trajectory
 from rover_sim.world.sensors import (NOMINAL_WHEEL_RATE, STREAM_IDS, SensorNoise, SensorStreamSampler, ImuSamples, WheelSamples,
                                heun_stages, load_sensor_set, model_state_at, sample_measurements, sample_sensor_streams,
-                               specific_force_on_plane, tilted, tilted_many, wheel_angles_at)
+                               gravity_on_plane, tilted, tilted_many, wheel_angles_at)
 from rover_sim.world.traverse import run_traverse
 
 ROVER = load_rover()
@@ -123,12 +123,14 @@ def test_period_means_have_the_method_sigmas(random_phase):
     assert np.std(m.yaw_rate) == pytest.approx(sg * math.sqrt(fi * T), rel=0.02)
     gyro_means = _zoh_means(m.stamp, m.yaw_rate, bounds)
     assert np.std(gyro_means) == pytest.approx(sg, rel=0.05) and abs(np.mean(gyro_means)) < 0.1 * sg
-    # accelerometer: tilt (psi = 0: the slope error shows on body y) per sample and its period mean
-    tilt = np.arctan2(m.specific_force[:, 1], m.specific_force[:, 2])
-    assert np.std(tilt) == pytest.approx(noise.tilt_noise_deg * DEG * math.sqrt(fi * T), rel=0.02)
-    assert np.std(_zoh_means(m.stamp, tilt, bounds)) == pytest.approx(noise.tilt_noise_deg * DEG, rel=0.05)
-    # The white noise adds to first order in the angle, as an accelerometer's does (at psi = 0 on
-    # level ground across body y): the period means keep gravity's length (a rotation by each
+    # accelerometer: the roll and the pitch error (on level ground they show on body y and x) per
+    # sample and their period means
+    for axis in (0, 1):
+        tilt = np.arctan2(m.specific_force[:, axis], m.specific_force[:, 2])
+        assert np.std(tilt) == pytest.approx(noise.tilt_noise_deg * DEG * math.sqrt(fi * T), rel=0.02)
+        assert np.std(_zoh_means(m.stamp, tilt, bounds)) == pytest.approx(noise.tilt_noise_deg * DEG, rel=0.05)
+    # The white noise adds to first order in the angle, as an accelerometer's does (on level
+    # ground across body x and y): the period means keep gravity's length (a rotation by each
     # sample's ~3.5 deg would shorten them by exp(-sigma^2 / 2): 0.2 % here, 1.8 % at 200 Hz).
     assert np.array_equal(m.specific_force[:, 2], np.full(len(m.stamp), G))
     mean_force = np.stack([_zoh_means(m.stamp, m.specific_force[:, i], bounds) for i in range(3)], axis=-1)
@@ -347,9 +349,13 @@ def test_message_loss_and_encoder_ticks(traverse):
 
 def test_vectorised_gravity_helpers_match_the_scalar_ones():
     rng = np.random.default_rng(0)
-    slope, psi = rng.uniform(-0.5, 0.5, 50), rng.uniform(-4, 4, 50)
-    f = specific_force_on_plane(slope, psi, G)
-    np.testing.assert_allclose(f, [-gravity_in_body(a, b, G) for a, b in zip(slope, psi)], rtol=0, atol=1e-15)
+    slope, azimuth, psi = rng.uniform(0.0, 0.5, 50), rng.uniform(-4, 4, 50), rng.uniform(-4, 4, 50)
+    slope[0] = 0.0
+    vector = slope[:, None] * np.stack([np.cos(azimuth), np.sin(azimuth)], axis=-1)
+    g = gravity_on_plane(vector, psi, G)
+    np.testing.assert_allclose(g, [gravity_in_body(a, b, G, uphill_azimuth=c) for a, b, c in zip(slope, psi, azimuth)], rtol=0, atol=1e-14)
+    plain = gravity_on_plane(np.stack([np.zeros(50), slope], axis=-1), psi, G)  # rising towards +Y: Eq. 10's form
+    np.testing.assert_allclose(plain, [gravity_in_body(a, b, G) for a, b in zip(slope, psi)], rtol=0, atol=1e-14)
     v, roll, pitch = rng.normal(size=(50, 3)), rng.normal(0, 0.2, 50), rng.normal(0, 0.2, 50)
     roll[0] = pitch[0] = 0.0
     np.testing.assert_allclose(tilted_many(v, roll, pitch), [tilted(a, b, c) for a, b, c in zip(v, roll, pitch)], rtol=0, atol=1e-14)

@@ -17,13 +17,13 @@ ROVER = load_rover()
 N = 20000
 
 
-def _straight(rate: float, slope: float = 0.0) -> Trajectory:
-    t = np.arange(N) * 60.0
-    z = np.zeros(N)
+def _straight(rate: float, slope: float = 0.0, n: int = N) -> Trajectory:
+    t = np.arange(n) * 60.0
+    z = np.zeros(n)
     speed = rate * ROVER.wheel_radius
     return Trajectory(t=t, x=speed * t, y=z, psi=z, u=z + speed, v=z, r=z, commanded_speed=z + speed,
-                      target_speed=z + speed, wheel_rates=np.full((N, 6), rate), steer=np.zeros((N, 6)),
-                      slip=np.zeros((N, 6)), sideslip=np.zeros((N, 6)), slope=slope)
+                      target_speed=z + speed, wheel_rates=np.full((n, 6), rate), steer=np.zeros((n, 6)),
+                      slip=np.zeros((n, 6)), sideslip=np.zeros((n, 6)), slope=slope)
 
 
 def _sample(noise: SensorNoise, rate: float = NOMINAL_WHEEL_RATE, slope: float = 0.0, seed: int = 11):
@@ -85,17 +85,50 @@ def test_sensor_sets_load_and_refuse_bad_input(tmp_path):
         load_sensor_set("x", bad)
 
 
-def _tilt(ms) -> np.ndarray:
-    f = np.array([m.specific_force for m in ms])
-    return np.arctan2(np.hypot(f[:, 0], f[:, 1]), f[:, 2]) * np.sign(f[:, 1])  # signed along +Y (psi = 0)
+def _slope_seen(ms, psi: float = 0.0) -> np.ndarray:
+    """The slope vector (n, 2) [rad] (rising towards world +X, +Y) of the plane whose gravity the
+    accelerometer measures at heading ``psi``."""
+    g = -np.array([m.specific_force for m in ms])
+    slope = np.arctan2(np.hypot(g[:, 0], g[:, 1]), -g[:, 2])
+    azimuth = np.arctan2(-g[:, 1], -g[:, 0]) + psi
+    return slope[:, None] * np.stack([np.cos(azimuth), np.sin(azimuth)], axis=-1)
 
 
-def test_slope_white_noise_and_drift():
-    white = _tilt(_sample(dataclasses.replace(SensorNoise(), tilt_drift_deg=0.0), slope=math.radians(5)))
-    assert np.std(white - math.radians(5)) == pytest.approx(math.radians(0.1), rel=0.05)
-    drift = _tilt(_sample(dataclasses.replace(SensorNoise(), tilt_noise_deg=0.0), slope=math.radians(5))) - math.radians(5)
-    assert np.max(np.abs(drift)) == pytest.approx(math.radians(0.1), rel=0.05)
-    assert np.max(np.abs(np.diff(drift))) < math.radians(0.01)  # slow
+def test_the_plane_s_white_tilt_noise_is_on_both_body_axes():
+    """On a 5 deg slope: the white roll and pitch errors each have the set's sigma, are
+    independent and keep |g| (a rotation)."""
+    g_true = gravity_in_body(math.radians(5), 0.0, ROVER.gravity)
+    ms = _sample(dataclasses.replace(SensorNoise(), tilt_drift_deg=0.0), slope=math.radians(5))
+    roll, pitch = _tilt_errors(ms, g_true)
+    for axis in (roll, pitch):
+        assert np.std(axis) == pytest.approx(math.radians(0.1), rel=0.05) and abs(np.mean(axis)) < math.radians(0.005)
+    assert abs(np.corrcoef(roll, pitch)[0, 1]) < 0.05
+    assert np.allclose(np.linalg.norm([m.specific_force for m in ms], axis=1), ROVER.gravity, rtol=1e-13)
+
+
+def test_the_plane_s_slope_error_drifts_along_a_world_fixed_random_direction():
+    """The drift: a slope error of amplitude tilt_drift_deg, slow, along one direction over a
+    traverse (the error vector's cross product with its largest value vanishes), fixed in the
+    world (the same at another heading), and that direction uniform over seeds (the mean of exp(2 i azimuth) and of exp(i azimuth) near 0)."""
+    drift_only = dataclasses.replace(SensorNoise(), tilt_noise_deg=0.0)
+    error = _slope_seen(_sample(drift_only, slope=math.radians(5))) - [0.0, math.radians(5)]
+    amplitude = np.linalg.norm(error, axis=1)
+    assert np.max(amplitude) == pytest.approx(math.radians(0.1), rel=0.05)
+    assert np.max(np.abs(np.diff(error, axis=0))) < math.radians(0.01)  # slow
+    peak = error[np.argmax(amplitude)] / np.max(amplitude)
+    assert np.max(np.abs(error[:, 0] * peak[1] - error[:, 1] * peak[0])) < 1e-4 * math.radians(0.1)  # one direction
+    turned = dataclasses.replace(_straight(NOMINAL_WHEEL_RATE, slope=math.radians(5)), psi=np.full(N, 1.0))
+    seen = _slope_seen(sample_measurements(turned, drift_only, 11, ROVER.wheel_radius, ROVER.gravity), psi=1.0)
+    np.testing.assert_allclose(seen - [0.0, math.radians(5)], error, rtol=0, atol=1e-12)  # world-fixed: the heading does not turn it
+    short = _straight(NOMINAL_WHEEL_RATE, n=400)  # 6.7 h: more than one drift period
+    azimuths = []
+    for seed in range(400):
+        ms = sample_measurements(short, drift_only, seed, ROVER.wheel_radius, ROVER.gravity)
+        e = _slope_seen(ms)
+        k = np.argmax(np.linalg.norm(e, axis=1))
+        azimuths.append(math.atan2(e[k, 1], e[k, 0]))
+    for harmonic in (1, 2):  # a uniform direction: both circular moments vanish (SE 1 / sqrt(400) = 0.05)
+        assert abs(np.mean(np.exp(1j * harmonic * np.array(azimuths)))) < 0.15
 
 
 def test_seed_reproducible_and_distinct():
@@ -123,7 +156,7 @@ def _tilt_errors(ms, g_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def test_the_accelerometer_on_a_terrain_errs_on_both_axes_independently():
     """Roll and pitch errors each follow the tilt law (white sigma, drift amplitude), are
-    independent, keep |g|, and the pitch error is the plane's slope-error draw of the same seed."""
+    independent, keep |g|, and their white parts are the plane's draws of the same seed."""
     g_true = gravity_in_body(math.radians(12.0), 0.4, ROVER.gravity, uphill_azimuth=1.9)  # a roll and a pitch
     white = dataclasses.replace(SensorNoise(), tilt_drift_deg=0.0)
     ms = sample_measurements(_terrain(g_true), white, 11, ROVER.wheel_radius, ROVER.gravity)
@@ -132,8 +165,8 @@ def test_the_accelerometer_on_a_terrain_errs_on_both_axes_independently():
         assert np.std(axis) == pytest.approx(math.radians(0.1), rel=0.05) and abs(np.mean(axis)) < math.radians(0.005)
     assert abs(np.corrcoef(roll, pitch)[0, 1]) < 0.05
     assert np.allclose(np.linalg.norm([m.specific_force for m in ms], axis=1), ROVER.gravity, rtol=1e-13)
-    plane = _tilt(_sample(white, slope=0.0))  # the plane's slope error of the same seed (along +Y at psi = 0)
-    np.testing.assert_allclose(pitch, plane, atol=2e-5)  # equal up to the second order of the first-order extraction (sigma 1.7e-3)
+    plane = _tilt_errors(_sample(white, slope=0.0), gravity_in_body(0.0, 0.0, ROVER.gravity))  # the plane's of the same seed
+    np.testing.assert_allclose(np.array([roll, pitch]), np.array(plane), atol=2e-5)  # to the second order of the extraction (sigma 1.7e-3)
     drift = dataclasses.replace(SensorNoise(), tilt_noise_deg=0.0)
     roll, pitch = _tilt_errors(sample_measurements(_terrain(g_true), drift, 11, ROVER.wheel_radius, ROVER.gravity), g_true)
     for axis in (roll, pitch):
