@@ -65,7 +65,9 @@ def test_gyro_bias_is_a_constant_plus_a_random_walk():
     as the walk's density squared times the time (minus the white noise's share)."""
     noise = dataclasses.replace(load_sensor_set("paper_gyro_bias"), yaw_rate_sigma_degps=0.0)
     degph = math.radians(1.0) / 3600.0
-    errors = np.array([[m.yaw_rate for m in _sample(noise, seed=s)[:500]] for s in range(200)])
+    short = _straight(NOMINAL_WHEEL_RATE, n=500)  # 500 samples: all the test reads
+    errors = np.array([[m.yaw_rate for m in sample_measurements(short, noise, s, ROVER.wheel_radius, ROVER.gravity)]
+                       for s in range(200)])
     assert np.mean(errors) == pytest.approx(noise.gyro_bias_degph * degph, rel=0.1)
     t_end = 499 * 60.0
     walk = noise.gyro_bias_walk_degph_rth * degph / math.sqrt(3600.0)
