@@ -185,6 +185,12 @@ def slope_error(t: np.ndarray, noise: SensorNoise, phase: float, azimuth: float)
     return tilt_drift(t, noise, phase)[:, None] * np.array([math.cos(azimuth), math.sin(azimuth)])
 
 
+def seen_slope_vector(slope: float, t: np.ndarray, noise: SensorNoise, phase: float, azimuth: float) -> np.ndarray:
+    """The slope vector (n, 2) [rad] the accelerometer sees at times ``t`` on a plane of ``slope``
+    rising towards +Y: ``(0, slope)`` plus :func:`slope_error` (the input of :func:`gravity_on_plane`)."""
+    return np.array([0.0, slope]) + slope_error(t, noise, phase, azimuth)
+
+
 def gyro_bias(t: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
     """The gyro bias at each sample [rad/s]: the constant plus a random walk from 0 at t[0]."""
     degph = math.radians(1.0) / 3600.0
@@ -309,7 +315,7 @@ def sample_measurements(trajectory: Trajectory, noise: SensorNoise, seed: int, w
     torques = None if e.torque_error is None else trajectory.wheel_torques[held] * e.torque_scale + e.torque_error
     roll_err, pitch_err = e.roll_white, e.tilt_white
     if trajectory.gravity_body is None:  # the drift tilts the plane (world-fixed), the white noise the body
-        slope_vector = np.column_stack([np.zeros(n), np.full(n, trajectory.slope)]) + slope_error(t, noise, e.tilt_phase, e.drift_azimuth)
+        slope_vector = seen_slope_vector(trajectory.slope, t, noise, e.tilt_phase, e.drift_azimuth)
         g = gravity_on_plane(slope_vector, trajectory.psi, gravity)
     else:  # the drift and the white noise both tilt the body
         g = trajectory.gravity_body
@@ -830,7 +836,7 @@ class SensorStreamSampler:
         # accelerometer's noise adds: a rotation by it would shorten the period's mean vector by
         # exp(-sigma^2 / 2) (1.8 % of g at 200 Hz), which the estimator would read as less gravity.
         if tr.gravity_body is None:  # the plane's slope error (world-fixed, :func:`slope_error`)
-            slope_vector = np.column_stack([np.zeros(n), np.full(n, tr.slope)]) + slope_error(s, noise, self._tilt_phase, self._drift_azimuth)
+            slope_vector = seen_slope_vector(tr.slope, s, noise, self._tilt_phase, self._drift_azimuth)
             v = gravity_on_plane(slope_vector, state.psi, self.gravity)
         else:
             roll_drift, pitch_drift = tilt_drift(s, noise, self._roll_phase), tilt_drift(s, noise, self._tilt_phase)
